@@ -1,0 +1,89 @@
+//! The decoder's flags, named as openpifpaf's.
+
+use clap::{Args, ValueEnum};
+use pifpaf::decoder::{CifCafConfig, ConnectionMethod};
+
+/// `--connection-method`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Method {
+    /// Blend the two best associations (default).
+    Blend,
+    /// The best association alone.
+    Max,
+}
+
+/// Decoder configuration flags.
+#[derive(Debug, Clone, Args)]
+pub struct DecoderArgs {
+    /// Complete every pose: grow through weak associations, then fill what is missing.
+    #[arg(long)]
+    pub force_complete_pose: bool,
+    /// CAF threshold for force-complete.
+    #[arg(long, default_value_t = 0.001)]
+    pub force_complete_caf_th: f64,
+    /// How associations become keypoints.
+    #[arg(long, value_enum, default_value_t = Method::Blend)]
+    pub connection_method: Method,
+    /// Minimum seed score.
+    #[arg(long, default_value_t = 0.2)]
+    pub seed_threshold: f64,
+    /// Minimum mean keypoint score of a pose (default 0.15; 0 with --force-complete-pose).
+    #[arg(long)]
+    pub instance_threshold: Option<f64>,
+    /// Minimum keypoint score (0 with --force-complete-pose).
+    #[arg(long, default_value_t = 0.15)]
+    pub keypoint_threshold: f64,
+    /// Minimum keypoint score relative to its source keypoint (0 with --force-complete-pose).
+    #[arg(long, default_value_t = 0.5)]
+    pub keypoint_threshold_rel: f64,
+    /// CIF threshold of the high-resolution map.
+    #[arg(long, default_value_t = 0.3)]
+    pub cif_th: f64,
+    /// CAF threshold.
+    #[arg(long, default_value_t = 0.3)]
+    pub caf_th: f64,
+    /// Take connections in the order they are found instead of by score.
+    #[arg(long)]
+    pub greedy: bool,
+    /// Skip the reverse match of connections.
+    #[arg(long = "no-reverse-match")]
+    pub no_reverse_match: bool,
+    /// Ablation: seeds only at 3x3 maxima of the CIF confidence.
+    #[arg(long)]
+    pub ablation_cifseeds_nms: bool,
+    /// Ablation: seeds not rescored with the high-resolution map.
+    #[arg(long)]
+    pub ablation_cifseeds_no_rescore: bool,
+    /// Ablation: associations not rescored with the high-resolution map.
+    #[arg(long)]
+    pub ablation_caf_no_rescore: bool,
+}
+
+impl DecoderArgs {
+    /// The decoder configuration these flags describe, resolved as openpifpaf's `configure`.
+    pub fn config(&self) -> CifCafConfig {
+        let mut config = CifCafConfig::default();
+        config.cif_hr.threshold = self.cif_th;
+        config.seeds.threshold = self.seed_threshold;
+        config.seeds.nms = self.ablation_cifseeds_nms;
+        config.seeds.rescore = !self.ablation_cifseeds_no_rescore;
+        config.caf.threshold = self.caf_th;
+        config.caf.rescore = !self.ablation_caf_no_rescore;
+        config.grow.keypoint_threshold = self.keypoint_threshold;
+        config.grow.keypoint_threshold_rel = self.keypoint_threshold_rel;
+        config.nms.keypoint_threshold = self.keypoint_threshold;
+        config.grow.greedy = self.greedy;
+        config.grow.reverse_match = !self.no_reverse_match;
+        config.grow.connection_method = match self.connection_method {
+            Method::Blend => ConnectionMethod::Blend,
+            Method::Max => ConnectionMethod::Max,
+        };
+        if self.force_complete_pose {
+            config = config.with_force_complete(self.force_complete_caf_th);
+        }
+        if let Some(threshold) = self.instance_threshold {
+            config.nms.instance_threshold = threshold;
+        }
+        config
+    }
+}

@@ -1,0 +1,73 @@
+//! `pifpaf`: OpenPifPaf in Rust. A thin binary over the `pifpaf` crate: argument parsing and
+//! wiring only.
+
+mod bench;
+mod decode;
+mod decoder_args;
+mod eval;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use tracing_subscriber::EnvFilter;
+
+/// OpenPifPaf in Rust: composite fields for semantic keypoint detection.
+#[derive(Debug, Parser)]
+#[command(name = "pifpaf", version, about)]
+struct Cli {
+    /// More log output (-v: debug, -vv: trace).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Only errors.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Decode composite fields (`.npz` with arrays `cif`, `caf`) into poses.
+    Decode(decode::Args),
+    /// COCO keypoint AP/AR of a results file against a ground truth.
+    EvalCoco(eval::Args),
+    /// Time parts of the pipeline.
+    #[command(subcommand)]
+    Bench(bench::Command),
+}
+
+/// Writes `text` to `path`, or to standard output without one.
+fn write_output(path: Option<&std::path::Path>, text: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    match path {
+        Some(path) => std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display())),
+        None => {
+            println!("{text}");
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let level = match (cli.quiet, cli.verbose) {
+        (true, _) => "error",
+        (false, 0) => "warn",
+        (false, 1) => "debug",
+        (false, _) => "trace",
+    };
+    let filter = EnvFilter::try_from_env("PIFPAF_LOG").unwrap_or_else(|_| EnvFilter::new(level));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    let result = match cli.command {
+        Command::Decode(args) => decode::run(&args, cli.quiet),
+        Command::EvalCoco(args) => eval::run(&args),
+        Command::Bench(command) => bench::run(&command),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("pifpaf: error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,194 @@
+//! Poses out of the decoder: keypoints, the instance score, openpifpaf's JSON, and the inverse
+//! of the preprocessing that maps field-input pixels back to the original image.
+
+use serde::{Deserialize, Serialize};
+
+use crate::eval::CocoKeypointResult;
+
+/// One keypoint of a pose, in input pixels.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Keypoint {
+    /// Horizontal position.
+    pub x: f32,
+    /// Vertical position.
+    pub y: f32,
+    /// Confidence; `0` marks a keypoint that was not found.
+    pub confidence: f32,
+    /// Joint scale (openpifpaf `joint_scales`): the keypoint's spatial extent in pixels.
+    pub scale: f32,
+}
+
+/// A pose: one keypoint per keypoint type and the instance score.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Annotation {
+    /// Keypoints in field order.
+    pub keypoints: Vec<Keypoint>,
+    /// The weighted instance score ([`InstanceScore`]).
+    pub score: f32,
+    /// The COCO category, 1 for person.
+    pub category_id: u32,
+}
+
+/// The instance score of paper Sec. IV-A "Instance Score and NMS": the keypoint confidences
+/// sorted from highest to lowest, weighted by the normalized score weights (openpifpaf
+/// `Annotation.score`; for COCO the three highest weigh 3x).
+#[derive(Debug, Clone, PartialEq)]
+pub struct InstanceScore {
+    weights: Vec<f64>,
+}
+
+impl InstanceScore {
+    /// Weights as given in the head meta; they are normalized to sum to one.
+    pub fn new(score_weights: &[f32]) -> Self {
+        let sum: f64 = score_weights.iter().map(|&w| f64::from(w)).sum();
+        Self { weights: score_weights.iter().map(|&w| f64::from(w) / sum).collect() }
+    }
+
+    /// The score of `keypoints`.
+    pub fn score(&self, keypoints: &[Keypoint]) -> f32 {
+        let mut confidences: Vec<f32> = keypoints.iter().map(|k| k.confidence).collect();
+        confidences.sort_by(|a, b| b.total_cmp(a));
+        confidences.iter().zip(&self.weights).map(|(&c, &w)| f64::from(c) * w).sum::<f64>() as f32
+    }
+}
+
+/// One pose in openpifpaf's `.predictions.json` format (`Annotation.json_data`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AnnotationJson {
+    /// `[x, y, c] * n_keypoints`.
+    pub keypoints: Vec<f64>,
+    /// `[x, y, w, h]` around the visible keypoints and their joint scales.
+    pub bbox: [f64; 4],
+    /// Instance score.
+    pub score: f64,
+    /// COCO category.
+    pub category_id: u32,
+}
+
+/// Rounds half to even at `digits` decimals, as numpy's `around` does.
+fn around(value: f64, digits: i32) -> f64 {
+    let factor = 10f64.powi(digits);
+    (value * factor).round_ties_even() / factor
+}
+
+impl Annotation {
+    /// The bounding box `[x, y, w, h]` of the visible keypoints grown by their joint scales
+    /// (openpifpaf `Annotation.bbox_from_keypoints`); zeros when none is visible.
+    pub fn bbox(&self) -> [f32; 4] {
+        let visible = || self.keypoints.iter().filter(|k| k.confidence > 0.0);
+        if visible().next().is_none() {
+            return [0.0; 4];
+        }
+        let x = visible().map(|k| k.x - k.scale).fold(f32::INFINITY, f32::min);
+        let y = visible().map(|k| k.y - k.scale).fold(f32::INFINITY, f32::min);
+        let x2 = visible().map(|k| k.x + k.scale).fold(f32::NEG_INFINITY, f32::max);
+        let y2 = visible().map(|k| k.y + k.scale).fold(f32::NEG_INFINITY, f32::max);
+        [x, y, x2 - x, y2 - y]
+    }
+
+    /// openpifpaf's JSON: coordinates rounded to two digits, visible confidences at least 0.01
+    /// (so that rounding keeps them visible), the score rounded to three digits and at least
+    /// 0.001.
+    pub fn to_json(&self) -> AnnotationJson {
+        let keypoints = self
+            .keypoints
+            .iter()
+            .flat_map(|k| {
+                let c = if k.confidence > 0.0 { k.confidence.max(0.01) } else { k.confidence };
+                [k.x, k.y, c].map(|v| around(f64::from(v), 2))
+            })
+            .collect();
+        AnnotationJson {
+            keypoints,
+            bbox: self.bbox().map(|v| around(f64::from(v), 2)),
+            score: around(f64::from(self.score), 3).max(0.001),
+            category_id: self.category_id,
+        }
+    }
+
+    /// This pose in the COCO results format, rounded as in [`Annotation::to_json`].
+    pub fn to_coco_result(&self, image_id: u64) -> CocoKeypointResult {
+        let json = self.to_json();
+        CocoKeypointResult {
+            image_id,
+            category_id: u64::from(json.category_id),
+            keypoints: json.keypoints.iter().map(|&v| v as f32).collect(),
+            score: json.score as f32,
+            bbox: Some(json.bbox.map(|v| v as f32)),
+        }
+    }
+}
+
+/// The inverse of a preprocessing's rescale and padding, from the `offset` and `scale` that
+/// openpifpaf records in an image's meta: `x_original = (x_input + offset_x) / scale_x`
+/// (openpifpaf `Annotation.inverse_transform` without rotation and flip).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InverseTransform {
+    /// Added to input coordinates (negative of the padding on the left and top).
+    pub offset: [f32; 2],
+    /// Rescale factor of the preprocessing, per axis.
+    pub scale: [f32; 2],
+}
+
+impl Default for InverseTransform {
+    fn default() -> Self {
+        Self { offset: [0.0; 2], scale: [1.0; 2] }
+    }
+}
+
+impl InverseTransform {
+    /// `annotation` in original image pixels; joint scales are divided by the horizontal scale.
+    pub fn apply(&self, annotation: &Annotation) -> Annotation {
+        let keypoints = annotation
+            .keypoints
+            .iter()
+            .map(|k| Keypoint {
+                x: (k.x + self.offset[0]) / self.scale[0],
+                y: (k.y + self.offset[1]) / self.scale[1],
+                scale: k.scale / self.scale[0],
+                ..*k
+            })
+            .collect();
+        Annotation { keypoints, ..annotation.clone() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn keypoint(x: f32, y: f32, confidence: f32, scale: f32) -> Keypoint {
+        Keypoint { x, y, confidence, scale }
+    }
+
+    #[test]
+    fn score_weighs_the_highest_confidences() {
+        let score = InstanceScore::new(&[3.0, 1.0]);
+        let kps = [keypoint(0.0, 0.0, 0.2, 1.0), keypoint(0.0, 0.0, 0.6, 1.0)];
+        assert!((score.score(&kps) - (0.75 * 0.6 + 0.25 * 0.2)).abs() < 1e-7);
+    }
+
+    #[test]
+    fn json_keeps_visible_keypoints_visible() {
+        let ann = Annotation {
+            keypoints: vec![keypoint(1.234, 5.675, 0.004, 2.0), keypoint(9.0, 9.0, 0.0, 1.0)],
+            score: 0.0001,
+            category_id: 1,
+        };
+        let json = ann.to_json();
+        assert_eq!(json.keypoints, vec![1.23, 5.68, 0.01, 9.0, 9.0, 0.0]);
+        assert_eq!(json.score, 0.001);
+        assert_eq!(json.bbox, [-0.77, 3.68, 4.0, 4.0]);
+        let text = serde_json::to_string(&json).unwrap();
+        assert!(text.starts_with(r#"{"keypoints":[1.23,5.68,0.01,"#), "{text}");
+        let result = serde_json::to_string(&ann.to_coco_result(7)).unwrap();
+        assert!(result.starts_with(r#"{"image_id":7,"category_id":1,"keypoints":[1.23,5.68,0.01,"#), "{result}");
+    }
+
+    #[test]
+    fn inverse_transform_removes_padding_then_scale() {
+        let ann = Annotation { keypoints: vec![keypoint(10.0, 20.0, 1.0, 4.0)], score: 1.0, category_id: 1 };
+        let back = InverseTransform { offset: [-2.0, 4.0], scale: [0.5, 0.25] }.apply(&ann);
+        assert_eq!(back.keypoints[0], keypoint(16.0, 96.0, 1.0, 8.0));
+    }
+}

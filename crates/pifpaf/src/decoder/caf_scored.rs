@@ -1,0 +1,129 @@
+//! CAF associations above threshold, rescored with the high-resolution CIF map and split into
+//! forward and backward lists per connection (openpifpaf `utils::CafScored`).
+
+use super::cif_hr::CifHr;
+use super::for_each_field;
+use crate::Result;
+use crate::fields::FieldView;
+use crate::metadata::Connection;
+
+/// One association in input pixels: confidence, source `(x1, y1)`, target `(x2, y2)`, and their
+/// scales.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Association {
+    /// Confidence after rescoring.
+    pub c: f32,
+    /// Confidence as predicted, before rescoring.
+    pub raw: f32,
+    /// Source position.
+    pub x1: f32,
+    /// Source position.
+    pub y1: f32,
+    /// Target position.
+    pub x2: f32,
+    /// Target position.
+    pub y2: f32,
+    /// Source scale.
+    pub s1: f32,
+    /// Target scale.
+    pub s2: f32,
+}
+
+impl Association {
+    fn reversed(self) -> Self {
+        Self { x1: self.x2, y1: self.y2, x2: self.x1, y2: self.y1, s1: self.s2, s2: self.s1, ..self }
+    }
+}
+
+/// CAF scoring settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CafScoreConfig {
+    /// Associations must exceed this confidence (`--caf-th`, 0.3; 0.001 for force-complete).
+    pub threshold: f64,
+    /// Share of the confidence kept where the CIF map is zero (`cif_floor`, 0.1).
+    pub cif_floor: f64,
+    /// Rescore with the CIF map; off is `--ablation-caf-no-rescore`.
+    pub rescore: bool,
+}
+
+/// The associations of every connection, `forward[k]` from `skeleton[k].0` to `skeleton[k].1`
+/// and `backward[k]` the other way, each in row-major cell order.
+#[derive(Debug, Clone, Default)]
+pub struct CafScored {
+    /// Per connection, source = first keypoint.
+    pub forward: Vec<Vec<Association>>,
+    /// Per connection, source = second keypoint.
+    pub backward: Vec<Vec<Association>>,
+}
+
+impl CafScored {
+    /// Scores the CAF heads `cafs`, whose fields, in order, are the connections of `skeleton`.
+    pub fn new(
+        cafs: &[FieldView<'_>],
+        stride: usize,
+        skeleton: &[Connection],
+        hr: &CifHr,
+        config: &CafScoreConfig,
+        parallel: bool,
+    ) -> Result<Self> {
+        let fields: Vec<(&FieldView<'_>, usize)> =
+            cafs.iter().flat_map(|caf| (0..caf.layout().n_fields).map(move |f| (caf, f))).collect();
+        debug_assert_eq!(fields.len(), skeleton.len());
+        let stride_f = stride as f32;
+        let rescore = |target: usize, x: f32, y: f32, c: f32| -> f32 {
+            if !config.rescore {
+                return c;
+            }
+            let hr_value = hr.value(target, x, y).map_or(0.0, f64::from);
+            (f64::from(c) * (config.cif_floor + (1.0 - config.cif_floor) * hr_value)) as f32
+        };
+        let lists = for_each_field(fields.len(), parallel, |k| -> Result<_> {
+            let (caf, f) = fields[k];
+            let layout = caf.layout();
+            let (from, to) = skeleton[k];
+            let plane = |component| caf.plane(f, component);
+            let confidence = plane(layout.confidence(0));
+            let (x1, y1, x2, y2) =
+                (plane(layout.vector_x(0)), plane(layout.vector_y(0)), plane(layout.vector_x(1)), plane(layout.vector_y(1)));
+            let (s1, s2) = (plane(layout.scale(0)), plane(layout.scale(1)));
+            let (mut forward, mut backward) = (Vec::new(), Vec::new());
+            for cell in caf.active_cells(f, config.threshold as f32)? {
+                let cell = cell as usize;
+                let c = confidence[cell];
+                if f64::from(c) < config.threshold {
+                    continue;
+                }
+                let ahead = Association {
+                    c,
+                    raw: c,
+                    x1: x1[cell] * stride_f,
+                    y1: y1[cell] * stride_f,
+                    x2: x2[cell] * stride_f,
+                    y2: y2[cell] * stride_f,
+                    s1: s1[cell] * stride_f,
+                    s2: s2[cell] * stride_f,
+                };
+                let back = Association { c: rescore(from, ahead.x1, ahead.y1, c), ..ahead.reversed() };
+                let ahead = Association { c: rescore(to, ahead.x2, ahead.y2, c), ..ahead };
+                if f64::from(ahead.c) > config.threshold {
+                    forward.push(ahead);
+                }
+                if f64::from(back.c) > config.threshold {
+                    backward.push(back);
+                }
+            }
+            Ok((forward, backward))
+        });
+        let (forward, backward) = lists.into_iter().collect::<Result<Vec<_>>>()?.into_iter().unzip();
+        Ok(Self { forward, backward })
+    }
+
+    /// The associations that scoring at the higher `threshold` keeps, in the same order:
+    /// scoring once at the lower force-complete threshold serves both passes.
+    pub fn above(&self, threshold: f64) -> Self {
+        let keep = |list: &Vec<Association>| -> Vec<Association> {
+            list.iter().filter(|a| f64::from(a.raw) >= threshold && f64::from(a.c) > threshold).copied().collect()
+        };
+        Self { forward: self.forward.iter().map(keep).collect(), backward: self.backward.iter().map(keep).collect() }
+    }
+}

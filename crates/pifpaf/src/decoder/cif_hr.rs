@@ -1,0 +1,296 @@
+//! The high-resolution confidence map of paper eq. 1 (openpifpaf `utils::CifHr`).
+//!
+//! Every CIF cell whose confidence reaches the threshold spreads `c / neighbors` over the input
+//! pixels around its regressed position with a Gaussian of width `max(1, s * stride / 2)`,
+//! truncated at one sigma; the map is clamped at 1. openpifpaf renders the whole map; the
+//! decoder only reads it at seed positions and CAF endpoints, so this map keeps the Gaussians
+//! ("splats") in a bucket grid and sums the ones covering a pixel when it is read. Each pixel's
+//! sum runs over its splats in the order openpifpaf adds them, so the values are the same.
+
+use ndarray::Array3;
+
+use crate::fields::FieldView;
+
+/// Side of a grid bucket in input pixels.
+const BUCKET: usize = 32;
+
+/// openpifpaf's `approx_exp`: `(1 + x/8)^8` on `[-2, 2]`, zero outside.
+fn approx_exp(x: f32) -> f32 {
+    if !(-2.0..=2.0).contains(&x) {
+        return 0.0;
+    }
+    let mut y = 1.0 + x / 8.0;
+    y *= y;
+    y *= y;
+    y *= y;
+    y
+}
+
+/// One truncated Gaussian.
+#[derive(Debug, Clone, Copy)]
+struct Splat {
+    v: f32,
+    x: f32,
+    y: f32,
+    sigma2: f32,
+    /// Pixel box `[x0, x1) x [y0, y1)` that openpifpaf iterates, clamped to the map.
+    x0: i64,
+    x1: i64,
+    y0: i64,
+    y1: i64,
+}
+
+impl Splat {
+    /// This splat's value at pixel `(px, py)`, `None` where openpifpaf's loop does not touch it.
+    #[inline]
+    fn value_at(&self, px: i64, py: i64) -> Option<f32> {
+        if px < self.x0 || px >= self.x1 || py < self.y0 || py >= self.y1 {
+            return None;
+        }
+        let dx2 = (px as f32 - self.x) * (px as f32 - self.x);
+        let dy2 = (py as f32 - self.y) * (py as f32 - self.y);
+        // truncated at one sigma
+        if dx2 + dy2 > self.sigma2 {
+            return None;
+        }
+        if dx2 < 0.25 && dy2 < 0.25 {
+            // the closest pixel gets the full value
+            return Some(self.v);
+        }
+        Some(self.v * approx_exp((-0.5 * f64::from(dx2 + dy2) / f64::from(self.sigma2)) as f32))
+    }
+}
+
+/// Settings of the accumulation (openpifpaf `CifHr::threshold`, `neighbors`, `min_scale`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CifHrConfig {
+    /// Cells below this confidence are not accumulated (`--cif-th`, 0.3).
+    pub threshold: f64,
+    /// The confidence is divided by this number of contributing neighbors (16).
+    pub neighbors: f32,
+    /// Cells of smaller scale (input pixels) are skipped (`decoder_min_scale`, 0).
+    pub min_scale: f64,
+}
+
+impl Default for CifHrConfig {
+    fn default() -> Self {
+        Self { threshold: 0.3, neighbors: 16.0, min_scale: 0.0 }
+    }
+}
+
+/// The map of one keypoint type: its splats and their bucket grid (compressed rows:
+/// `starts[b]..starts[b + 1]` indexes `members`, in insertion order).
+#[derive(Debug, Clone)]
+pub struct CifHrField {
+    splats: Vec<Splat>,
+    starts: Vec<u32>,
+    members: Vec<u32>,
+    width: usize,
+    height: usize,
+}
+
+impl CifHrField {
+    /// Map size `((H - 1) * stride + 1, (W - 1) * stride + 1)` of a field of `(H, W)` cells.
+    pub fn size((h, w): (usize, usize), stride: usize) -> (usize, usize) {
+        (h.saturating_sub(1) * stride + 1, w.saturating_sub(1) * stride + 1)
+    }
+
+    /// Accumulates the `cells` (row-major indices, ascending) of field `f` of `cif`.
+    pub fn new(cif: &FieldView<'_>, f: usize, cells: &[u32], stride: usize, config: &CifHrConfig) -> Self {
+        let layout = cif.layout();
+        let (height, width) = Self::size(cif.dim(), stride);
+        let plane = |component| cif.plane(f, component);
+        let (confidence, xs, ys, scales) =
+            (plane(layout.confidence(0)), plane(layout.vector_x(0)), plane(layout.vector_y(0)), plane(layout.scale(0)));
+        let stride_f = stride as f32;
+        let min_scale = (config.min_scale / stride as f64) as f32;
+        let splats: Vec<Splat> = cells
+            .iter()
+            .map(|&cell| cell as usize)
+            .filter(|&cell| f64::from(confidence[cell]) >= config.threshold && scales[cell] >= min_scale)
+            .map(|cell| {
+                let (x, y) = (xs[cell] * stride_f, ys[cell] * stride_f);
+                let sigma = (0.5 * f64::from(scales[cell]) * stride as f64).max(1.0) as f32;
+                let x0 = ((x - sigma) as i64).clamp(0, width as i64 - 1);
+                let y0 = ((y - sigma) as i64).clamp(0, height as i64 - 1);
+                Splat {
+                    v: confidence[cell] / config.neighbors,
+                    x,
+                    y,
+                    sigma2: sigma * sigma,
+                    x0,
+                    y0,
+                    x1: ((x + sigma + 1.0) as i64).clamp(x0 + 1, width as i64),
+                    y1: ((y + sigma + 1.0) as i64).clamp(y0 + 1, height as i64),
+                }
+            })
+            .collect();
+
+        // Bucket every splat into the cells of the grid its box overlaps.
+        let buckets_x = width.div_ceil(BUCKET);
+        let covered = |s: &Splat| {
+            let bx = s.x0 as usize / BUCKET..=(s.x1 as usize - 1) / BUCKET;
+            let by = s.y0 as usize / BUCKET..=(s.y1 as usize - 1) / BUCKET;
+            by.flat_map(move |y| bx.clone().map(move |x| y * buckets_x + x))
+        };
+        let mut starts = vec![0u32; buckets_x * height.div_ceil(BUCKET) + 1];
+        for b in splats.iter().flat_map(covered) {
+            starts[b + 1] += 1;
+        }
+        for b in 1..starts.len() {
+            starts[b] += starts[b - 1];
+        }
+        let mut next = starts.clone();
+        let mut members = vec![0u32; *starts.last().unwrap_or(&0) as usize];
+        for (m, s) in splats.iter().enumerate() {
+            for b in covered(s) {
+                members[next[b] as usize] = m as u32;
+                next[b] += 1;
+            }
+        }
+        Self { splats, starts, members, width, height }
+    }
+
+    /// The map at `(x, y)` rounded to the nearest pixel (openpifpaf `cifhr_value`): `None`
+    /// outside the map or where no Gaussian reaches.
+    pub fn value(&self, x: f32, y: f32) -> Option<f32> {
+        let max_x = (self.width as f64 - 0.51) as f32;
+        let max_y = (self.height as f64 - 0.51) as f32;
+        if x < -0.49 || y < -0.49 || x > max_x || y > max_y {
+            return None;
+        }
+        self.pixel((f64::from(x) + 0.5) as i64, (f64::from(y) + 0.5) as i64)
+    }
+
+    fn pixel(&self, px: i64, py: i64) -> Option<f32> {
+        let b = (py as usize / BUCKET) * self.width.div_ceil(BUCKET) + px as usize / BUCKET;
+        let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
+        let mut sum = None;
+        for &m in members {
+            if let Some(v) = self.splats[m as usize].value_at(px, py) {
+                sum = Some((sum.unwrap_or(0.0) + v).min(1.0));
+            }
+        }
+        sum
+    }
+}
+
+/// The high-resolution CIF map of one image, one [`CifHrField`] per keypoint type.
+#[derive(Debug, Clone)]
+pub struct CifHr {
+    fields: Vec<CifHrField>,
+}
+
+impl CifHr {
+    /// The map made of its per-type parts, which must share one size.
+    pub fn new(fields: Vec<CifHrField>) -> Self {
+        debug_assert!(fields.windows(2).all(|w| (w[0].width, w[0].height) == (w[1].width, w[1].height)));
+        Self { fields }
+    }
+
+    /// Size of the map: `(n_keypoints, height, width)`.
+    pub fn dim(&self) -> (usize, usize, usize) {
+        self.fields.first().map_or((0, 0, 0), |f| (self.fields.len(), f.height, f.width))
+    }
+
+    /// Keypoint type `f`'s map.
+    pub fn field(&self, f: usize) -> Option<&CifHrField> {
+        self.fields.get(f)
+    }
+
+    /// The value of type `f` at `(x, y)` ([`CifHrField::value`]).
+    pub fn value(&self, f: usize, x: f32, y: f32) -> Option<f32> {
+        self.fields.get(f)?.value(x, y)
+    }
+
+    /// The whole map, zero where no Gaussian reaches (for drawing and tests).
+    pub fn render(&self) -> Array3<f32> {
+        Array3::from_shape_fn(self.dim(), |(f, y, x)| self.fields[f].pixel(x as i64, y as i64).unwrap_or(0.0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ndarray::Array4;
+
+    use super::*;
+    use crate::headmeta::FieldLayout;
+
+    /// openpifpaf's dense accumulation, written out directly, to check the bucketed map.
+    fn dense_reference(cif: &Array4<f32>, stride: usize) -> Array3<f32> {
+        let (n, _, h, w) = cif.dim();
+        let mut map = Array3::<f32>::zeros((n, (h - 1) * stride + 1, (w - 1) * stride + 1));
+        let (height, width) = (map.dim().1 as i64, map.dim().2 as i64);
+        for f in 0..n {
+            for j in 0..h {
+                for i in 0..w {
+                    let c = cif[[f, 1, j, i]];
+                    if c < 0.3 {
+                        continue;
+                    }
+                    let (x, y) = (cif[[f, 2, j, i]] * stride as f32, cif[[f, 3, j, i]] * stride as f32);
+                    let sigma = (0.5 * cif[[f, 4, j, i]] * stride as f32).max(1.0);
+                    let x0 = ((x - sigma) as i64).clamp(0, width - 1);
+                    let y0 = ((y - sigma) as i64).clamp(0, height - 1);
+                    for yy in y0..((y + sigma + 1.0) as i64).clamp(y0 + 1, height) {
+                        for xx in x0..((x + sigma + 1.0) as i64).clamp(x0 + 1, width) {
+                            let d2 = (xx as f32 - x).powi(2) + (yy as f32 - y).powi(2);
+                            if d2 > sigma * sigma {
+                                continue;
+                            }
+                            let near = (xx as f32 - x).powi(2) < 0.25 && (yy as f32 - y).powi(2) < 0.25;
+                            let g = if near { 1.0 } else { approx_exp(-0.5 * d2 / (sigma * sigma)) };
+                            let e = &mut map[[f, yy as usize, xx as usize]];
+                            *e = (*e + c / 16.0 * g).min(1.0);
+                        }
+                    }
+                }
+            }
+        }
+        map
+    }
+
+    #[test]
+    fn bucketed_map_equals_dense_accumulation() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/reference/fixtures/decoder/val-noise03/139/fields.npz");
+        let cif = crate::fields::read_npz(&path, &["cif"]).unwrap().remove(0);
+        let view = FieldView::new(cif.view(), FieldLayout::cif(17), "cif").unwrap();
+        let config = CifHrConfig::default();
+        let fields = (0..17).map(|f| CifHrField::new(&view, f, &view.active_cells(f, 0.2).unwrap(), 8, &config));
+        let hr = CifHr::new(fields.collect());
+        let dense = dense_reference(&cif, 8);
+        let rendered = hr.render();
+        assert_eq!(rendered.dim(), dense.dim());
+        let max_diff = rendered.iter().zip(&dense).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+        assert!(max_diff < 1e-6, "max diff {max_diff}");
+        assert_eq!(hr.value(0, -0.5, 0.0), None);
+    }
+
+    #[test]
+    fn the_map_is_clamped_at_one() {
+        // 25 cells of confidence 1 point at cell (2, 2): 25/16 clamps to 1
+        let mut cif = Array4::<f32>::zeros((1, 5, 5, 5));
+        for j in 0..5 {
+            for i in 0..5 {
+                cif[[0, 1, j, i]] = 1.0;
+                cif[[0, 2, j, i]] = 2.0;
+                cif[[0, 3, j, i]] = 2.0;
+                cif[[0, 4, j, i]] = 1.0;
+            }
+        }
+        let view = FieldView::new(cif.view(), FieldLayout::cif(1), "cif").unwrap();
+        let field = CifHrField::new(&view, 0, &view.active_cells(0, 0.3).unwrap(), 8, &CifHrConfig::default());
+        assert_eq!(field.value(16.0, 16.0), Some(1.0));
+        assert_eq!(dense_reference(&cif, 8)[[0, 16, 16]], 1.0);
+        assert!(field.value(20.0, 16.0).unwrap() < 1.0, "at one sigma the sum stays below the clamp");
+        assert_eq!(field.value(21.0, 16.0), None, "beyond one sigma nothing is added");
+    }
+
+    #[test]
+    fn approx_exp_is_openpifpafs() {
+        assert_eq!(approx_exp(0.0), 1.0);
+        assert_eq!(approx_exp(-2.5), 0.0);
+        assert!((approx_exp(-0.5) - 0.5f32.exp().recip()).abs() < 0.01);
+    }
+}

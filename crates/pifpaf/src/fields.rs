@@ -1,0 +1,255 @@
+//! Composite fields as the heads emit them in eval mode, read from `.npz` archives.
+//!
+//! CIF: `(n_keypoints, 5, H, W)` = `[b, c, x, y, s]`; CAF: `(n_connections, 8, H, W)` =
+//! `[b, c, x1, y1, x2, y2, s1, s2]`; positions and scales in field cells (multiply by the head
+//! stride for input pixels). [`FieldLayout`] knows the component offsets.
+
+use std::fs::File;
+use std::io::{Cursor, Read};
+use std::path::Path;
+
+use ndarray::{Array4, ArrayView4};
+use ndarray_npy::ReadNpyExt;
+use ndarray_npy::npy::header::Header;
+
+use crate::headmeta::FieldLayout;
+use crate::{Error, Result};
+
+/// The largest array accepted from an archive, in bytes. Guards against hostile headers and zip
+/// bombs: nothing larger is decompressed or allocated.
+pub const MAX_ARRAY_BYTES: u64 = 1 << 30;
+
+/// Reads the named 4-d `float32` arrays from an `.npz` archive.
+///
+/// Each entry is decompressed into memory at most [`MAX_ARRAY_BYTES`] at a time and its `.npy`
+/// header checked against the data's length before an array is allocated, so a truncated
+/// archive, a lying header or a zip bomb is an error naming the file and the array.
+pub fn read_npz(path: &Path, names: &[&str]) -> Result<Vec<Array4<f32>>> {
+    let npz_error = |array: &str, reason: String| Error::Npz { path: path.to_owned(), reason: format!("array `{array}`: {reason}") };
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut archive = zip::ZipArchive::new(file)
+        .map_err(|e| Error::Npz { path: path.to_owned(), reason: format!("not an .npz (zip) archive: {e}") })?;
+    names
+        .iter()
+        .map(|&name| {
+            let entry_name = format!("{name}.npy");
+            let entry = match archive.index_for_name(&entry_name).or_else(|| archive.index_for_name(name)) {
+                Some(index) => archive.by_index(index),
+                None => {
+                    let present: Vec<String> =
+                        archive.file_names().filter_map(|n| n.ok()).map(|n| n.to_string()).collect();
+                    return Err(npz_error(name, format!("not in the archive (it holds {})", present.join(", "))));
+                }
+            };
+            let entry = entry.map_err(|e| npz_error(name, e.to_string()))?;
+            let mut bytes = Vec::new();
+            entry
+                .take(MAX_ARRAY_BYTES + 1)
+                .read_to_end(&mut bytes)
+                .map_err(|e| npz_error(name, format!("cannot decompress: {e}")))?;
+            if bytes.len() as u64 > MAX_ARRAY_BYTES {
+                return Err(npz_error(name, format!("larger than {MAX_ARRAY_BYTES} bytes")));
+            }
+            parse_npy(&bytes).map_err(|reason| npz_error(name, reason))
+        })
+        .collect()
+}
+
+/// Parses one `.npy` document after checking that its header fits the data that follows.
+fn parse_npy(bytes: &[u8]) -> std::result::Result<Array4<f32>, String> {
+    let mut cursor = Cursor::new(bytes);
+    let header = Header::from_reader(&mut cursor).map_err(|e| format!("bad .npy header: {e}"))?;
+    if header.shape.len() != 4 {
+        return Err(format!("expected 4 dimensions, got shape {:?}", header.shape));
+    }
+    let data_len = bytes.len() as u64 - cursor.position();
+    let n_values = header.shape.iter().try_fold(1u64, |n, &d| n.checked_mul(d as u64));
+    if n_values.and_then(|n| n.checked_mul(4)) != Some(data_len) {
+        return Err(format!("shape {:?} does not fit the {data_len} bytes of float32 data", header.shape));
+    }
+    Array4::<f32>::read_npy(Cursor::new(bytes)).map_err(|e| format!("{e} (float32 expected)"))
+}
+
+/// Checks that `field` has the shape of `layout`: `(n_fields, n_components, H, W)`.
+pub fn check_shape(field: &ArrayView4<'_, f32>, layout: &FieldLayout, what: &str) -> Result<()> {
+    let shape = field.shape();
+    if shape[0] != layout.n_fields || shape[1] != layout.n_components() {
+        return Err(Error::Shape {
+            what: what.to_owned(),
+            expected: format!("({}, {}, H, W)", layout.n_fields, layout.n_components()),
+            got: shape.to_vec(),
+        });
+    }
+    Ok(())
+}
+
+/// A composite field in standard layout, `(n_fields, n_components, H, W)` as one slice, with
+/// its [`FieldLayout`]: what the decoder reads.
+#[derive(Debug, Clone, Copy)]
+pub struct FieldView<'a> {
+    data: &'a [f32],
+    layout: FieldLayout,
+    height: usize,
+    width: usize,
+    what: &'a str,
+}
+
+impl<'a> FieldView<'a> {
+    /// A view of `field` (which must be in standard layout) after checking its shape against
+    /// `layout`; `what` names the head in errors.
+    pub fn new(field: ArrayView4<'a, f32>, layout: FieldLayout, what: &'a str) -> Result<Self> {
+        check_shape(&field, &layout, what)?;
+        let data = field.to_slice().ok_or_else(|| Error::invalid(what, "field is not in standard (C) layout"))?;
+        Ok(Self { data, layout, height: field.shape()[2], width: field.shape()[3], what })
+    }
+
+    /// The field layout.
+    pub fn layout(&self) -> FieldLayout {
+        self.layout
+    }
+
+    /// `(H, W)`.
+    pub fn dim(&self) -> (usize, usize) {
+        (self.height, self.width)
+    }
+
+    /// The `H * W` values of `component` of field `f`, row-major.
+    pub fn plane(&self, f: usize, component: usize) -> &'a [f32] {
+        let n = self.height * self.width;
+        let start = (f * self.layout.n_components() + component) * n;
+        &self.data[start..start + n]
+    }
+
+    /// The row-major indices of the cells of field `f` whose confidence reaches `threshold`,
+    /// after checking that every value the decoder reads there is finite: all confidences, and
+    /// the confidences, vectors and scales of those cells.
+    pub fn active_cells(&self, f: usize, threshold: f32) -> Result<Vec<u32>> {
+        let confidence = self.plane(f, self.layout.confidence(0));
+        // Most cells are below threshold: a branch-free test of each chunk of 16 cells, which
+        // the compiler keeps in SIMD registers, skips them; a chunk with a cell at or above
+        // threshold, or with a NaN or infinite one (all exponent bits set), is looked at cell
+        // by cell.
+        let flag = |c: f32| (c >= threshold) | (c.to_bits() & 0x7f80_0000 == 0x7f80_0000);
+        let mut active = Vec::new();
+        let mut non_finite = false;
+        let mut visit = |offset: usize, chunk: &[f32]| {
+            for (k, &c) in chunk.iter().enumerate() {
+                non_finite |= !c.is_finite();
+                if c >= threshold {
+                    active.push((offset + k) as u32);
+                }
+            }
+        };
+        let chunks = confidence.chunks_exact(16);
+        let tail = chunks.remainder();
+        for (index, chunk) in chunks.enumerate() {
+            if chunk.iter().fold(false, |hit, &c| hit | flag(c)) {
+                visit(index * 16, chunk);
+            }
+        }
+        visit(confidence.len() - tail.len(), tail);
+        if non_finite {
+            let cell = confidence.iter().position(|c| !c.is_finite()).unwrap_or(0);
+            return Err(self.non_finite(f, self.layout.confidence(0), cell));
+        }
+        // The spread `b` (component 0) is never read.
+        for component in 1..self.layout.n_components() {
+            let plane = self.plane(f, component);
+            if let Some(&cell) = active.iter().find(|&&cell| !plane[cell as usize].is_finite()) {
+                return Err(self.non_finite(f, component, cell as usize));
+            }
+        }
+        Ok(active)
+    }
+
+    fn non_finite(&self, f: usize, component: usize, cell: usize) -> Error {
+        Error::NonFinite {
+            what: self.what.to_owned(),
+            value: self.plane(f, component)[cell],
+            index: vec![f, component, cell / self.width, cell % self.width],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::Write;
+
+    use super::*;
+
+    fn fixture() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/reference/fixtures/decoder/val-clean/139/fields.npz")
+    }
+
+    #[test]
+    fn reads_the_reference_fields() {
+        let arrays = read_npz(&fixture(), &["cif", "caf"]).unwrap();
+        assert_eq!(&arrays[0].shape()[..2], &[17, 5]);
+        assert_eq!(&arrays[1].shape()[..2], &[19, 8]);
+        assert_eq!(arrays[0].shape()[2..], arrays[1].shape()[2..]);
+        check_shape(&arrays[0].view(), &FieldLayout::cif(17), "cif").unwrap();
+        check_shape(&arrays[1].view(), &FieldLayout::caf(19), "caf").unwrap();
+        let err = check_shape(&arrays[1].view(), &FieldLayout::caf(44), "caf").unwrap_err().to_string();
+        assert!(err.contains("(44, 8, H, W)"), "{err}");
+    }
+
+    #[test]
+    fn truncated_and_foreign_archives_are_errors() {
+        let bytes = std::fs::read(fixture()).unwrap();
+        let dir = std::env::temp_dir().join(format!("pifpaf-fields-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, content) in [("truncated.npz", &bytes[..bytes.len() / 2]), ("text.npz", b"not a zip".as_slice())] {
+            let path = dir.join(name);
+            std::fs::write(&path, content).unwrap();
+            let err = read_npz(&path, &["cif"]).unwrap_err().to_string();
+            assert!(err.contains(name), "{err}");
+        }
+        let err = read_npz(&fixture(), &["pif"]).unwrap_err().to_string();
+        assert!(err.contains("cif.npy"), "names what the archive holds: {err}");
+        assert!(read_npz(&dir.join("missing.npz"), &["cif"]).is_err());
+    }
+
+    #[test]
+    fn lying_headers_allocate_nothing() {
+        let dir = std::env::temp_dir().join(format!("pifpaf-fields-bomb-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("huge.npz");
+        let mut zip = zip::ZipWriter::new(File::create(&path).unwrap());
+        zip.start_file("cif.npy", zip::write::SimpleFileOptions::default()).unwrap();
+        let mut header = b"\x93NUMPY\x01\x00".to_vec();
+        let dict = b"{'descr': '<f4', 'fortran_order': False, 'shape': (100000, 100000, 1000, 1000), }";
+        let mut dict = dict.to_vec();
+        while !(10 + dict.len() + 1).is_multiple_of(64) {
+            dict.push(b' ');
+        }
+        dict.push(b'\n');
+        header.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+        header.extend_from_slice(&dict);
+        zip.write_all(&header).unwrap();
+        zip.write_all(&[0u8; 64]).unwrap();
+        zip.finish().unwrap();
+        let err = read_npz(&path, &["cif"]).unwrap_err().to_string();
+        assert!(err.contains("does not fit"), "{err}");
+    }
+
+    #[test]
+    fn non_finite_values_are_found_where_read() {
+        let mut cif = Array4::<f32>::zeros((2, 5, 3, 40));
+        let layout = FieldLayout::cif(2);
+        let active = |cif: &Array4<f32>, f| FieldView::new(cif.view(), layout, "cif").unwrap().active_cells(f, 0.1);
+        assert!(active(&cif, 1).unwrap().is_empty());
+        // an unread cell may hold anything
+        cif[[1, 2, 1, 1]] = f32::NAN;
+        assert!(active(&cif, 1).unwrap().is_empty());
+        cif[[1, 1, 1, 1]] = 0.5;
+        cif[[1, 1, 2, 39]] = 0.1;
+        let err = active(&cif, 1).unwrap_err().to_string();
+        assert!(err.contains("[1, 2, 1, 1]"), "{err}");
+        cif[[1, 2, 1, 1]] = 0.0;
+        assert_eq!(active(&cif, 1).unwrap(), vec![41, 119]);
+        cif[[0, 1, 2, 3]] = f32::INFINITY;
+        let err = active(&cif, 0).unwrap_err().to_string();
+        assert!(err.contains("inf") && err.contains("[0, 1, 2, 3]"), "{err}");
+    }
+}
