@@ -25,7 +25,10 @@ pub const MAX_ARRAY_BYTES: u64 = 1 << 30;
 /// header checked against the data's length before an array is allocated, so a truncated
 /// archive, a lying header or a zip bomb is an error naming the file and the array.
 pub fn read_npz(path: &Path, names: &[&str]) -> Result<Vec<Array4<f32>>> {
-    let npz_error = |array: &str, reason: String| Error::Npz { path: path.to_owned(), reason: format!("array `{array}`: {reason}") };
+    let npz_error = |array: &str, reason: String| Error::Npz {
+        path: path.to_owned(),
+        reason: format!("array `{array}`: {reason}"),
+    };
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let mut archive = zip::ZipArchive::new(file)
         .map_err(|e| Error::Npz { path: path.to_owned(), reason: format!("not an .npz (zip) archive: {e}") })?;
@@ -126,10 +129,12 @@ impl<'a> FieldView<'a> {
     pub fn active_cells(&self, f: usize, threshold: f32) -> Result<Vec<u32>> {
         let confidence = self.plane(f, self.layout.confidence(0));
         // Most cells are below threshold: a branch-free test of each chunk of 16 cells, which
-        // the compiler keeps in SIMD registers, skips them; a chunk with a cell at or above
-        // threshold, or with a NaN or infinite one (all exponent bits set), is looked at cell
-        // by cell.
-        let flag = |c: f32| (c >= threshold) | (c.to_bits() & 0x7f80_0000 == 0x7f80_0000);
+        // the compiler keeps in SIMD registers, skips them. It compares the bits of |c| with
+        // those of the (non-negative) threshold, which for floats orders like the values and
+        // puts NaN and infinity above every threshold; a chunk with such a cell is looked at
+        // cell by cell.
+        let threshold_bits = threshold.max(0.0).to_bits();
+        let flag = |c: f32| (c.to_bits() & 0x7fff_ffff) >= threshold_bits;
         let mut active = Vec::new();
         let mut non_finite = false;
         let mut visit = |offset: usize, chunk: &[f32]| {

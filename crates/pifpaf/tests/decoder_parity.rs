@@ -1,5 +1,6 @@
 //! The decoder against openpifpaf 0.13.11 on the oracle fields of
-//! `shared/reference/fixtures/decoder` (made by `shared/reference/decoder_fixture.py`).
+//! `shared/reference/fixtures/decoder` (made by `shared/reference/decoder_fixture.py`) and, for
+//! the dense-connection decoder, `reference/fixtures/decoder-dense` (`reference/dense_fixture.py`).
 //!
 //! Per case: at least 95% of the reference poses have a pose of ours whose keypoints visible in
 //! both lie within 0.5 px and whose score is within 0.01; pose counts differ by at most 5%; the
@@ -25,6 +26,8 @@ struct Meta {
     offset: [f32; 2],
     scale: [f32; 2],
     force_complete_pose: bool,
+    #[serde(default)]
+    dense_connections: bool,
 }
 
 #[derive(Deserialize)]
@@ -36,6 +39,8 @@ struct RefPose {
 #[derive(Deserialize)]
 struct Summary {
     coco_stats: Vec<f64>,
+    /// The images scored, where the fixture scored only the ones it decoded.
+    image_ids: Option<Vec<u64>>,
 }
 
 fn read<T: for<'de> Deserialize<'de>>(path: &Path) -> T {
@@ -50,8 +55,8 @@ fn matches(ours: &Annotation, reference: &RefPose) -> bool {
         })
 }
 
-fn check_case(case: &str) {
-    let dir = shared().join("reference/fixtures/decoder").join(case);
+fn check_case(dir: &Path) {
+    let case = dir.file_name().unwrap().to_string_lossy();
     let mut images: Vec<PathBuf> =
         std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.join("fields.npz").exists()).collect();
     images.sort();
@@ -60,14 +65,18 @@ fn check_case(case: &str) {
     for image in &images {
         let meta: Meta = read(&image.join("meta.json"));
         let reference: Vec<RefPose> = read(&image.join("decoded.json"));
-        let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(meta.stride * 2, 2).unwrap(), false).unwrap();
+        let strides = Strides::new(meta.stride * 2, 2).unwrap();
+        let heads = PoseHeads::new(Dataset::CocoKp, strides, meta.dense_connections).unwrap();
         let mut config = CifCafConfig::default();
         if meta.force_complete_pose {
             config = config.with_force_complete(0.001);
         }
-        let decoder = CifCaf::new(&heads.cif, &[&heads.caf], config).unwrap();
-        let fields = pifpaf::fields::read_npz(&image.join("fields.npz"), &["cif", "caf"]).unwrap();
-        let ours = decoder.decode(fields[0].view(), &[fields[1].view()]).unwrap();
+        let cafs: Vec<_> = std::iter::once(&heads.caf).chain(&heads.dense).collect();
+        let decoder = CifCaf::new(&heads.cif, &cafs, config).unwrap();
+        let names: Vec<_> = std::iter::once("cif").chain(cafs.iter().map(|m| m.name.as_str())).collect();
+        let fields = pifpaf::fields::read_npz(&image.join("fields.npz"), &names).unwrap();
+        let caf_views: Vec<_> = fields[1..].iter().map(|f| f.view()).collect();
+        let ours = decoder.decode(fields[0].view(), &caf_views).unwrap();
         let matched = reference.iter().filter(|r| ours.iter().any(|o| matches(o, r))).count();
         if matched < reference.len() {
             eprintln!(
@@ -84,8 +93,9 @@ fn check_case(case: &str) {
         results.extend(ours.iter().map(|a| inverse.apply(a).to_coco_result(meta.image_id)));
     }
     let gt = shared().join("data/coco-mini/annotations/person_keypoints_val2017.json");
-    let stats = evaluate_keypoints(&gt, &results, &KeypointEvalParams::default()).unwrap();
     let summary: Summary = read(&dir.join("summary.json"));
+    let params = KeypointEvalParams { image_ids: summary.image_ids.clone(), ..KeypointEvalParams::default() };
+    let stats = evaluate_keypoints(&gt, &results, &params).unwrap();
     let share = n_matched as f64 / n_ref as f64;
     eprintln!(
         "{case}: matched {n_matched}/{n_ref} ({:.1}%), poses ours {n_ours} ref {n_ref}, AP ours {:.4} ref {:.4}",
@@ -103,27 +113,45 @@ fn check_case(case: &str) {
     );
 }
 
+fn sparse(case: &str) -> PathBuf {
+    shared().join("reference/fixtures/decoder").join(case)
+}
+
+fn dense(case: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/decoder-dense").join(case)
+}
+
 #[test]
 fn val_clean() {
-    check_case("val-clean");
+    check_case(&sparse("val-clean"));
 }
 
 #[test]
 fn val_clean_complete() {
-    check_case("val-clean-complete");
+    check_case(&sparse("val-clean-complete"));
 }
 
 #[test]
 fn val_noise03() {
-    check_case("val-noise03");
+    check_case(&sparse("val-noise03"));
 }
 
 #[test]
 fn val_noise03_complete() {
-    check_case("val-noise03-complete");
+    check_case(&sparse("val-noise03-complete"));
 }
 
 #[test]
 fn val_801_noise05() {
-    check_case("val-801-noise05");
+    check_case(&sparse("val-801-noise05"));
+}
+
+#[test]
+fn dense_clean() {
+    check_case(&dense("val-dense-clean"));
+}
+
+#[test]
+fn dense_noise03() {
+    check_case(&dense("val-dense-noise03"));
 }

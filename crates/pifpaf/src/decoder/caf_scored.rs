@@ -1,7 +1,7 @@
 //! CAF associations above threshold, rescored with the high-resolution CIF map and split into
 //! forward and backward lists per connection (openpifpaf `utils::CafScored`).
 
-use super::cif_hr::CifHr;
+use super::cif_hr::{CifHr, CifHrField, PixelMemo};
 use super::for_each_field;
 use crate::Result;
 use crate::fields::FieldView;
@@ -70,11 +70,11 @@ impl CafScored {
             cafs.iter().flat_map(|caf| (0..caf.layout().n_fields).map(move |f| (caf, f))).collect();
         debug_assert_eq!(fields.len(), skeleton.len());
         let stride_f = stride as f32;
-        let rescore = |target: usize, x: f32, y: f32, c: f32| -> f32 {
+        let rescore = |target: Option<&CifHrField>, memo: &mut PixelMemo, x: f32, y: f32, c: f32| -> f32 {
             if !config.rescore {
                 return c;
             }
-            let hr_value = hr.value(target, x, y).map_or(0.0, f64::from);
+            let hr_value = target.and_then(|hr| hr.value_memo(x, y, memo)).map_or(0.0, f64::from);
             (f64::from(c) * (config.cif_floor + (1.0 - config.cif_floor) * hr_value)) as f32
         };
         let lists = for_each_field(fields.len(), parallel, |k| -> Result<_> {
@@ -83,10 +83,16 @@ impl CafScored {
             let (from, to) = skeleton[k];
             let plane = |component| caf.plane(f, component);
             let confidence = plane(layout.confidence(0));
-            let (x1, y1, x2, y2) =
-                (plane(layout.vector_x(0)), plane(layout.vector_y(0)), plane(layout.vector_x(1)), plane(layout.vector_y(1)));
+            let (x1, y1, x2, y2) = (
+                plane(layout.vector_x(0)),
+                plane(layout.vector_y(0)),
+                plane(layout.vector_x(1)),
+                plane(layout.vector_y(1)),
+            );
             let (s1, s2) = (plane(layout.scale(0)), plane(layout.scale(1)));
             let (mut forward, mut backward) = (Vec::new(), Vec::new());
+            let (hr_from, hr_to) = (hr.field(from), hr.field(to));
+            let (mut memo_from, mut memo_to) = (PixelMemo::default(), PixelMemo::default());
             for cell in caf.active_cells(f, config.threshold as f32)? {
                 let cell = cell as usize;
                 let c = confidence[cell];
@@ -103,8 +109,9 @@ impl CafScored {
                     s1: s1[cell] * stride_f,
                     s2: s2[cell] * stride_f,
                 };
-                let back = Association { c: rescore(from, ahead.x1, ahead.y1, c), ..ahead.reversed() };
-                let ahead = Association { c: rescore(to, ahead.x2, ahead.y2, c), ..ahead };
+                let back =
+                    Association { c: rescore(hr_from, &mut memo_from, ahead.x1, ahead.y1, c), ..ahead.reversed() };
+                let ahead = Association { c: rescore(hr_to, &mut memo_to, ahead.x2, ahead.y2, c), ..ahead };
                 if f64::from(ahead.c) > config.threshold {
                     forward.push(ahead);
                 }

@@ -154,12 +154,31 @@ impl CifHrField {
     /// The map at `(x, y)` rounded to the nearest pixel (openpifpaf `cifhr_value`): `None`
     /// outside the map or where no Gaussian reaches.
     pub fn value(&self, x: f32, y: f32) -> Option<f32> {
+        let (px, py) = self.nearest_pixel(x, y)?;
+        self.pixel(px, py)
+    }
+
+    /// [`CifHrField::value`] through `memo`, which remembers recent pixels: the CAF
+    /// associations of one connection mostly point at the same few pixels.
+    pub fn value_memo(&self, x: f32, y: f32, memo: &mut PixelMemo) -> Option<f32> {
+        let (px, py) = self.nearest_pixel(x, y)?;
+        let key = (py as usize * self.width + px as usize) as u32;
+        let slot = &mut memo.slots[(key as usize).wrapping_mul(0x9e37_79b9) >> 26 & (MEMO_SLOTS - 1)];
+        if slot.0 != key {
+            *slot = (key, self.pixel(px, py));
+        }
+        slot.1
+    }
+
+    /// The pixel nearest to `(x, y)` inside the map (openpifpaf's `int(x + 0.5)` after its
+    /// bounds test).
+    fn nearest_pixel(&self, x: f32, y: f32) -> Option<(i64, i64)> {
         let max_x = (self.width as f64 - 0.51) as f32;
         let max_y = (self.height as f64 - 0.51) as f32;
         if x < -0.49 || y < -0.49 || x > max_x || y > max_y {
             return None;
         }
-        self.pixel((f64::from(x) + 0.5) as i64, (f64::from(y) + 0.5) as i64)
+        Some(((f64::from(x) + 0.5) as i64, (f64::from(y) + 0.5) as i64))
     }
 
     fn pixel(&self, px: i64, py: i64) -> Option<f32> {
@@ -172,6 +191,21 @@ impl CifHrField {
             }
         }
         sum
+    }
+}
+
+/// Slots of a [`PixelMemo`].
+const MEMO_SLOTS: usize = 64;
+
+/// A direct-mapped memo of recently read pixels of one [`CifHrField`].
+#[derive(Debug, Clone)]
+pub struct PixelMemo {
+    slots: [(u32, Option<f32>); MEMO_SLOTS],
+}
+
+impl Default for PixelMemo {
+    fn default() -> Self {
+        Self { slots: [(u32::MAX, None); MEMO_SLOTS] }
     }
 }
 

@@ -161,7 +161,10 @@ impl CifCaf {
     /// - `cafs[k]`: `(n_connections_k, 8, H', W')`
     pub fn decode(&self, cif: ArrayView4<'_, f32>, cafs: &[ArrayView4<'_, f32>]) -> Result<Vec<Annotation>> {
         if cafs.len() != self.cafs.len() {
-            return Err(Error::invalid("CAF heads", format!("{} given, the decoder reads {}", cafs.len(), self.cafs.len())));
+            return Err(Error::invalid(
+                "CAF heads",
+                format!("{} given, the decoder reads {}", cafs.len(), self.cafs.len()),
+            ));
         }
         let cif = cif.as_standard_layout();
         let cif = FieldView::new(cif.view(), self.cif.layout(), &self.cif.name)?;
@@ -224,7 +227,14 @@ impl CifCaf {
         if let Some(threshold) = config.force_complete {
             let caf = match low {
                 Some(low) => low,
-                None => CafScored::new(&cafs, caf_stride, &self.skeleton, &hr, &CafScoreConfig { threshold, ..config.caf }, config.parallel)?,
+                None => CafScored::new(
+                    &cafs,
+                    caf_stride,
+                    &self.skeleton,
+                    &hr,
+                    &CafScoreConfig { threshold, ..config.caf },
+                    config.parallel,
+                )?,
             };
             let grow_config = GrowConfig { reverse_match: false, filter_sigmas: 4.0, ..config.grow };
             for joints in &mut poses {
