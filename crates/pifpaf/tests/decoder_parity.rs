@@ -58,7 +58,7 @@ fn matches(ours: &Annotation, reference: &RefPose) -> bool {
 fn check_case(dir: &Path) {
     let case = dir.file_name().unwrap().to_string_lossy();
     let mut images: Vec<PathBuf> =
-        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.join("fields.npz").exists()).collect();
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.join("fields.npz").exists()).collect();
     images.sort();
     let (mut n_ref, mut n_ours, mut n_matched) = (0, 0, 0);
     let mut results = Vec::new();
