@@ -135,14 +135,18 @@ impl<'a> FieldView<'a> {
         // cell by cell.
         let threshold_bits = threshold.max(0.0).to_bits();
         let flag = |c: f32| (c.to_bits() & 0x7fff_ffff) >= threshold_bits;
-        let mut active = Vec::new();
+        let mut active = Vec::with_capacity(256);
         let mut non_finite = false;
         let mut visit = |offset: usize, chunk: &[f32]| {
+            let (mut hits, mut bad) = (0u32, false);
             for (k, &c) in chunk.iter().enumerate() {
-                non_finite |= !c.is_finite();
-                if c >= threshold {
-                    active.push((offset + k) as u32);
-                }
+                hits |= u32::from(c >= threshold) << k;
+                bad |= !c.is_finite();
+            }
+            non_finite |= bad;
+            while hits != 0 {
+                active.push(offset as u32 + hits.trailing_zeros());
+                hits &= hits - 1;
             }
         };
         let chunks = confidence.chunks_exact(16);
@@ -157,8 +161,8 @@ impl<'a> FieldView<'a> {
             let cell = confidence.iter().position(|c| !c.is_finite()).unwrap_or(0);
             return Err(self.non_finite(f, self.layout.confidence(0), cell));
         }
-        // The spread `b` (component 0) is never read.
-        for component in 1..self.layout.n_components() {
+        // The spread `b` (component 0) is never read, the confidence was checked above.
+        for component in 1 + self.layout.n_confidences..self.layout.n_components() {
             let plane = self.plane(f, component);
             if let Some(&cell) = active.iter().find(|&&cell| !plane[cell as usize].is_finite()) {
                 return Err(self.non_finite(f, component, cell as usize));

@@ -76,13 +76,19 @@ pub struct Strides {
 }
 
 impl Strides {
+    /// The largest base stride accepted (openpifpaf's networks have 8 to 32).
+    pub const MAX_BASE: usize = 256;
+
     /// Strides for a base network of output stride `base` and a head upsampling by `upsample`;
-    /// `upsample` must divide `base`.
+    /// `upsample` must divide `base`, and `base` be at most [`Strides::MAX_BASE`].
     pub fn new(base: usize, upsample: usize) -> Result<Self> {
-        if base == 0 || upsample == 0 || !base.is_multiple_of(upsample) {
+        if base == 0 || upsample == 0 || !base.is_multiple_of(upsample) || base > Self::MAX_BASE {
             return Err(Error::invalid(
                 "strides",
-                format!("upsample stride {upsample} must divide base stride {base}, both > 0"),
+                format!(
+                    "upsample stride {upsample} must divide base stride {base}, both > 0, base at most {}",
+                    Self::MAX_BASE
+                ),
             ));
         }
         Ok(Self { base, upsample })
@@ -249,6 +255,7 @@ mod tests {
         assert_eq!(Strides::new(16, 2).unwrap().stride(), 8);
         assert!(Strides::new(16, 3).is_err());
         assert!(Strides::new(0, 1).is_err());
+        assert!(Strides::new(512, 1).is_err());
     }
 
     #[test]

@@ -90,10 +90,11 @@ impl CafScored {
                 plane(layout.vector_y(1)),
             );
             let (s1, s2) = (plane(layout.scale(0)), plane(layout.scale(1)));
-            let (mut forward, mut backward) = (Vec::new(), Vec::new());
+            let cells = caf.active_cells(f, config.threshold as f32)?;
+            let (mut forward, mut backward) = (Vec::with_capacity(cells.len()), Vec::with_capacity(cells.len()));
             let (hr_from, hr_to) = (hr.field(from), hr.field(to));
             let (mut memo_from, mut memo_to) = (PixelMemo::default(), PixelMemo::default());
-            for cell in caf.active_cells(f, config.threshold as f32)? {
+            for cell in cells {
                 let cell = cell as usize;
                 let c = confidence[cell];
                 if f64::from(c) < config.threshold {

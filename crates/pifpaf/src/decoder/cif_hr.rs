@@ -27,23 +27,23 @@ fn approx_exp(x: f32) -> f32 {
 }
 
 /// One truncated Gaussian.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct Splat {
     v: f32,
     x: f32,
     y: f32,
     sigma2: f32,
     /// Pixel box `[x0, x1) x [y0, y1)` that openpifpaf iterates, clamped to the map.
-    x0: i64,
-    x1: i64,
-    y0: i64,
-    y1: i64,
+    x0: i32,
+    x1: i32,
+    y0: i32,
+    y1: i32,
 }
 
 impl Splat {
     /// This splat's value at pixel `(px, py)`, `None` where openpifpaf's loop does not touch it.
     #[inline]
-    fn value_at(&self, px: i64, py: i64) -> Option<f32> {
+    fn value_at(&self, px: i32, py: i32) -> Option<f32> {
         if px < self.x0 || px >= self.x1 || py < self.y0 || py >= self.y1 {
             return None;
         }
@@ -78,13 +78,13 @@ impl Default for CifHrConfig {
     }
 }
 
-/// The map of one keypoint type: its splats and their bucket grid (compressed rows:
-/// `starts[b]..starts[b + 1]` indexes `members`, in insertion order).
+/// The map of one keypoint type: its splats sorted into a bucket grid, a copy in every bucket
+/// its box overlaps (compressed rows: `starts[b]..starts[b + 1]` of `members`, in insertion
+/// order).
 #[derive(Debug, Clone)]
 pub struct CifHrField {
-    splats: Vec<Splat>,
     starts: Vec<u32>,
-    members: Vec<u32>,
+    members: Vec<Splat>,
     width: usize,
     height: usize,
 }
@@ -113,20 +113,15 @@ impl CifHrField {
                 let sigma = (0.5 * f64::from(scales[cell]) * stride as f64).max(1.0) as f32;
                 let x0 = ((x - sigma) as i64).clamp(0, width as i64 - 1);
                 let y0 = ((y - sigma) as i64).clamp(0, height as i64 - 1);
-                Splat {
-                    v: confidence[cell] / config.neighbors,
-                    x,
-                    y,
-                    sigma2: sigma * sigma,
-                    x0,
-                    y0,
-                    x1: ((x + sigma + 1.0) as i64).clamp(x0 + 1, width as i64),
-                    y1: ((y + sigma + 1.0) as i64).clamp(y0 + 1, height as i64),
-                }
+                let x1 = ((x + sigma + 1.0) as i64).clamp(x0 + 1, width as i64);
+                let y1 = ((y + sigma + 1.0) as i64).clamp(y0 + 1, height as i64);
+                // in range: the map is at most `Strides::MAX_BASE` times a field's size
+                let [x0, y0, x1, y1] = [x0, y0, x1, y1].map(|v| v as i32);
+                Splat { v: confidence[cell] / config.neighbors, x, y, sigma2: sigma * sigma, x0, y0, x1, y1 }
             })
             .collect();
 
-        // Bucket every splat into the cells of the grid its box overlaps.
+        // Copy every splat into the buckets of the grid its box overlaps.
         let buckets_x = width.div_ceil(BUCKET);
         let covered = |s: &Splat| {
             let bx = s.x0 as usize / BUCKET..=(s.x1 as usize - 1) / BUCKET;
@@ -141,14 +136,14 @@ impl CifHrField {
             starts[b] += starts[b - 1];
         }
         let mut next = starts.clone();
-        let mut members = vec![0u32; *starts.last().unwrap_or(&0) as usize];
-        for (m, s) in splats.iter().enumerate() {
+        let mut members = vec![Splat::default(); *starts.last().unwrap_or(&0) as usize];
+        for s in &splats {
             for b in covered(s) {
-                members[next[b] as usize] = m as u32;
+                members[next[b] as usize] = *s;
                 next[b] += 1;
             }
         }
-        Self { splats, starts, members, width, height }
+        Self { starts, members, width, height }
     }
 
     /// The map at `(x, y)` rounded to the nearest pixel (openpifpaf `cifhr_value`): `None`
@@ -172,21 +167,21 @@ impl CifHrField {
 
     /// The pixel nearest to `(x, y)` inside the map (openpifpaf's `int(x + 0.5)` after its
     /// bounds test).
-    fn nearest_pixel(&self, x: f32, y: f32) -> Option<(i64, i64)> {
+    fn nearest_pixel(&self, x: f32, y: f32) -> Option<(i32, i32)> {
         let max_x = (self.width as f64 - 0.51) as f32;
         let max_y = (self.height as f64 - 0.51) as f32;
         if x < -0.49 || y < -0.49 || x > max_x || y > max_y {
             return None;
         }
-        Some(((f64::from(x) + 0.5) as i64, (f64::from(y) + 0.5) as i64))
+        Some(((f64::from(x) + 0.5) as i32, (f64::from(y) + 0.5) as i32))
     }
 
-    fn pixel(&self, px: i64, py: i64) -> Option<f32> {
+    fn pixel(&self, px: i32, py: i32) -> Option<f32> {
         let b = (py as usize / BUCKET) * self.width.div_ceil(BUCKET) + px as usize / BUCKET;
         let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
         let mut sum = None;
-        for &m in members {
-            if let Some(v) = self.splats[m as usize].value_at(px, py) {
+        for splat in members {
+            if let Some(v) = splat.value_at(px, py) {
                 sum = Some((sum.unwrap_or(0.0) + v).min(1.0));
             }
         }
@@ -239,7 +234,7 @@ impl CifHr {
 
     /// The whole map, zero where no Gaussian reaches (for drawing and tests).
     pub fn render(&self) -> Array3<f32> {
-        Array3::from_shape_fn(self.dim(), |(f, y, x)| self.fields[f].pixel(x as i64, y as i64).unwrap_or(0.0))
+        Array3::from_shape_fn(self.dim(), |(f, y, x)| self.fields[f].pixel(x as i32, y as i32).unwrap_or(0.0))
     }
 }
 

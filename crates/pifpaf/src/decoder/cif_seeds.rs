@@ -60,7 +60,7 @@ pub fn field_seeds(
             .flat_map(|jj| (i.saturating_sub(1)..(i + 2).min(w)).map(move |ii| jj * w + ii))
             .all(|other| confidence[other] <= confidence[cell])
     };
-    let mut seeds = Vec::new();
+    let mut seeds = Vec::with_capacity(cells.len());
     for cell in cells.iter().map(|&cell| cell as usize) {
         let c = confidence[cell];
         if f64::from(c) < config.threshold || (config.nms && !is_local_max(cell)) {
