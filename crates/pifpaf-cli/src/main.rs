@@ -49,7 +49,22 @@ fn write_output(path: Option<&std::path::Path>, text: &str) -> anyhow::Result<()
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(err) if !err.use_stderr() => {
+            // --help, --version
+            let _ = err.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(err) => {
+            // clap's message on one line, without its usage block
+            let text = err.to_string();
+            let message = text.split("\nUsage:").next().unwrap_or(&text);
+            let message = message.split_whitespace().collect::<Vec<_>>().join(" ");
+            eprintln!("pifpaf: {message}");
+            return ExitCode::from(2);
+        }
+    };
     let level = match (cli.quiet, cli.verbose) {
         (true, _) => "error",
         (false, 0) => "warn",

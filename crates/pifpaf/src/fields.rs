@@ -220,6 +220,30 @@ mod tests {
     }
 
     #[test]
+    fn corrupted_archives_never_panic() {
+        let bytes = std::fs::read(fixture()).unwrap();
+        let dir = std::env::temp_dir().join(format!("pifpaf-fields-flip-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("flipped.npz");
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for _ in 0..200 {
+            let mut corrupted = bytes.clone();
+            for _ in 0..4 {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                let at = (state % corrupted.len() as u64) as usize;
+                corrupted[at] ^= (state >> 32) as u8 | 1;
+            }
+            std::fs::write(&path, &corrupted).unwrap();
+            // an error or, where the flips hit no checked byte, arrays: never a panic
+            if let Ok(arrays) = read_npz(&path, &["cif", "caf"]) {
+                assert_eq!(arrays.len(), 2);
+            }
+        }
+    }
+
+    #[test]
     fn lying_headers_allocate_nothing() {
         let dir = std::env::temp_dir().join(format!("pifpaf-fields-bomb-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

@@ -1,0 +1,193 @@
+//! The `pifpaf` binary end to end: outputs on the reference fixtures, and a one-line error with
+//! a non-zero exit status, never a panic, for every bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use ndarray::Array4;
+use ndarray_npy::NpzWriter;
+
+fn shared() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+}
+
+fn pifpaf(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pifpaf")).args(args).output().unwrap()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pifpaf-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Asserts a clean failure: exit status 1 (2 for bad usage), one line on stderr that mentions
+/// `needle`.
+fn assert_fails(output: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(matches!(output.status.code(), Some(1 | 2)), "stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "one line: {stderr}");
+    assert!(stderr.contains(needle), "`{needle}` in: {stderr}");
+}
+
+fn write_npz(path: &Path, arrays: &[(&str, &Array4<f32>)]) {
+    let mut npz = NpzWriter::new(std::fs::File::create(path).unwrap());
+    for (name, array) in arrays {
+        npz.add_array(*name, *array).unwrap();
+    }
+    npz.finish().unwrap();
+}
+
+fn fixture_image(case: &str, image: &str) -> PathBuf {
+    shared().join("reference/fixtures/decoder").join(case).join(image)
+}
+
+#[test]
+fn decode_writes_the_fixture_format() {
+    let dir = temp_dir("decode");
+    let out = dir.join("poses.json");
+    let fields = fixture_image("val-clean", "139").join("fields.npz");
+    let output = pifpaf(&["decode", fields.to_str().unwrap(), "--json-output", out.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let ours: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let reference: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture_image("val-clean", "139").join("decoded.json")).unwrap())
+            .unwrap();
+    let (ours, reference) = (ours.as_array().unwrap(), reference.as_array().unwrap());
+    assert_eq!(ours.len(), reference.len());
+    for (o, r) in ours.iter().zip(reference) {
+        assert_eq!(o["keypoints"].as_array().unwrap().len(), 51);
+        assert_eq!(o["joint_scales"].as_array().unwrap().len(), 17);
+        assert!((o["score"].as_f64().unwrap() - r["score"].as_f64().unwrap()).abs() < 0.01);
+    }
+}
+
+#[test]
+fn decode_several_files_in_parallel_equals_one_by_one() {
+    let files: Vec<PathBuf> =
+        ["139", "34417", "109313"].iter().map(|i| fixture_image("val-noise03", i).join("fields.npz")).collect();
+    let mut args = vec!["decode"];
+    args.extend(files.iter().map(|f| f.to_str().unwrap()));
+    let sequential = pifpaf(&args);
+    args.extend(["--decoder-workers", "2"]);
+    let parallel = pifpaf(&args);
+    assert!(sequential.status.success() && parallel.status.success());
+    assert_eq!(sequential.stdout, parallel.stdout);
+    let all: serde_json::Value = serde_json::from_slice(&sequential.stdout).unwrap();
+    assert_eq!(all.as_array().unwrap().len(), 3);
+    let single = pifpaf(&["decode", files[1].to_str().unwrap()]);
+    let single: serde_json::Value = serde_json::from_slice(&single.stdout).unwrap();
+    assert_eq!(all[1]["annotations"], single);
+}
+
+#[test]
+fn eval_coco_reproduces_pycocotools() {
+    let case = shared().join("reference/fixtures/decoder/val-noise03");
+    let gt = shared().join("data/coco-mini/annotations/person_keypoints_val2017.json");
+    let output = pifpaf(&[
+        "eval-coco",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--predictions",
+        case.join("predictions.json").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let ours: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(case.join("summary.json")).unwrap()).unwrap();
+    let (ours, reference) = (ours["stats"].as_array().unwrap(), summary["coco_stats"].as_array().unwrap());
+    assert_eq!(ours.len(), 10);
+    for (o, r) in ours.iter().zip(reference) {
+        assert!((o.as_f64().unwrap() - r.as_f64().unwrap()).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn bench_decoder_reports_a_median() {
+    let case = shared().join("reference/fixtures/decoder/val-clean");
+    let output = pifpaf(&["bench", "decoder", "--repeat", "1", "--json", case.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(report["images"], 39);
+    assert!(report["median_ms"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn bad_fields_files_are_one_line_errors() {
+    let dir = temp_dir("hostile");
+    let good = std::fs::read(fixture_image("val-clean", "139").join("fields.npz")).unwrap();
+    let truncated = dir.join("truncated.npz");
+    std::fs::write(&truncated, &good[..good.len() / 3]).unwrap();
+    let text = dir.join("text.npz");
+    std::fs::write(&text, "not an archive").unwrap();
+    let missing = dir.join("missing.npz");
+
+    let cif = Array4::<f32>::zeros((17, 5, 6, 8));
+    let caf = Array4::<f32>::zeros((19, 8, 6, 8));
+    let wrong_shape = dir.join("wrong-shape.npz");
+    write_npz(&wrong_shape, &[("cif", &Array4::<f32>::zeros((17, 4, 6, 8))), ("caf", &caf)]);
+    let no_caf = dir.join("no-caf.npz");
+    write_npz(&no_caf, &[("cif", &cif)]);
+    let mut nan_cif = cif.clone();
+    nan_cif[[3, 1, 2, 2]] = 0.9;
+    nan_cif[[3, 2, 2, 2]] = f32::NAN;
+    let nan = dir.join("nan.npz");
+    write_npz(&nan, &[("cif", &nan_cif), ("caf", &caf)]);
+    let mut inf_caf = caf.clone();
+    inf_caf[[0, 1, 0, 0]] = f32::INFINITY;
+    let inf = dir.join("inf.npz");
+    write_npz(&inf, &[("cif", &cif), ("caf", &inf_caf)]);
+
+    for (path, needle) in [
+        (&truncated, "truncated.npz"),
+        (&text, "not an .npz"),
+        (&missing, "missing.npz"),
+        (&wrong_shape, "expected shape (17, 5, H, W)"),
+        (&no_caf, "`caf`"),
+        (&nan, "NaN at [3, 2, 2, 2]"),
+        (&inf, "inf at [0, 1, 0, 0]"),
+    ] {
+        assert_fails(&pifpaf(&["decode", path.to_str().unwrap()]), needle);
+    }
+}
+
+#[test]
+fn empty_and_zero_size_fields_decode_to_no_poses() {
+    let dir = temp_dir("empty");
+    for (name, h, w) in [("zeros.npz", 6, 8), ("zero-size.npz", 0, 8), ("one-cell.npz", 1, 1)] {
+        let path = dir.join(name);
+        write_npz(&path, &[("cif", &Array4::zeros((17, 5, h, w))), ("caf", &Array4::zeros((19, 8, h, w)))]);
+        let output = pifpaf(&["decode", path.to_str().unwrap()]);
+        assert!(output.status.success(), "{name}: {}", String::from_utf8_lossy(&output.stderr));
+        assert_eq!(String::from_utf8_lossy(&output.stdout).trim(), "[]", "{name}");
+    }
+}
+
+#[test]
+fn bad_arguments_and_evaluation_inputs_are_one_line_errors() {
+    let dir = temp_dir("eval");
+    let gt = shared().join("data/coco-mini/annotations/person_keypoints_val2017.json");
+    let malformed = dir.join("malformed.json");
+    std::fs::write(&malformed, "[{\"image_id\": 139, ").unwrap();
+    let fields = fixture_image("val-clean", "139").join("fields.npz");
+    let fields = fields.to_str().unwrap();
+    let predictions = shared().join("reference/fixtures/decoder/val-clean/predictions.json");
+    assert_fails(
+        &pifpaf(&["eval-coco", "--gt", "/nonexistent/gt.json", "--predictions", predictions.to_str().unwrap()]),
+        "/nonexistent/gt.json",
+    );
+    assert_fails(
+        &pifpaf(&["eval-coco", "--gt", gt.to_str().unwrap(), "--predictions", malformed.to_str().unwrap()]),
+        "malformed.json",
+    );
+    assert_fails(&pifpaf(&["decode", fields, "--seed-threshold", "7"]), "seed threshold");
+    assert_fails(&pifpaf(&["decode", fields, "--stride", "0"]), "stride");
+    assert_fails(&pifpaf(&["decode", fields, "--dataset", "apollo-66"]), "expected shape (66, 5, H, W)");
+    assert_fails(&pifpaf(&["decode", fields, "--json-output", "/nonexistent/dir/out.json"]), "/nonexistent/dir");
+    assert_fails(&pifpaf(&["decode"]), "required");
+    assert_fails(&pifpaf(&["decode", fields, "--connection-method", "best"]), "best");
+    assert_fails(&pifpaf(&["decode", fields, "--dataset", "coco"]), "cocokp");
+    assert_fails(&pifpaf(&["frobnicate"]), "frobnicate");
+}
