@@ -80,7 +80,9 @@ pub fn decode_file(decoder: &CifCaf, path: &Path, dense: bool) -> Result<Vec<Ann
     let names: &[&str] = if dense { &["cif", "caf", "caf25"] } else { &["cif", "caf"] };
     let arrays = pifpaf::fields::read_npz(path, names)?;
     let cafs: Vec<_> = arrays[1..].iter().map(|a| a.view()).collect();
-    decoder.decode(arrays[0].view(), &cafs).with_context(|| format!("{}", path.display()))
+    let poses = decoder.decode(arrays[0].view(), &cafs).with_context(|| format!("{}", path.display()))?;
+    tracing::debug!("{}: {} poses", path.display(), poses.len());
+    Ok(poses)
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {

@@ -85,8 +85,8 @@ const SIGMAS: &[f32] = &[
 /// `COCO_PERSON_SCORE_WEIGHTS`: the three highest keypoint confidences weigh 3x.
 const SCORE_WEIGHTS: &[f32] = &[3.0, 3.0, 3.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
 
-/// `HFLIP`.
-const HFLIP: &[(&str, &str)] = &[
+/// `HFLIP` (CrowdPose and PoseTrack flip with it too: eyes and ears come first).
+pub(super) const HFLIP: &[(&str, &str)] = &[
     ("left_eye", "right_eye"),
     ("right_eye", "left_eye"),
     ("left_ear", "right_ear"),

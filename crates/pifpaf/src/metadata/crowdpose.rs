@@ -48,22 +48,9 @@ const SIGMAS: &[f32] =
 /// every keypoint equally.
 const SCORE_WEIGHTS: &[f32] = &[1.0; 14];
 
-/// The entries of COCO's `HFLIP` (which the data module reuses) that name CrowdPose keypoints;
-/// the eye and ear entries are never looked up. `head` and `neck` map to themselves.
-const HFLIP: &[(&str, &str)] = &[
-    ("left_shoulder", "right_shoulder"),
-    ("right_shoulder", "left_shoulder"),
-    ("left_elbow", "right_elbow"),
-    ("right_elbow", "left_elbow"),
-    ("left_wrist", "right_wrist"),
-    ("right_wrist", "left_wrist"),
-    ("left_hip", "right_hip"),
-    ("right_hip", "left_hip"),
-    ("left_knee", "right_knee"),
-    ("right_knee", "left_knee"),
-    ("left_ankle", "right_ankle"),
-    ("right_ankle", "left_ankle"),
-];
+/// The entries of COCO's `HFLIP` (which the data module reuses) that name CrowdPose keypoints:
+/// all but the eyes and ears. `head` and `neck` map to themselves.
+const HFLIP: &[(&str, &str)] = super::coco::HFLIP.split_at(4).1;
 
 /// `UPRIGHT_POSE`: COCO's upright body, with the head above the neck.
 const UPRIGHT_POSE: &[[f32; 3]] = &[

@@ -86,23 +86,8 @@ const SIGMAS: &[f32] = &[
 const SCORE_WEIGHTS: &[f32] = &[1.0; 17];
 
 /// The entries of COCO's `HFLIP` (which the data module flips with) that name PoseTrack
-/// keypoints; the eye entries are never looked up. The head keypoints map to themselves.
-const HFLIP: &[(&str, &str)] = &[
-    ("left_ear", "right_ear"),
-    ("right_ear", "left_ear"),
-    ("left_shoulder", "right_shoulder"),
-    ("right_shoulder", "left_shoulder"),
-    ("left_elbow", "right_elbow"),
-    ("right_elbow", "left_elbow"),
-    ("left_wrist", "right_wrist"),
-    ("right_wrist", "left_wrist"),
-    ("left_hip", "right_hip"),
-    ("right_hip", "left_hip"),
-    ("left_knee", "right_knee"),
-    ("right_knee", "left_knee"),
-    ("left_ankle", "right_ankle"),
-    ("right_ankle", "left_ankle"),
-];
+/// keypoints: all but the eyes. The head keypoints map to themselves.
+const HFLIP: &[(&str, &str)] = super::coco::HFLIP.split_at(2).1;
 
 /// `UPRIGHT_POSE`: COCO's body below a PoseTrack head.
 const UPRIGHT_POSE: &[[f32; 3]] = &[
