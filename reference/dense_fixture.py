@@ -1,4 +1,5 @@
-"""Oracle-field fixtures for openpifpaf's dense-connection decoder (CifCafDense).
+"""Oracle-field fixtures for openpifpaf's dense-connection decoder (CifCafDense),
+and, with --no-dense, for its sparse CifCaf decoder under extra decoder flags.
 
 Like the sparse decoder fixtures (shared/reference/decoder_fixture.py), but with
 three heads, as openpifpaf's CocoKp data module builds them with
@@ -12,35 +13,55 @@ applied to each of the three fields in turn), decoded with openpifpaf's
 CifCafDense decoder configured through openpifpaf's own decoder cli/configure
 (--dense-connections, coupling 1.0 unless told) and scored with pycocotools.
 
+--no-dense builds only the two heads CocoKp makes without --cocokp-with-dense,
+cif and caf, and decodes them with openpifpaf's sparse CifCaf decoder (no
+--dense-connections): the same oracle fields and noise procedure as the sparse
+decoder fixtures (shared/reference/decoder_fixture.py). --decoder-args passes
+any further openpifpaf decoder flags, one string split with shlex, e.g.
+--decoder-args="--greedy --seed-threshold 0.3"; they are appended, in order,
+to the flags this script gives openpifpaf.decoder.cli/configure, so a flag
+given twice takes its last value there. Without --decoder-args the decoder is
+configured exactly as before.
+
 Written per image, in OUT/<image id>/:
   fields.npz    three float32 arrays, zero wherever the confidence is zero:
                 cif   (17, 5, H, W): [b, c, x, y, s]                (x, y, s in field cells)
                 caf   (19, 8, H, W): [b, c, x1, y1, x2, y2, s1, s2]
                 caf25 (25, 8, H, W): same layout, dense connections in the
                                      order of DENSER_COCO_PERSON_CONNECTIONS
+                                     (not with --no-dense: cif and caf only)
   decoded.json  the decoder's poses in field-input pixels (before un-padding):
                 [{"keypoints": [x, y, c] * 17, "joint_scales": [...], "score": ...}]
   meta.json     stride, padding offset, rescale factor, image size, noise, seed,
-                force_complete_pose, and "dense_connections": true
+                force_complete_pose, "dense_connections": true (false with
+                --no-dense) and "decoder_args": the extra decoder flags as a
+                list of strings ([] when none)
 And in OUT/: predictions.json (COCO results format, original image pixels),
 summary.json (pycocotools stats over the decoded images, decoder milliseconds
-per image, the dense coupling and the caf25 skeleton, 1-based).
+per image, the dense coupling and the caf25 skeleton, 1-based (null for both
+with --no-dense), and "decoder_args").
 
 Run with the reference environment's python (openpifpaf 0.13.11), one image
 set at a time:
   python dense_fixture.py --annotations A.json --images DIR --out OUT \
       [--noise 0.0] [--seed 0] [--max-images N] [--dense-connections 1.0]
+      [--no-dense] [--decoder-args="--greedy ..."]
 e.g. the committed cases:
   python dense_fixture.py --annotations coco-mini/annotations/person_keypoints_val2017.json \
       --images coco-mini/val2017 --max-images 12 \
       --out fixtures/decoder-dense/val-dense-clean
   python dense_fixture.py ... --noise 0.3 --seed 0 --max-images 12 \
       --out fixtures/decoder-dense/val-dense-noise03
+and the sparse decoder-option cases, e.g.
+  python dense_fixture.py ... --no-dense --noise 0.3 --seed 0 --max-images 12 \
+      --decoder-args="--greedy" --out fixtures/decoder-options/greedy
+(fixtures/decoder-options/README.md lists them all).
 """
 import argparse
 import copy
 import json
 import os
+import shlex
 import time
 
 import numpy as np
@@ -52,22 +73,25 @@ from openpifpaf import encoder, headmeta, transforms
 from openpifpaf.plugins.coco import CocoKp
 
 
-def metas():
-    """cif, caf and caf25 head metas as CocoKp makes them with --cocokp-with-dense."""
+def metas(dense=True):
+    """cif, caf and caf25 head metas as CocoKp makes them with --cocokp-with-dense.
+
+    With dense=False: cif and caf, as CocoKp makes them without it."""
     parser = argparse.ArgumentParser()
     CocoKp.cli(parser)
-    args = parser.parse_args(['--cocokp-with-dense', '--cocokp-upsample', '2'])
+    args = parser.parse_args((['--cocokp-with-dense'] if dense else []) + ['--cocokp-upsample', '2'])
     args.debug = False
     args.pin_memory = False
     CocoKp.configure(args)
     datamodule = CocoKp()
     head_metas = [copy.deepcopy(m) for m in datamodule.head_metas]
-    assert [m.name for m in head_metas] == ['cif', 'caf', 'caf25'], head_metas
+    assert [m.name for m in head_metas] == ['cif', 'caf', 'caf25'][:3 if dense else 2], head_metas
     for i, m in enumerate(head_metas):
         m.base_stride = 16  # as the network's base net sets it
         m.head_index = i
         assert m.upsample_stride == 2 and m.stride == 8
-    assert isinstance(head_metas[2], headmeta.Caf) and len(head_metas[2].skeleton) == 25
+    if dense:
+        assert isinstance(head_metas[2], headmeta.Caf) and len(head_metas[2].skeleton) == 25
     return head_metas
 
 
@@ -137,23 +161,39 @@ def main():
     parser.add_argument('--long-edge', type=int, default=0,
                         help='rescale the long edge first (0: keep the image size)')
     parser.add_argument('--force-complete-pose', action='store_true')
+    parser.add_argument('--no-dense', dest='dense', action='store_false',
+                        help='only cif and caf, decoded by the sparse CifCaf decoder')
+    parser.add_argument('--decoder-args', default='',
+                        help='extra openpifpaf decoder flags, one string split with shlex, '
+                             'appended to those given to openpifpaf.decoder.cli/configure')
     args = parser.parse_args()
-    assert args.dense_connections > 0.0, 'a zero coupling switches CifCafDense off'
+    if args.dense:
+        assert args.dense_connections > 0.0, 'a zero coupling switches CifCafDense off'
+    extra_decoder_args = shlex.split(args.decoder_args)
 
-    head_metas = metas()
-    cif_meta, caf_meta, dense_meta = head_metas
+    head_metas = metas(args.dense)
+    if args.dense:
+        cif_meta, caf_meta, dense_meta = head_metas
+    else:
+        (cif_meta, caf_meta), dense_meta = head_metas, None
 
     dec_parser = argparse.ArgumentParser()
     openpifpaf.decoder.cli(dec_parser)
-    dec_argv = ['--dense-connections', repr(args.dense_connections)]
+    dec_argv = ['--dense-connections', repr(args.dense_connections)] if args.dense else []
     if args.force_complete_pose:
         dec_argv.append('--force-complete-pose')
+    dec_argv += extra_decoder_args
     dec_args = dec_parser.parse_args(dec_argv)
     openpifpaf.decoder.configure(dec_args)
-    # openpifpaf's own factories: with --dense-connections only CifCafDense answers
-    assert openpifpaf.decoder.CifCaf.factory(head_metas) == []
-    decoders = openpifpaf.decoder.cifcaf.CifCafDense.factory(head_metas)
-    assert len(decoders) == 1, decoders
+    if args.dense:
+        # openpifpaf's own factories: with --dense-connections only CifCafDense answers
+        assert openpifpaf.decoder.CifCaf.factory(head_metas) == []
+        decoders = openpifpaf.decoder.cifcaf.CifCafDense.factory(head_metas)
+    else:
+        # without --dense-connections (and with two heads) only CifCaf answers
+        assert openpifpaf.decoder.cifcaf.CifCafDense.factory(head_metas) == []
+        decoders = openpifpaf.decoder.CifCaf.factory(head_metas)
+    assert len(decoders) == 1, (decoders, dec_argv)
     decoder = decoders[0]
 
     steps = [transforms.NormalizeAnnotations()]
@@ -162,7 +202,9 @@ def main():
     steps += [transforms.CenterPadTight(16), transforms.EVAL_TRANSFORM]
     preprocess = transforms.Compose(steps)
 
-    encoders = [encoder.Cif(cif_meta), encoder.Caf(caf_meta), encoder.Caf(dense_meta)]
+    encoders = [encoder.Cif(cif_meta), encoder.Caf(caf_meta)]
+    if args.dense:
+        encoders.append(encoder.Caf(dense_meta))
 
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
@@ -189,9 +231,9 @@ def main():
                   for i, enc in enumerate(encoders)]
         if args.noise > 0.0:
             fields = [corrupt_field(f, args.noise, rng) for f in fields]
-        cif, caf, caf25 = fields
-        assert cif.shape[0] == 17 and caf.shape[0] == 19 and caf25.shape[0] == 25
-        assert cif.shape[2:] == caf.shape[2:] == caf25.shape[2:]
+        named = dict(zip(['cif', 'caf', 'caf25'], fields))
+        assert [f.shape[0] for f in fields] == [17, 19, 25][:len(fields)]
+        assert all(f.shape[2:] == fields[0].shape[2:] for f in fields)
 
         start = time.perf_counter()
         preds = decoder([torch.from_numpy(f) for f in fields])
@@ -200,7 +242,7 @@ def main():
 
         d = os.path.join(args.out, str(image_id))
         os.makedirs(d, exist_ok=True)
-        np.savez_compressed(os.path.join(d, 'fields.npz'), cif=cif, caf=caf, caf25=caf25)
+        np.savez_compressed(os.path.join(d, 'fields.npz'), **named)
         with open(os.path.join(d, 'decoded.json'), 'w') as f:
             json.dump([{
                 'keypoints': [round(float(v), 4) for v in p.data.reshape(-1)],
@@ -216,7 +258,8 @@ def main():
                 'scale': [float(v) for v in meta['scale']],
                 'noise': args.noise, 'seed': args.seed,
                 'force_complete_pose': args.force_complete_pose,
-                'dense_connections': True,
+                'dense_connections': args.dense,
+                'decoder_args': extra_decoder_args,
             }, f)
 
         for p in (ann.inverse_transform(meta) for ann in preds):
@@ -237,9 +280,11 @@ def main():
     with open(os.path.join(args.out, 'summary.json'), 'w') as f:
         json.dump({
             'openpifpaf': openpifpaf.__version__,
-            'decoder': 'CifCafDense',
-            'dense_coupling': args.dense_connections,
-            'caf25_skeleton': [list(map(int, c)) for c in dense_meta.skeleton],
+            'decoder': 'CifCafDense' if args.dense else 'CifCaf',
+            'dense_coupling': args.dense_connections if args.dense else None,
+            'caf25_skeleton': ([list(map(int, c)) for c in dense_meta.skeleton]
+                               if args.dense else None),
+            'decoder_args': extra_decoder_args,
             'images': len(times),
             'image_ids': image_ids,
             'poses_per_image': n_poses,

@@ -45,7 +45,8 @@ pub struct DecoderArgs {
     /// Take connections in the order they are found instead of by score.
     #[arg(long)]
     pub greedy: bool,
-    /// Skip the reverse match of connections.
+    /// Skip the reverse match of connections (openpifpaf 0.13.11 accepts this flag but its C++
+    /// decoder ignores it; here it takes effect).
     #[arg(long = "no-reverse-match")]
     pub no_reverse_match: bool,
     /// Ablation: seeds only at 3x3 maxima of the CIF confidence.

@@ -191,3 +191,52 @@ fn bad_arguments_and_evaluation_inputs_are_one_line_errors() {
     assert_fails(&pifpaf(&["decode", fields, "--dataset", "coco"]), "cocokp");
     assert_fails(&pifpaf(&["frobnicate"]), "frobnicate");
 }
+
+/// `pifpaf decode` with openpifpaf's decoder flags against openpifpaf decoding the same fields
+/// with the same flags (`reference/fixtures/decoder-options`, made by
+/// `reference/dense_fixture.py --no-dense --decoder-args=...`): every reference pose has one of
+/// ours with the keypoints visible in both within 0.5 px and the score within 0.01.
+#[test]
+fn decoder_flags_match_openpifpaf() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/decoder-options");
+    for case in ["greedy", "seeds-nms", "no-rescore", "thresholds"] {
+        let dir = root.join(case);
+        let mut images: Vec<PathBuf> =
+            std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
+        images.sort();
+        let meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(images[0].join("meta.json")).unwrap()).unwrap();
+        let flags: Vec<String> =
+            meta["decoder_args"].as_array().unwrap().iter().map(|f| f.as_str().unwrap().to_owned()).collect();
+        assert!(!flags.is_empty(), "{case}");
+        let fields: Vec<String> = images.iter().map(|i| i.join("fields.npz").to_string_lossy().into_owned()).collect();
+        let mut args: Vec<&str> = vec!["decode"];
+        args.extend(fields.iter().map(String::as_str));
+        args.extend(flags.iter().map(String::as_str));
+        let output = pifpaf(&args);
+        assert!(output.status.success(), "{case}: {}", String::from_utf8_lossy(&output.stderr));
+        let decoded: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+        let (mut n_ref, mut n_ours) = (0, 0);
+        for (image, result) in images.iter().zip(decoded.as_array().unwrap()) {
+            let reference: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(image.join("decoded.json")).unwrap()).unwrap();
+            let (reference, ours) = (reference.as_array().unwrap(), result["annotations"].as_array().unwrap());
+            n_ref += reference.len();
+            n_ours += ours.len();
+            for r in reference {
+                let close = |o: &serde_json::Value| {
+                    let values = |p: &serde_json::Value, key: &str| -> Vec<f64> {
+                        p[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
+                    };
+                    let (ok, rk) = (values(o, "keypoints"), values(r, "keypoints"));
+                    (o["score"].as_f64().unwrap() - r["score"].as_f64().unwrap()).abs() <= 0.01
+                        && ok.chunks(3).zip(rk.chunks(3)).all(|(a, b)| {
+                            a[2] <= 0.0 || b[2] <= 0.0 || ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt() <= 0.5
+                        })
+                };
+                assert!(ours.iter().any(close), "{case}/{}: a reference pose is not matched", image.display());
+            }
+        }
+        assert_eq!(n_ours, n_ref, "{case}: pose count");
+    }
+}

@@ -4,7 +4,8 @@
 //!
 //! Per case: at least 95% of the reference poses have a pose of ours whose keypoints visible in
 //! both lie within 0.5 px and whose score is within 0.01; pose counts differ by at most 5%; the
-//! COCO AP of our poses is within 0.005 of the reference's.
+//! COCO AP of our poses is within 0.005 of the reference's. Decoding in parallel gives the same
+//! poses as decoding sequentially.
 
 use std::path::{Path, PathBuf};
 
@@ -72,11 +73,13 @@ fn check_case(dir: &Path) {
             config = config.with_force_complete(0.001);
         }
         let cafs: Vec<_> = std::iter::once(&heads.caf).chain(&heads.dense).collect();
-        let decoder = CifCaf::new(&heads.cif, &cafs, config).unwrap();
+        let decoder = CifCaf::new(&heads.cif, &cafs, config.clone()).unwrap();
+        let parallel = CifCaf::new(&heads.cif, &cafs, CifCafConfig { parallel: true, ..config }).unwrap();
         let names: Vec<_> = std::iter::once("cif").chain(cafs.iter().map(|m| m.name.as_str())).collect();
         let fields = pifpaf::fields::read_npz(&image.join("fields.npz"), &names).unwrap();
         let caf_views: Vec<_> = fields[1..].iter().map(|f| f.view()).collect();
         let ours = decoder.decode(fields[0].view(), &caf_views).unwrap();
+        assert_eq!(parallel.decode(fields[0].view(), &caf_views).unwrap(), ours, "parallel decoding differs");
         let matched = reference.iter().filter(|r| ours.iter().any(|o| matches(o, r))).count();
         if matched < reference.len() {
             eprintln!(

@@ -46,7 +46,8 @@ pub struct GrowConfig {
     /// (`--greedy`).
     pub greedy: bool,
     /// Check that the backward association leads back to the source (`--no-reverse-match`
-    /// turns it off).
+    /// turns it off; openpifpaf 0.13.11 accepts that flag but never passes it to its C++
+    /// decoder).
     pub reverse_match: bool,
     /// How associations become a keypoint (`--connection-method`).
     pub connection_method: ConnectionMethod,
