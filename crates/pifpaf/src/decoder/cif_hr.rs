@@ -182,7 +182,12 @@ impl CifHrField {
         let mut sum = None;
         for splat in members {
             if let Some(v) = splat.value_at(px, py) {
-                sum = Some((sum.unwrap_or(0.0) + v).min(1.0));
+                let clamped = (sum.unwrap_or(0.0) + v).min(1.0);
+                if clamped >= 1.0 {
+                    // the rest only adds to a value held at the clamp
+                    return Some(1.0);
+                }
+                sum = Some(clamped);
             }
         }
         sum

@@ -24,7 +24,7 @@ use crate::metadata::Connection;
 use crate::{Error, Result};
 use caf_scored::{CafScoreConfig, CafScored};
 use cif_hr::{CifHr, CifHrConfig, CifHrField};
-use cif_seeds::SeedConfig;
+use cif_seeds::{Seed, SeedConfig};
 pub use connection::ConnectionMethod;
 use connection::Joint;
 use frontier::{GrowConfig, Grower};
@@ -191,31 +191,56 @@ impl CifCaf {
         let mut seeds: Vec<_> = seeds.into_iter().flatten().collect();
         cif_seeds::sort(&mut seeds);
         let caf_stride = self.cafs[0].strides.stride();
-        // With force-complete, one scoring at its lower threshold serves both passes.
-        let low = match config.force_complete {
-            Some(threshold) if threshold < config.caf.threshold => {
-                let low_config = CafScoreConfig { threshold, ..config.caf };
-                Some(CafScored::new(&cafs, caf_stride, &self.skeleton, &hr, &low_config, config.parallel)?)
-            }
-            _ => None,
+        let score_above = |threshold| {
+            let caf_config = CafScoreConfig { threshold, ..config.caf };
+            CafScored::new(&cafs, caf_stride, &self.skeleton, &hr, &caf_config, config.parallel)
         };
-        let caf = match &low {
-            Some(low) => low.above(config.caf.threshold),
-            None => CafScored::new(&cafs, caf_stride, &self.skeleton, &hr, &config.caf, config.parallel)?,
+        // Force-complete reads associations down to its lower threshold: scoring once there
+        // serves both passes.
+        let (caf, complete_caf) = match config.force_complete {
+            Some(low) if low < config.caf.threshold => {
+                let all = score_above(low)?;
+                (all.above(config.caf.threshold), Some(all))
+            }
+            Some(low) => (score_above(config.caf.threshold)?, Some(score_above(low)?)),
+            None => (score_above(config.caf.threshold)?, None),
         };
 
         let (height, width) = CifHrField::size(cif.dim(), stride);
         let mut occupancy = Occupancy::new((n_keypoints, height, width), config.occupancy.0, config.occupancy.1);
         let mut grower = Grower::new(&self.skeleton, n_keypoints);
-        let mut poses: Vec<Vec<Joint>> = Vec::new();
-        for seed in &seeds {
+        let mut poses = self.grow_seeds(&seeds, &caf, &mut occupancy, &mut grower);
+        if let Some(complete_caf) = complete_caf {
+            let grow_config = GrowConfig { reverse_match: false, filter_sigmas: 4.0, ..config.grow };
+            for joints in &mut poses {
+                grower.grow(joints, &complete_caf, &grow_config, occupancy.n_fields());
+            }
+            for joints in &mut poses {
+                grower.flood_fill(joints);
+            }
+        }
+        let poses = nms::suppress(&mut occupancy, poses, &config.nms);
+        Ok(poses.into_iter().map(|joints| self.annotation(&joints)).collect())
+    }
+
+    /// A pose grown from every seed, best first, that no earlier pose occupies; each pose
+    /// occupies its keypoints' surroundings.
+    fn grow_seeds(
+        &self,
+        seeds: &[Seed],
+        caf: &CafScored,
+        occupancy: &mut Occupancy,
+        grower: &mut Grower<'_>,
+    ) -> Vec<Vec<Joint>> {
+        let mut poses = Vec::new();
+        for seed in seeds {
             if occupancy.get(seed.field, f64::from(seed.x), f64::from(seed.y)) {
                 continue;
             }
-            let mut joints = vec![Joint::default(); n_keypoints];
+            let mut joints = vec![Joint::default(); self.cif.keypoints.len()];
             joints[seed.field] =
                 Joint { v: f64::from(seed.v), x: f64::from(seed.x), y: f64::from(seed.y), s: f64::from(seed.s) };
-            grower.grow(&mut joints, &caf, &config.grow, occupancy.n_fields());
+            grower.grow(&mut joints, caf, &self.config.grow, occupancy.n_fields());
             for (f, joint) in joints.iter().enumerate().take(occupancy.n_fields()) {
                 if joint.v != 0.0 {
                     occupancy.set(f, joint.x, joint.y, joint.s);
@@ -223,30 +248,7 @@ impl CifCaf {
             }
             poses.push(joints);
         }
-
-        if let Some(threshold) = config.force_complete {
-            let caf = match low {
-                Some(low) => low,
-                None => CafScored::new(
-                    &cafs,
-                    caf_stride,
-                    &self.skeleton,
-                    &hr,
-                    &CafScoreConfig { threshold, ..config.caf },
-                    config.parallel,
-                )?,
-            };
-            let grow_config = GrowConfig { reverse_match: false, filter_sigmas: 4.0, ..config.grow };
-            for joints in &mut poses {
-                grower.grow(joints, &caf, &grow_config, occupancy.n_fields());
-            }
-            for joints in &mut poses {
-                grower.flood_fill(joints);
-            }
-        }
-
-        let poses = nms::suppress(&mut occupancy, poses, &config.nms);
-        Ok(poses.into_iter().map(|joints| self.annotation(&joints)).collect())
+        poses
     }
 
     fn annotation(&self, joints: &[Joint]) -> Annotation {
