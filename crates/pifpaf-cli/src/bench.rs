@@ -13,7 +13,7 @@ use crate::decode::decoder;
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {
     /// Median decoder time per image over fixture cases (directories of <image>/fields.npz with
-    /// meta.json), single-threaded, reading excluded.
+    /// meta.json), single-threaded unless --parallel, reading excluded.
     Decoder(DecoderBench),
 }
 
@@ -28,6 +28,10 @@ pub struct DecoderBench {
     /// Print one JSON object per case.
     #[arg(long)]
     json: bool,
+    /// Split each decode over rayon's threads (RAYON_NUM_THREADS) by keypoint type and
+    /// connection.
+    #[arg(long)]
+    parallel: bool,
 }
 
 #[derive(serde::Deserialize)]
@@ -56,7 +60,7 @@ fn decoder_case(case: &Path, bench: &DecoderBench) -> Result<()> {
         let meta_path = image.join("meta.json");
         let text = std::fs::read_to_string(&meta_path).with_context(|| format!("{}", meta_path.display()))?;
         let meta: CaseMeta = serde_json::from_str(&text).with_context(|| format!("{}", meta_path.display()))?;
-        let mut config = CifCafConfig::default();
+        let mut config = CifCafConfig { parallel: bench.parallel, ..CifCafConfig::default() };
         if meta.force_complete_pose {
             config = config.with_force_complete(0.001);
         }

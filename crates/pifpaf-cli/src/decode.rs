@@ -37,7 +37,7 @@ pub struct Args {
     /// Also read the dense-connection CAF head `caf25`.
     #[arg(long)]
     dense_connections: bool,
-    /// Decode this many files in parallel (and split each decode over the threads).
+    /// Decode this many files in parallel.
     #[arg(long, default_value_t = 1)]
     decoder_workers: usize,
     #[command(flatten)]
@@ -86,7 +86,7 @@ pub fn decode_file(decoder: &CifCaf, path: &Path, dense: bool) -> Result<Vec<Ann
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
-    let config = CifCafConfig { parallel: args.decoder_workers > 1, ..args.decoder.config() };
+    let config = args.decoder.config();
     let decoder = decoder(args.dataset, args.stride, args.dense_connections, config)?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(args.decoder_workers.max(1)).build()?;
     let progress = if quiet || args.fields.len() < 2 {
