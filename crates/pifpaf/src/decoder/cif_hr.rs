@@ -16,14 +16,11 @@ const BUCKET: usize = 32;
 
 /// openpifpaf's `approx_exp`: `(1 + x/8)^8` on `[-2, 2]`, zero outside.
 fn approx_exp(x: f32) -> f32 {
-    if !(-2.0..=2.0).contains(&x) {
-        return 0.0;
-    }
     let mut y = 1.0 + x / 8.0;
     y *= y;
     y *= y;
     y *= y;
-    y
+    if (-2.0..=2.0).contains(&x) { y } else { 0.0 }
 }
 
 /// One truncated Gaussian.
@@ -41,23 +38,21 @@ struct Splat {
 }
 
 impl Splat {
-    /// This splat's value at pixel `(px, py)`, `None` where openpifpaf's loop does not touch it.
+    /// This splat's value at pixel `(px, py)` and whether openpifpaf's loop touches that pixel
+    /// at all; the value is 0 where it does not. Branch-free, so that a bucket's splats are
+    /// summed without mispredicted jumps.
     #[inline]
-    fn value_at(&self, px: i32, py: i32) -> Option<f32> {
-        if px < self.x0 || px >= self.x1 || py < self.y0 || py >= self.y1 {
-            return None;
-        }
+    fn value_at(&self, px: i32, py: i32) -> (f32, bool) {
+        let in_box = (px >= self.x0) & (px < self.x1) & (py >= self.y0) & (py < self.y1);
         let dx2 = (px as f32 - self.x) * (px as f32 - self.x);
         let dy2 = (py as f32 - self.y) * (py as f32 - self.y);
         // truncated at one sigma
-        if dx2 + dy2 > self.sigma2 {
-            return None;
-        }
-        if dx2 < 0.25 && dy2 < 0.25 {
-            // the closest pixel gets the full value
-            return Some(self.v);
-        }
-        Some(self.v * approx_exp((-0.5 * f64::from(dx2 + dy2) / f64::from(self.sigma2)) as f32))
+        let touched = in_box & (dx2 + dy2 <= self.sigma2);
+        // the closest pixel gets the full value
+        let closest = (dx2 < 0.25) & (dy2 < 0.25);
+        let falloff = approx_exp((-0.5 * f64::from(dx2 + dy2) / f64::from(self.sigma2)) as f32);
+        let value = if closest { self.v } else { self.v * falloff };
+        (if touched { value } else { 0.0 }, touched)
     }
 }
 
@@ -179,18 +174,15 @@ impl CifHrField {
     fn pixel(&self, px: i32, py: i32) -> Option<f32> {
         let b = (py as usize / BUCKET) * self.width.div_ceil(BUCKET) + px as usize / BUCKET;
         let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
-        let mut sum = None;
+        // Adding the 0 of an untouched splat leaves the sum as it is, so the sum runs over the
+        // touched ones in openpifpaf's order.
+        let (mut sum, mut touched) = (0.0f32, false);
         for splat in members {
-            if let Some(v) = splat.value_at(px, py) {
-                let clamped = (sum.unwrap_or(0.0) + v).min(1.0);
-                if clamped >= 1.0 {
-                    // the rest only adds to a value held at the clamp
-                    return Some(1.0);
-                }
-                sum = Some(clamped);
-            }
+            let (value, hit) = splat.value_at(px, py);
+            sum = (sum + value).min(1.0);
+            touched |= hit;
         }
-        sum
+        touched.then_some(sum)
     }
 }
 
