@@ -4,8 +4,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use pifpaf::annotation::Annotation;
+use pifpaf::annotation::{Annotation, InverseTransform};
 use pifpaf::decoder::{CifCaf, CifCafConfig};
+use pifpaf::eval::CocoKeypointResult;
 use pifpaf::headmeta::{PoseHeads, Strides};
 use pifpaf::metadata::Dataset;
 use rayon::prelude::*;
@@ -20,6 +21,11 @@ use crate::decoder_args::DecoderArgs;
 /// --dense-connections). Poses are written in the fields' input pixels (cells x stride): for one
 /// input a JSON array of {"keypoints": [x, y, c, ...], "joint_scales": [...], "score": s}; for
 /// several, an array of {"fields": PATH, "annotations": [...]}.
+///
+/// With --coco-results, the poses are also written in the COCO results format, in original image
+/// pixels: each `[NAME.]fields.npz` then needs a `[NAME.]meta.json` beside it with the image's
+/// `image_id` and the preprocessing's `offset` and `scale` (as openpifpaf's meta and the
+/// reference fixtures have).
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Fields files (.npz).
@@ -28,6 +34,9 @@ pub struct Args {
     /// Output JSON file (standard output if absent).
     #[arg(long)]
     json_output: Option<PathBuf>,
+    /// Also write all poses as COCO results (original image pixels) to this file.
+    #[arg(long)]
+    coco_results: Option<PathBuf>,
     /// The head's output stride in input pixels.
     #[arg(long, default_value_t = 8)]
     stride: usize,
@@ -60,6 +69,27 @@ impl From<&Annotation> for DecodedPose {
             score: a.score,
         }
     }
+}
+
+/// What `--coco-results` needs of an image's `meta.json`.
+#[derive(serde::Deserialize)]
+struct FieldsMeta {
+    image_id: u64,
+    #[serde(flatten)]
+    inverse: InverseTransform,
+}
+
+/// The COCO results of `poses` decoded from `fields`, with the `meta.json` beside it.
+fn coco_results(fields: &Path, poses: &[Annotation]) -> Result<Vec<CocoKeypointResult>> {
+    let name = fields.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let Some(prefix) = name.strip_suffix("fields.npz") else {
+        anyhow::bail!("{}: --coco-results needs files named [NAME.]fields.npz", fields.display());
+    };
+    let path = fields.with_file_name(format!("{prefix}meta.json"));
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let meta: FieldsMeta =
+        serde_json::from_str(&text).with_context(|| format!("{}: malformed meta", path.display()))?;
+    Ok(poses.iter().map(|a| meta.inverse.apply(a).to_coco_result(meta.image_id)).collect())
 }
 
 #[derive(Serialize)]
@@ -117,5 +147,13 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             .collect();
         serde_json::to_string(&files)?
     };
+    if let Some(path) = &args.coco_results {
+        let mut results = Vec::new();
+        for (fields, poses) in args.fields.iter().zip(&decoded) {
+            results.extend(coco_results(fields, poses)?);
+        }
+        let text = serde_json::to_string(&results)?;
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
     crate::write_output(args.json_output.as_deref(), &json)
 }

@@ -240,3 +240,37 @@ fn decoder_flags_match_openpifpaf() {
         assert_eq!(n_ours, n_ref, "{case}: pose count");
     }
 }
+
+/// `decode --coco-results` then `eval-coco`: the reference's AP, from the command line alone.
+#[test]
+fn decoded_coco_results_score_as_the_reference() {
+    let case = shared().join("reference/fixtures/decoder/val-noise03-complete");
+    let mut fields: Vec<String> = std::fs::read_dir(&case)
+        .unwrap()
+        .map(|e| e.unwrap().path().join("fields.npz"))
+        .filter(|p| p.exists())
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    fields.sort();
+    let results = temp_dir("coco-results").join("results.json");
+    let mut args = vec!["decode", "--force-complete-pose", "--coco-results", results.to_str().unwrap()];
+    args.extend(fields.iter().map(String::as_str));
+    let output = pifpaf(&args);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let gt = shared().join("data/coco-mini/annotations/person_keypoints_val2017.json");
+    let output =
+        pifpaf(&["eval-coco", "--gt", gt.to_str().unwrap(), "--predictions", results.to_str().unwrap(), "--json"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let ours: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(case.join("summary.json")).unwrap()).unwrap();
+    let (ours, reference) = (ours["stats"][0].as_f64().unwrap(), summary["coco_stats"][0].as_f64().unwrap());
+    assert!((ours - reference).abs() <= 0.005, "AP {ours} vs {reference}");
+    // without a meta.json beside the fields there is nothing to un-pad with
+    let lone = temp_dir("coco-results-lone").join("fields.npz");
+    std::fs::copy(&fields[0], &lone).unwrap();
+    assert_fails(
+        &pifpaf(&["decode", lone.to_str().unwrap(), "--coco-results", results.to_str().unwrap()]),
+        "meta.json",
+    );
+}
