@@ -2,6 +2,7 @@
 //! wiring only.
 
 mod bench;
+mod checkpoint;
 mod decode;
 mod decoder_args;
 mod eval;
@@ -31,6 +32,8 @@ enum Command {
     Decode(decode::Args),
     /// COCO keypoint AP/AR of a results file against a ground truth.
     EvalCoco(eval::Args),
+    /// List the tensors and head metas of an openpifpaf checkpoint.
+    CheckpointInfo(checkpoint::Args),
     /// Time parts of the pipeline.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -76,6 +79,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Decode(args) => decode::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
+        Command::CheckpointInfo(args) => checkpoint::run(&args),
         Command::Bench(command) => bench::run(&command),
     };
     match result {

@@ -274,3 +274,17 @@ fn decoded_coco_results_score_as_the_reference() {
         "meta.json",
     );
 }
+
+#[test]
+fn checkpoint_info_lists_tensors_and_metas() {
+    let path = shared().join("reference/fixtures/network/shufflenetv2k16/shufflenetv2k16.pkl");
+    let output = pifpaf(&["checkpoint-info", path.to_str().unwrap(), "--json"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let info: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(info["tensors"].as_array().unwrap().len(), 340);
+    assert_eq!(info["head_metas"][0]["class"], "Cif");
+    assert_eq!(info["head_metas"][1]["skeleton"].as_array().unwrap().len(), 19);
+    let text = temp_dir("checkpoint").join("text.pkl");
+    std::fs::write(&text, "not a checkpoint").unwrap();
+    assert_fails(&pifpaf(&["checkpoint-info", text.to_str().unwrap()]), "text.pkl");
+}

@@ -57,6 +57,14 @@ pub enum Error {
         /// Why it is rejected.
         reason: String,
     },
+    /// A checkpoint could not be read.
+    #[error("{path}: {reason}")]
+    Checkpoint {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// The COCO evaluation could not run.
     #[error("COCO evaluation: {0}")]
     Eval(String),

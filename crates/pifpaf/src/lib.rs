@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod annotation;
+pub mod checkpoint;
 pub mod decoder;
 mod error;
 pub mod eval;
