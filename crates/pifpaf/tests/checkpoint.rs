@@ -137,6 +137,48 @@ fn hostile_checkpoints_are_clear_errors() {
 }
 
 #[test]
+fn a_short_storage_is_an_error_naming_it() {
+    let good = std::fs::read(shared().join("reference/fixtures/network/shufflenetv2k16/shufflenetv2k16.pkl")).unwrap();
+    let mut archive = zip::ZipArchive::new(std::io::Cursor::new(good)).unwrap();
+    let path = temp("short-storage.pkl");
+    let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
+    for i in 0..archive.len() {
+        let mut entry = archive.by_index(i).unwrap();
+        let name = entry.name().to_owned();
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut entry, &mut bytes).unwrap();
+        if name.ends_with("/data/0") {
+            bytes.truncate(bytes.len() / 2);
+        }
+        zip.start_file(name, zip::write::SimpleFileOptions::default()).unwrap();
+        zip.write_all(&bytes).unwrap();
+    }
+    zip.finish().unwrap();
+    let mut checkpoint = Checkpoint::open(&path).unwrap();
+    let name = checkpoint.tensors().iter().find(|(_, t)| t.storage == "0").unwrap().0.clone();
+    let err = checkpoint.read_f32(&name).unwrap_err().to_string();
+    assert!(err.contains("short-storage.pkl") && err.contains("data/0 holds"), "{err}");
+    assert!(checkpoint.read_f32("no.such.tensor").unwrap_err().to_string().contains("no tensor no.such.tensor"));
+}
+
+#[test]
+fn a_pickle_bomb_is_not_inflated() {
+    // 65 MiB of zeros deflate to some 64 KiB
+    let path = temp("bomb.pkl");
+    let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
+    let options = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+    zip.start_file("bomb/data.pkl", options).unwrap();
+    let zeros = vec![0u8; 1 << 20];
+    for _ in 0..65 {
+        zip.write_all(&zeros).unwrap();
+    }
+    zip.finish().unwrap();
+    assert!(std::fs::metadata(&path).unwrap().len() < 1 << 20);
+    let err = Checkpoint::open(&path).err().unwrap().to_string();
+    assert!(err.contains("bomb.pkl") && err.contains("larger than"), "{err}");
+}
+
+#[test]
 fn corrupted_pickles_never_panic() {
     let good = std::fs::read(shared().join("reference/fixtures/network/shufflenetv2k16/shufflenetv2k16.pkl")).unwrap();
     let mut archive = zip::ZipArchive::new(std::io::Cursor::new(good)).unwrap();
