@@ -144,7 +144,7 @@ fn a_short_storage_is_an_error_naming_it() {
     let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
     for i in 0..archive.len() {
         let mut entry = archive.by_index(i).unwrap();
-        let name = entry.name().to_owned();
+        let name = entry.name().unwrap().into_owned();
         let mut bytes = Vec::new();
         std::io::Read::read_to_end(&mut entry, &mut bytes).unwrap();
         if name.ends_with("/data/0") {
