@@ -52,7 +52,9 @@ pub struct CifCafConfig {
     pub force_complete: Option<f64>,
     /// Occupancy grid reduction (2) and minimum blocked scale in pixels (4).
     pub occupancy: (f64, f64),
-    /// Spread the per-keypoint and per-connection work over rayon's threads.
+    /// Spread the per-keypoint and per-connection work over rayon's threads; the result is the
+    /// same. At COCO image sizes the threads cost more than they save (`pifpaf bench decoder
+    /// --parallel`); decoding several images at once pays instead.
     pub parallel: bool,
 }
 
