@@ -6,6 +6,9 @@ mod checkpoint;
 mod decode;
 mod decoder_args;
 mod eval;
+mod fields;
+mod network;
+mod predict;
 
 use std::process::ExitCode;
 
@@ -28,6 +31,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Predict poses on images with an openpifpaf checkpoint.
+    Predict(predict::Args),
+    /// Write a network's eval-mode head outputs (composite fields) for one input.
+    Fields(fields::Args),
     /// Decode composite fields (`.npz` with arrays `cif`, `caf`) into poses.
     Decode(decode::Args),
     /// COCO keypoint AP/AR of a results file against a ground truth.
@@ -77,6 +84,8 @@ fn main() -> ExitCode {
     let filter = EnvFilter::try_from_env("PIFPAF_LOG").unwrap_or_else(|_| EnvFilter::new(level));
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     let result = match cli.command {
+        Command::Predict(args) => predict::run(&args, cli.quiet),
+        Command::Fields(args) => fields::run(&args),
         Command::Decode(args) => decode::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),

@@ -65,6 +65,14 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// An image could not be decoded.
+    #[error("{path}: cannot decode the image: {reason}")]
+    Image {
+        /// The image file.
+        path: PathBuf,
+        /// What the decoder said.
+        reason: String,
+    },
     /// The COCO evaluation could not run.
     #[error("COCO evaluation: {0}")]
     Eval(String),

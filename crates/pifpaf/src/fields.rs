@@ -19,6 +19,19 @@ use crate::{Error, Result};
 /// bombs: nothing larger is decompressed or allocated.
 pub const MAX_ARRAY_BYTES: u64 = 1 << 30;
 
+/// Writes `float32` arrays to an uncompressed `.npz` archive (as `numpy.savez`), e.g. the
+/// head outputs `head0`, `head1`, ... of `pifpaf fields`.
+pub fn write_npz(path: &Path, arrays: &[(&str, ndarray::ArrayViewD<'_, f32>)]) -> Result<()> {
+    let fail = |reason: String| Error::Npz { path: path.to_owned(), reason };
+    let file = File::create(path).map_err(|e| Error::io(path, e))?;
+    let mut npz = ndarray_npy::NpzWriter::new(file);
+    for (name, array) in arrays {
+        npz.add_array(*name, array).map_err(|e| fail(format!("array `{name}`: {e}")))?;
+    }
+    npz.finish().map_err(|e| fail(e.to_string()))?;
+    Ok(())
+}
+
 /// Reads the named 4-d `float32` arrays from an `.npz` archive.
 ///
 /// Each entry is decompressed into memory at most [`MAX_ARRAY_BYTES`] at a time and its `.npy`
@@ -56,6 +69,19 @@ pub fn read_npz(path: &Path, names: &[&str]) -> Result<Vec<Array4<f32>>> {
             parse_npy(&bytes).map_err(|reason| npz_error(name, reason))
         })
         .collect()
+}
+
+/// Reads a 4-d `float32` `.npy` file (e.g. a network input `(1, 3, H, W)`) with the guards of
+/// [`read_npz`].
+pub fn read_npy(path: &Path) -> Result<Array4<f32>> {
+    let fail = |reason: String| Error::Npz { path: path.to_owned(), reason };
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_ARRAY_BYTES + 1).read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > MAX_ARRAY_BYTES {
+        return Err(fail(format!("larger than {MAX_ARRAY_BYTES} bytes")));
+    }
+    parse_npy(&bytes).map_err(fail)
 }
 
 /// Parses one `.npy` document after checking that its header fits the data that follows.

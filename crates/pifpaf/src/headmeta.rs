@@ -205,6 +205,41 @@ impl CafMeta {
     }
 }
 
+/// One head of a network, as a checkpoint describes it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HeadMeta {
+    /// A Composite Intensity Field head.
+    Cif(CifMeta),
+    /// A Composite Association Field head.
+    Caf(CafMeta),
+}
+
+impl HeadMeta {
+    /// The head's name.
+    pub fn name(&self) -> &str {
+        match self {
+            Self::Cif(m) => &m.name,
+            Self::Caf(m) => &m.name,
+        }
+    }
+
+    /// The head's strides.
+    pub fn strides(&self) -> Strides {
+        match self {
+            Self::Cif(m) => m.strides,
+            Self::Caf(m) => m.strides,
+        }
+    }
+
+    /// The head's field layout.
+    pub fn layout(&self) -> FieldLayout {
+        match self {
+            Self::Cif(m) => m.layout(),
+            Self::Caf(m) => m.layout(),
+        }
+    }
+}
+
 /// The heads of a pose dataset as openpifpaf's datamodules build them: `cif`, `caf` and, where
 /// the dataset has one, the dense `caf25` head.
 #[derive(Debug, Clone, PartialEq)]

@@ -15,5 +15,6 @@ pub mod eval;
 pub mod fields;
 pub mod headmeta;
 pub mod metadata;
+pub mod preprocess;
 
 pub use error::{Error, Result};

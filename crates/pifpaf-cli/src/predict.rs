@@ -1,0 +1,172 @@
+//! `pifpaf predict`: images to poses, as `python -m openpifpaf.predict`.
+//!
+//! Three stages overlap: a thread reads, decodes and preprocesses images; the calling thread
+//! runs the network on batches; a thread decodes the fields into poses and writes them.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::sync_channel;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use ndarray::Array4;
+use pifpaf::annotation::AnnotationJson;
+use pifpaf::preprocess::{Prepared, Preprocess, read_image};
+
+use crate::decoder_args::DecoderArgs;
+use crate::network::NetworkArgs;
+
+/// Predict poses on images.
+///
+/// Writes openpifpaf's `.predictions.json` per image: with `--json-output DIR` to
+/// `DIR/<image file name>.predictions.json`, with `--json-output` alone beside the image, with
+/// `--json-output FILE` (one image) to FILE; without the flag one JSON line per image to
+/// standard output.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Images (JPEG, PNG).
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+    #[command(flatten)]
+    network: NetworkArgs,
+    /// Rescale every image's long edge to this many pixels.
+    #[arg(long)]
+    long_edge: Option<u32>,
+    /// Images per network batch (above 1 needs --long-edge: images are padded to a square).
+    #[arg(long, default_value_t = 1)]
+    batch_size: usize,
+    /// Write predictions as JSON (see above).
+    #[arg(long, num_args = 0..=1, value_name = "DIR")]
+    json_output: Option<Option<PathBuf>>,
+    /// Also read the dense-connection CAF head `caf25`.
+    #[arg(long)]
+    dense_connections: bool,
+    #[command(flatten)]
+    decoder: DecoderArgs,
+}
+
+/// Where the predictions of `image` go, as openpifpaf's `out_name`.
+fn output_path(arg: &Option<Option<PathBuf>>, image: &Path, n_images: usize) -> Result<Option<PathBuf>> {
+    let name = image.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    Ok(match arg {
+        None => None,
+        Some(None) => Some(image.with_file_name(format!("{name}.predictions.json"))),
+        Some(Some(dir)) if dir.is_dir() => Some(dir.join(format!("{name}.predictions.json"))),
+        Some(Some(file)) if n_images == 1 => Some(file.clone()),
+        Some(Some(dir)) => {
+            anyhow::bail!("--json-output {}: not a directory, and there are several images", dir.display())
+        }
+    })
+}
+
+struct Loaded {
+    index: usize,
+    prepared: Prepared,
+}
+
+struct Computed {
+    index: usize,
+    transform: pifpaf::annotation::InverseTransform,
+    fields: Vec<Array4<f32>>,
+}
+
+pub fn run(args: &Args, quiet: bool) -> Result<()> {
+    let preprocess = Preprocess::predictor(args.long_edge, args.batch_size)?;
+    let network = args.network.load()?;
+    let (decoder, heads) = network.decoder(args.decoder.config(), args.dense_connections)?;
+    for image in &args.images {
+        output_path(&args.json_output, image, args.images.len())?;
+    }
+    let progress = match quiet || args.images.len() < 2 {
+        true => ProgressBar::hidden(),
+        false => ProgressBar::new(args.images.len() as u64)
+            .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} images, {per_sec}, {eta} left")?),
+    };
+    let failures = std::sync::atomic::AtomicUsize::new(0);
+    let report = |path: &Path, error: anyhow::Error| {
+        progress.suspend(|| eprintln!("pifpaf: error: {}: {error:#}", path.display()));
+        failures.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    };
+    let (loaded_tx, loaded_rx) = sync_channel::<Loaded>(2 * args.batch_size);
+    let (computed_tx, computed_rx) = sync_channel::<Computed>(2 * args.batch_size);
+    std::thread::scope(|scope| -> Result<()> {
+        scope.spawn(|| {
+            for (index, path) in args.images.iter().enumerate() {
+                match read_image(path).and_then(|image| preprocess.apply(&image)) {
+                    Ok(prepared) => {
+                        if loaded_tx.send(Loaded { index, prepared }).is_err() {
+                            return;
+                        }
+                    }
+                    Err(error) => {
+                        report(path, error.into());
+                        progress.inc(1);
+                    }
+                }
+            }
+            drop(loaded_tx);
+        });
+        let writer = scope.spawn(|| {
+            for computed in computed_rx {
+                let path = &args.images[computed.index];
+                if let Err(error) = write_poses(args, &decoder, &heads, &computed, path) {
+                    report(path, error);
+                }
+                progress.inc(1);
+            }
+        });
+        let mut batch = Vec::with_capacity(args.batch_size);
+        let mut received = loaded_rx.iter();
+        loop {
+            batch.clear();
+            batch.extend(received.by_ref().take(args.batch_size));
+            if batch.is_empty() {
+                break;
+            }
+            let prepared: Vec<&Prepared> = batch.iter().map(|l| &l.prepared).collect();
+            match network.fields(&prepared) {
+                Ok(per_image) => {
+                    for (loaded, fields) in batch.iter().zip(per_image) {
+                        let computed = Computed { index: loaded.index, transform: loaded.prepared.transform, fields };
+                        computed_tx.send(computed).context("the writer stopped")?;
+                    }
+                }
+                Err(error) => {
+                    let error = anyhow::Error::from(error);
+                    for loaded in &batch {
+                        report(&args.images[loaded.index], anyhow::anyhow!("{error:#}"));
+                        progress.inc(1);
+                    }
+                }
+            }
+        }
+        drop(computed_tx);
+        writer.join().map_err(|_| anyhow::anyhow!("the writer thread panicked"))?;
+        Ok(())
+    })?;
+    progress.finish_and_clear();
+    match failures.into_inner() {
+        0 => Ok(()),
+        n => anyhow::bail!("{n} of {} images failed", args.images.len()),
+    }
+}
+
+/// Decodes one image's fields and writes its poses in original image pixels.
+fn write_poses(
+    args: &Args,
+    decoder: &pifpaf::decoder::CifCaf,
+    heads: &[usize],
+    computed: &Computed,
+    path: &Path,
+) -> Result<()> {
+    let cif = computed.fields[heads[0]].view();
+    let cafs: Vec<_> = heads[1..].iter().map(|&i| computed.fields[i].view()).collect();
+    let poses = decoder.decode(cif, &cafs)?;
+    let json: Vec<AnnotationJson> = poses.iter().map(|pose| computed.transform.apply(pose).to_json()).collect();
+    let text = serde_json::to_string(&json)?;
+    match output_path(&args.json_output, path, args.images.len())? {
+        Some(out) => std::fs::write(&out, text).with_context(|| format!("cannot write {}", out.display()))?,
+        None => println!("{}", serde_json::json!({"image": path, "predictions": json})),
+    }
+    tracing::debug!("{}: {} poses", path.display(), poses.len());
+    Ok(())
+}

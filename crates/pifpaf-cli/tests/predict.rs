@@ -1,0 +1,103 @@
+//! `pifpaf predict` and `pifpaf fields` end to end against openpifpaf 0.13.11: the detector
+//! fixture (`../shared/reference/fixtures/detector/`: a checkpoint whose heads were fitted to six
+//! coco-mini train images, and `openpifpaf.Predictor`'s predictions at `--long-edge 321`), and
+//! the network fixture's head outputs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn shared() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+}
+
+fn pifpaf(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pifpaf")).args(args).output().unwrap()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pifpaf-predict-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Whether `ours` is `reference` to 1 px on every visible keypoint (and visible on the same
+/// keypoints) with a score within 0.01.
+fn same_pose(ours: &Value, reference: &Value) -> bool {
+    let floats = |v: &Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>();
+    let (a, b) = (floats(&ours["keypoints"]), floats(&reference["keypoints"]));
+    let score = (ours["score"].as_f64().unwrap() - reference["score"].as_f64().unwrap()).abs() <= 0.01;
+    score
+        && a.len() == b.len()
+        && a.chunks(3)
+            .zip(b.chunks(3))
+            .all(|(p, q)| (p[2] > 0.0) == (q[2] > 0.0) && (q[2] == 0.0 || ((p[0] - q[0]).hypot(p[1] - q[1]) <= 1.0)))
+}
+
+#[test]
+fn predict_matches_openpifpaf_on_the_detector_fixture() {
+    let fixture = shared().join("reference/fixtures/detector");
+    let meta = read_json(&fixture.join("meta.json"));
+    let images: Vec<String> = meta["ids"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|id| shared().join(format!("data/coco-mini/train2017/{:012}.jpg", id.as_u64().unwrap())))
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    let out = temp_dir("detector");
+    let checkpoint = fixture.join("shufflenetv2k16-detector.pkl");
+    let mut args = vec!["predict", "--checkpoint", checkpoint.to_str().unwrap(), "--long-edge", "321"];
+    args.extend(["--json-output", out.to_str().unwrap()]);
+    args.extend(images.iter().map(String::as_str));
+    let output = pifpaf(&args);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+
+    let (mut matched, mut n_reference, mut n_ours) = (0, 0, 0);
+    for image in &images {
+        let name = format!("{}.predictions.json", Path::new(image).file_name().unwrap().to_string_lossy());
+        let reference = read_json(&fixture.join("predictions").join(&name));
+        let ours = read_json(&out.join(&name));
+        let (reference, ours) = (reference.as_array().unwrap(), ours.as_array().unwrap());
+        let mut used = vec![false; ours.len()];
+        for pose in reference {
+            if let Some(i) = (0..ours.len()).find(|&i| !used[i] && same_pose(&ours[i], pose)) {
+                used[i] = true;
+                matched += 1;
+            }
+        }
+        println!("{name}: {} ours, {} reference", ours.len(), reference.len());
+        n_reference += reference.len();
+        n_ours += ours.len();
+    }
+    println!("matched {matched} of {n_reference} reference poses; {n_ours} ours");
+    assert!(n_reference > 0);
+    assert!(matched as f64 >= 0.95 * n_reference as f64, "matched {matched} of {n_reference}");
+    assert!((n_ours as f64 - n_reference as f64).abs() <= 0.05 * n_reference as f64, "{n_ours} vs {n_reference}");
+}
+
+#[test]
+fn fields_match_the_network_fixture() {
+    let fixture = shared().join("reference/fixtures/network/shufflenetv2k16");
+    let out = temp_dir("fields").join("fields.npz");
+    let checkpoint = fixture.join("shufflenetv2k16.pkl");
+    for source in [["--input", "input.npy"], ["--image", "../../../../data/samples/000000081988.jpg"]] {
+        let input = fixture.join(source[1]);
+        let args = ["fields", "--checkpoint", checkpoint.to_str().unwrap(), source[0]];
+        let output = pifpaf(&[&args[..], &[input.to_str().unwrap(), "--output", out.to_str().unwrap()]].concat());
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        for (i, name) in ["head0", "head1"].iter().enumerate() {
+            let mut npz = ndarray_npy::NpzReader::new(std::fs::File::open(&out).unwrap()).unwrap();
+            let ours: ndarray::ArrayD<f32> = npz.by_name(name).unwrap();
+            let expected: ndarray::ArrayD<f32> = ndarray_npy::read_npy(fixture.join(format!("head{i}.npy"))).unwrap();
+            assert_eq!(ours.shape(), expected.shape());
+            let diff = ours.iter().zip(&expected).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(diff < 1e-3, "{name} from {}: max |diff| {diff}", source[0]);
+        }
+    }
+}

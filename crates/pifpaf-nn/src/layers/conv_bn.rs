@@ -1,0 +1,163 @@
+//! A convolution, its BatchNorm and ReLU as one unit, loaded from PyTorch modules and, for
+//! inference, with the BatchNorm folded into the convolution's weights and bias.
+
+use burn::module::{Module, Param};
+use burn::nn::conv::Conv2d;
+use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+use burn::tensor::Tensor;
+use burn::tensor::activation::relu;
+
+use crate::Result;
+use crate::loader::Loader;
+
+/// `Conv2d` -> optional `BatchNorm2d` -> optional `ReLU`, as openpifpaf's networks chain them.
+#[derive(Module, Debug)]
+pub struct ConvBn {
+    /// The convolution (with the folded BatchNorm's bias when `bn` is `None` after folding).
+    pub conv: Conv2d,
+    /// The BatchNorm, absent when folded or when the PyTorch module had none.
+    pub bn: Option<BatchNorm>,
+    /// Whether a ReLU follows.
+    pub relu: bool,
+}
+
+impl ConvBn {
+    /// Applies convolution, BatchNorm and ReLU.
+    ///
+    /// # Shapes
+    /// - `x`: `[batch, channels_in, height, width]`
+    /// - output: `[batch, channels_out, height_out, width_out]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let mut x = self.conv.forward(x);
+        if let Some(bn) = &self.bn {
+            x = bn.forward(x);
+        }
+        if self.relu { relu(x) } else { x }
+    }
+
+    /// Loads the PyTorch `Conv2d` at `conv` and the `BatchNorm2d` at `bn`; folds the BatchNorm
+    /// (`w' = w γ / sqrt(σ² + ε)`, `b' = β + (b - μ) γ / sqrt(σ² + ε)`, in f64) when the loader
+    /// is set to.
+    pub(crate) fn load(loader: &mut Loader, conv: &str, bn: Option<&str>, relu: bool) -> Result<Self> {
+        let out_channels = loader.int(conv, "out_channels")?;
+        let in_channels = loader.int(conv, "in_channels")?;
+        let groups = loader.int(conv, "groups")?;
+        let kernel_size = loader.pair(conv, "kernel_size")?;
+        let stride = loader.pair(conv, "stride")?;
+        let dilation = loader.pair(conv, "dilation")?;
+        let padding = loader
+            .pair(conv, "padding")
+            .map_err(|_| loader.fail(conv, "only explicit integer padding is supported"))?;
+        let padding_mode = loader.string(conv, "padding_mode")?;
+        if padding_mode != "zeros" {
+            return Err(loader.fail(conv, format!("padding mode {padding_mode} is not supported")));
+        }
+        if groups == 0 || !in_channels.is_multiple_of(groups) || !out_channels.is_multiple_of(groups) {
+            return Err(
+                loader.fail(conv, format!("{groups} groups do not divide {in_channels} -> {out_channels} channels"))
+            );
+        }
+        if stride.contains(&0) || dilation.contains(&0) || kernel_size.contains(&0) {
+            return Err(loader.fail(conv, "zero stride, dilation or kernel size"));
+        }
+        let shape = [out_channels, in_channels / groups, kernel_size[0], kernel_size[1]];
+        let mut weight = loader.values(&format!("{conv}.weight"), &shape)?;
+        let bias_name = format!("{conv}.bias");
+        let mut bias = match loader.has_tensor(&bias_name) {
+            true => Some(loader.values(&bias_name, &[out_channels])?),
+            false => None,
+        };
+
+        let bn = match bn {
+            None => None,
+            Some(path) => {
+                let read = |loader: &mut Loader, name: &str| loader.values(&format!("{path}.{name}"), &[out_channels]);
+                let (gamma, beta) = (read(loader, "weight")?, read(loader, "bias")?);
+                let (mean, var) = (read(loader, "running_mean")?, read(loader, "running_var")?);
+                // openpifpaf's `model_defaults`, applied to every loaded model: eps at least 1e-3.
+                let epsilon = loader.float(path, "eps")?.max(1e-3);
+                if var.iter().any(|&v| f64::from(v) + epsilon <= 0.0) {
+                    return Err(loader.fail(path, "running variance plus epsilon is not positive"));
+                }
+                if loader.fold_batchnorm {
+                    let per_out = weight.len() / out_channels;
+                    let folded: Vec<f32> = (0..out_channels)
+                        .map(|o| {
+                            let scale = f64::from(gamma[o]) / (f64::from(var[o]) + epsilon).sqrt();
+                            for w in &mut weight[o * per_out..(o + 1) * per_out] {
+                                *w = (f64::from(*w) * scale) as f32;
+                            }
+                            let b = bias.as_ref().map_or(0.0, |b| f64::from(b[o]));
+                            (f64::from(beta[o]) + (b - f64::from(mean[o])) * scale) as f32
+                        })
+                        .collect();
+                    bias = Some(folded);
+                    None
+                } else {
+                    // openpifpaf's `model_defaults` sets the running-statistics momentum to 0.01.
+                    let momentum = 0.01;
+                    let device = loader.device().clone();
+                    let mut module =
+                        BatchNormConfig::new(out_channels).with_epsilon(epsilon).with_momentum(momentum).init(&device);
+                    module.gamma = Param::from_tensor(loader.tensor(gamma, [out_channels]));
+                    module.beta = Param::from_tensor(loader.tensor(beta, [out_channels]));
+                    module.running_mean = burn::module::RunningState::new(loader.tensor(mean, [out_channels]));
+                    module.running_var = burn::module::RunningState::new(loader.tensor(var, [out_channels]));
+                    Some(module)
+                }
+            }
+        };
+        let conv = Conv2d {
+            weight: Param::from_tensor(loader.tensor(weight, shape)),
+            bias: bias.map(|b| Param::from_tensor(loader.tensor(b, [out_channels]))),
+            stride,
+            kernel_size,
+            dilation,
+            groups,
+            padding: PaddingConfig2d::Explicit(padding[0], padding[1], padding[0], padding[1]),
+        };
+        Ok(Self { conv, bn, relu })
+    }
+
+    /// Loads a PyTorch `Sequential` of `Conv2d`, `BatchNorm2d` and `ReLU` modules (nested
+    /// `Sequential`s flattened) as a chain of units.
+    pub(crate) fn load_sequential(loader: &mut Loader, path: &str) -> Result<Vec<Self>> {
+        let flat = leaves(loader, path)?;
+        Self::load_leaves(loader, &flat)
+    }
+
+    /// Loads leaf modules `(path, class)` of `Conv2d`, `BatchNorm2d` and `ReLU` as units.
+    pub(crate) fn load_leaves(loader: &mut Loader, flat: &[(String, String)]) -> Result<Vec<Self>> {
+        let mut units = Vec::new();
+        let mut i = 0;
+        while i < flat.len() {
+            let (conv, class) = &flat[i];
+            if class != "Conv2d" {
+                return Err(loader.fail(conv, format!("expected a Conv2d, found {class}")));
+            }
+            let bn = flat.get(i + 1).filter(|(_, c)| c == "BatchNorm2d").map(|(p, _)| p.clone());
+            i += 1 + usize::from(bn.is_some());
+            let relu = flat.get(i).is_some_and(|(_, c)| c == "ReLU");
+            i += usize::from(relu);
+            units.push(Self::load(loader, conv, bn.as_deref(), relu)?);
+        }
+        Ok(units)
+    }
+}
+
+/// The leaf modules under `path` as `(path, class)`, nested `Sequential`s flattened.
+pub(crate) fn leaves(loader: &Loader, path: &str) -> Result<Vec<(String, String)>> {
+    let mut out = Vec::new();
+    for child in loader.children(path)? {
+        match loader.class(&child)?.as_str() {
+            "Sequential" => out.extend(leaves(loader, &child)?),
+            class => out.push((child, class.to_owned())),
+        }
+    }
+    Ok(out)
+}
+
+/// Applies a chain of units.
+pub fn forward_chain(units: &[ConvBn], x: Tensor<4>) -> Tensor<4> {
+    units.iter().fold(x, |x, unit| unit.forward(x))
+}

@@ -1,0 +1,6 @@
+//! Building blocks shared by the base networks.
+
+mod conv_bn;
+
+pub(crate) use conv_bn::leaves;
+pub use conv_bn::{ConvBn, forward_chain};

@@ -1,0 +1,20 @@
+//! pifpaf-nn: OpenPifPaf's networks in burn — the base networks (ShuffleNetV2K, ResNet), the
+//! composite-field heads, and the import of openpifpaf's published checkpoints without
+//! executing pickle code.
+//!
+//! The modules mirror the PyTorch module tree and are built from the checkpoint's own module
+//! graph: every hyper-parameter (strides, paddings, groups, epsilons) is read as saved.
+#![warn(missing_docs)]
+
+mod error;
+pub mod head;
+mod inference;
+pub mod layers;
+mod loader;
+pub mod model;
+pub mod resnet;
+pub mod shufflenetv2k;
+
+pub use burn::tensor::{Device, Tensor};
+pub use error::{Error, Result};
+pub use model::{LoadOptions, Network, Shell};

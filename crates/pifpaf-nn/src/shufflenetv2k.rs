@@ -1,0 +1,116 @@
+//! ShuffleNetV2K (openpifpaf `basenetworks.ShuffleNetV2K`): torchvision's ShuffleNetV2 without
+//! the input max-pool and with 5x5 depth-wise convolutions, output stride 16, and a final 1x1
+//! `conv5` (or, as `conv5_as_stage`, two more inverted-residual blocks).
+//!
+//! Module names are the PyTorch keys (`input_block`, `stage2`..`stage4`, `conv5`, `branch1`,
+//! `branch2`); every hyper-parameter is read from the checkpoint's modules.
+
+use burn::module::Module;
+use burn::tensor::Tensor;
+
+use crate::Result;
+use crate::layers::{ConvBn, forward_chain};
+use crate::loader::Loader;
+
+/// An inverted-residual block with a `k x k` depth-wise convolution (`InvertedResidualK`).
+#[derive(Module, Debug)]
+pub struct InvertedResidualK {
+    /// First block of a stage: depth-wise conv, BN, 1x1 conv, BN, ReLU on the whole input;
+    /// empty otherwise (the first half of the channels passes through).
+    pub branch1: Vec<ConvBn>,
+    /// 1x1 conv, BN, ReLU, depth-wise conv, BN, 1x1 conv, BN, ReLU.
+    pub branch2: Vec<ConvBn>,
+}
+
+impl InvertedResidualK {
+    /// The block with torchvision's `channel_shuffle(cat(a, b), 2)` done as one interleaving
+    /// copy: `stack([a, b], 2)` viewed as `2c` channels puts `a[i]` at `2i` and `b[i]` at
+    /// `2i + 1`, which is the shuffle.
+    ///
+    /// # Shapes
+    /// - `x`: `[batch, channels_in, height, width]`
+    /// - output: `[batch, channels_out, height / stride, width / stride]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let (a, b) = if self.branch1.is_empty() {
+            let channels = x.dims()[1];
+            let half = channels / 2;
+            let x2 = x.clone().narrow(1, half, channels - half);
+            (x.narrow(1, 0, half), forward_chain(&self.branch2, x2))
+        } else {
+            (forward_chain(&self.branch1, x.clone()), forward_chain(&self.branch2, x))
+        };
+        let [n, c, h, w] = a.dims();
+        Tensor::stack::<5>(vec![a, b], 2).reshape([n, 2 * c, h, w])
+    }
+
+    fn load(loader: &mut Loader, path: &str) -> Result<Self> {
+        let class = loader.class(path)?;
+        if class != "InvertedResidualK" {
+            return Err(loader.fail(path, format!("expected an InvertedResidualK, found {class}")));
+        }
+        let branch1 = match loader.exists(&format!("{path}.branch1")) {
+            true => ConvBn::load_sequential(loader, &format!("{path}.branch1"))?,
+            false => Vec::new(),
+        };
+        let branch2 = ConvBn::load_sequential(loader, &format!("{path}.branch2"))?;
+        if branch2.is_empty() {
+            return Err(loader.fail(path, "branch2 is empty"));
+        }
+        Ok(Self { branch1, branch2 })
+    }
+}
+
+/// The ShuffleNetV2K base network.
+#[derive(Module, Debug)]
+pub struct ShuffleNetV2K {
+    /// 3x3 stride-2 conv, BN, ReLU (and the optional `input_conv2`).
+    pub input_block: Vec<ConvBn>,
+    /// Stage 2 (stride 4 -> 8 with the input block's 2).
+    pub stage2: Vec<InvertedResidualK>,
+    /// Stage 3.
+    pub stage3: Vec<InvertedResidualK>,
+    /// Stage 4.
+    pub stage4: Vec<InvertedResidualK>,
+    /// The final 1x1 conv, BN, ReLU (empty with `conv5_as_stage`).
+    pub conv5: Vec<ConvBn>,
+    /// `conv5_as_stage`: two inverted-residual blocks in place of `conv5`.
+    pub conv5_stage: Vec<InvertedResidualK>,
+}
+
+impl ShuffleNetV2K {
+    /// # Shapes
+    /// - `x`: `[batch, 3, height, width]`
+    /// - output: `[batch, features, ceil(height / 16), ceil(width / 16)]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let x = forward_chain(&self.input_block, x);
+        let x = [&self.stage2, &self.stage3, &self.stage4].into_iter().flatten().fold(x, |x, block| block.forward(x));
+        let x = forward_chain(&self.conv5, x);
+        self.conv5_stage.iter().fold(x, |x, block| block.forward(x))
+    }
+
+    pub(crate) fn load(loader: &mut Loader, path: &str) -> Result<Self> {
+        let input_block = ConvBn::load_sequential(loader, &format!("{path}.input_block"))?;
+        let stage = |loader: &mut Loader, name: &str| -> Result<Vec<InvertedResidualK>> {
+            let stage_path = format!("{path}.{name}");
+            let blocks = loader.children(&stage_path)?;
+            if blocks.is_empty() {
+                return Err(loader.fail(&stage_path, "empty stage"));
+            }
+            blocks.iter().map(|block| InvertedResidualK::load(loader, block)).collect()
+        };
+        let stage2 = stage(loader, "stage2")?;
+        let stage3 = stage(loader, "stage3")?;
+        let stage4 = stage(loader, "stage4")?;
+        let conv5_path = format!("{path}.conv5");
+        let first = loader.children(&conv5_path)?.into_iter().next();
+        let as_stage = match &first {
+            Some(first) => loader.class(first)? == "InvertedResidualK",
+            None => return Err(loader.fail(&conv5_path, "empty")),
+        };
+        let (conv5, conv5_stage) = match as_stage {
+            true => (Vec::new(), stage(loader, "conv5")?),
+            false => (ConvBn::load_sequential(loader, &conv5_path)?, Vec::new()),
+        };
+        Ok(Self { input_block, stage2, stage3, stage4, conv5, conv5_stage })
+    }
+}

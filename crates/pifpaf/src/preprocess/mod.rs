@@ -1,0 +1,250 @@
+//! openpifpaf's `Predictor` preprocessing: RGB, optional `RescaleAbsolute(long_edge)` (Pillow's
+//! bilinear resampling), `CenterPadTight(16)` for single images or `CenterPad(long_edge)` for
+//! batches, `ToTensor` and ImageNet normalization — and the [`InverseTransform`] that maps
+//! poses back to the original pixels.
+
+use std::path::Path;
+
+mod bilinear;
+
+use image::RgbImage;
+
+use crate::annotation::InverseTransform;
+use crate::{Error, Result};
+
+/// ImageNet channel means (openpifpaf `transforms.EVAL_TRANSFORM`).
+pub const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet channel standard deviations.
+pub const STD: [f32; 3] = [0.229, 0.224, 0.225];
+/// The padding colour of `CenterPadTight`.
+pub const PAD_FILL: [u8; 3] = [124, 116, 104];
+/// The largest image side accepted when decoding.
+pub const MAX_SIDE: u32 = 1 << 14;
+
+/// How the image is padded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Padding {
+    /// `CenterPadTight(multiple)`: to the next `k * multiple + 1` per side.
+    Tight {
+        /// The multiple, 16 in openpifpaf's predictor.
+        multiple: u32,
+    },
+    /// `CenterPad(size)`: to a `size x size` square, so that a batch stacks. openpifpaf fills
+    /// with a random grey; we fill with [`PAD_FILL`] so results are reproducible.
+    Square {
+        /// The side.
+        size: u32,
+    },
+}
+
+/// The predictor's preprocessing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Preprocess {
+    /// `--long-edge`: rescale so that the longer side has this many pixels.
+    pub long_edge: Option<u32>,
+    /// The padding.
+    pub padding: Padding,
+}
+
+/// A preprocessed image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prepared {
+    /// Normalized values, `(3, height, width)` row-major.
+    pub values: Vec<f32>,
+    /// Height after padding.
+    pub height: usize,
+    /// Width after padding.
+    pub width: usize,
+    /// Maps coordinates of this tensor back to the original image.
+    pub transform: InverseTransform,
+}
+
+impl Preprocess {
+    /// openpifpaf's `Predictor` preprocessing for `--long-edge` and `--batch-size`: batches need
+    /// a long edge, to which they are padded square.
+    pub fn predictor(long_edge: Option<u32>, batch_size: usize) -> Result<Self> {
+        let padding = match (batch_size, long_edge) {
+            (0, _) => return Err(Error::invalid("batch size", "must be at least 1")),
+            (1, _) => Padding::Tight { multiple: 16 },
+            (_, Some(size)) => Padding::Square { size },
+            (_, None) => {
+                return Err(Error::invalid("batch size", "--long-edge must be given for a batch size above 1"));
+            }
+        };
+        if long_edge.is_some_and(|e| !(2..=MAX_SIDE).contains(&e)) {
+            return Err(Error::invalid("long edge", format!("must be between 2 and {MAX_SIDE}")));
+        }
+        Ok(Self { long_edge, padding })
+    }
+
+    /// Rescales, pads and normalizes `image`.
+    pub fn apply(&self, image: &RgbImage) -> Result<Prepared> {
+        let (w, h) = image.dimensions();
+        if w == 0 || h == 0 {
+            return Err(Error::invalid("image", "it has no pixels"));
+        }
+        let mut transform = InverseTransform::default();
+        let rescaled;
+        let image = match self.long_edge {
+            Some(edge) => {
+                let (tw, th) = rescaled_size(w, h, edge);
+                if w < 2 || h < 2 || tw < 1 || th < 1 {
+                    return Err(Error::invalid(
+                        "image",
+                        format!("{w}x{h} is too small to rescale to long edge {edge}"),
+                    ));
+                }
+                rescaled = bilinear::resize(image, tw, th);
+                // openpifpaf `_scale`: factors from the corner pixels' centres.
+                transform.scale = [(tw - 1) as f32 / (w - 1) as f32, (th - 1) as f32 / (h - 1) as f32];
+                &rescaled
+            }
+            None => image,
+        };
+        let (w, h) = image.dimensions();
+        let (target_w, target_h) = match self.padding {
+            Padding::Tight { multiple } => (tight(w, multiple), tight(h, multiple)),
+            Padding::Square { size } => (size.max(w), size.max(h)),
+        };
+        let (left, top) = ((target_w - w) / 2, (target_h - h) / 2);
+        transform.offset = [-(left as f32), -(top as f32)];
+        let (tw, th) = (target_w as usize, target_h as usize);
+        let mut values = vec![0.0f32; 3 * tw * th];
+        for (c, plane) in values.chunks_exact_mut(tw * th).enumerate() {
+            let normalize = |v: u8| (f32::from(v) / 255.0 - MEAN[c]) / STD[c];
+            plane.fill(normalize(PAD_FILL[c]));
+            for (y, row) in image.rows().enumerate() {
+                let start = (y + top as usize) * tw + left as usize;
+                for (out, pixel) in plane[start..start + w as usize].iter_mut().zip(row) {
+                    *out = normalize(pixel.0[c]);
+                }
+            }
+        }
+        Ok(Prepared { values, height: th, width: tw, transform })
+    }
+}
+
+/// `CenterPadTight`'s side: the next `k * multiple + 1` at or above `side`.
+fn tight(side: u32, multiple: u32) -> u32 {
+    (side - 1).div_ceil(multiple.max(1)) * multiple.max(1) + 1
+}
+
+/// `RescaleAbsolute`'s target size (float64 arithmetic, truncated as Python's `int`).
+fn rescaled_size(w: u32, h: u32, long_edge: u32) -> (u32, u32) {
+    let s = f64::from(long_edge) / f64::from(w.max(h));
+    match h > w {
+        true => ((f64::from(w) * s) as u32, long_edge),
+        false => (long_edge, (f64::from(h) * s) as u32),
+    }
+}
+
+/// Decodes a JPEG or PNG image file as RGB, refusing images beyond [`MAX_SIDE`] pixels a side.
+pub fn read_image(path: &Path) -> Result<RgbImage> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_image(&bytes, path)
+}
+
+/// Decodes an encoded image held in memory as [`read_image`] does; `name` is used in errors.
+///
+/// JPEGs go through libjpeg-turbo (as mozjpeg), the decoder Pillow uses, so that pixels equal
+/// openpifpaf's exactly; a JPEG that ends before its end-of-image marker is an error, as in
+/// Pillow. Other formats go through the `image` crate.
+pub fn decode_image(bytes: &[u8], name: &Path) -> Result<RgbImage> {
+    let fail = |reason: String| Error::Image { path: name.to_owned(), reason };
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        return decode_jpeg(bytes).map_err(fail);
+    }
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes));
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_SIDE);
+    limits.max_image_height = Some(MAX_SIDE);
+    reader.limits(limits);
+    let reader = reader.with_guessed_format().map_err(|e| fail(e.to_string()))?;
+    Ok(reader.decode().map_err(|e| fail(e.to_string()))?.into_rgb8())
+}
+
+fn decode_jpeg(bytes: &[u8]) -> std::result::Result<RgbImage, String> {
+    // In entropy-coded data every 0xFF is followed by 0x00 or a restart marker, so the last
+    // end-of-image marker after the last start-of-scan is the file's own.
+    let last_scan = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]).ok_or("no image data in the JPEG")?;
+    if !bytes[last_scan..].windows(2).any(|w| w == [0xFF, 0xD9]) {
+        return Err("the JPEG is truncated (no end-of-image marker)".into());
+    }
+    // libjpeg reports fatal errors by unwinding (`resume_unwind`, no panic message); catch them.
+    let decoded = std::panic::catch_unwind(|| -> std::io::Result<(usize, usize, Vec<u8>)> {
+        let decompress = mozjpeg::Decompress::new_mem(bytes)?;
+        let (w, h) = decompress.size();
+        if w > MAX_SIDE as usize || h > MAX_SIDE as usize {
+            return Err(std::io::Error::other(format!(
+                "{w}x{h} pixels is beyond the {MAX_SIDE} pixels a side accepted"
+            )));
+        }
+        let mut started = decompress.rgb()?;
+        let pixels = started.read_scanlines::<u8>()?;
+        started.finish()?;
+        Ok((w, h, pixels))
+    });
+    let (w, h, pixels) = match decoded {
+        Ok(result) => result.map_err(|e| e.to_string())?,
+        Err(payload) => {
+            let message = payload
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()));
+            return Err(message.unwrap_or_else(|| "libjpeg failed".into()));
+        }
+    };
+    let (w, h) = (u32::try_from(w).map_err(|e| e.to_string())?, u32::try_from(h).map_err(|e| e.to_string())?);
+    RgbImage::from_raw(w, h, pixels).ok_or_else(|| "libjpeg returned fewer pixels than the image has".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tight_padding_reaches_the_next_multiple_plus_one() {
+        assert_eq!(tight(640, 16), 641);
+        assert_eq!(tight(641, 16), 641);
+        assert_eq!(tight(427, 16), 433);
+    }
+
+    #[test]
+    fn rescale_keeps_the_aspect_ratio_of_the_long_edge() {
+        assert_eq!(rescaled_size(640, 427, 321), (321, 214));
+        assert_eq!(rescaled_size(427, 640, 321), (214, 321));
+    }
+
+    #[test]
+    fn padding_shifts_the_inverse_transform() {
+        let image = RgbImage::from_pixel(10, 5, image::Rgb([255, 0, 0]));
+        let prepared = Preprocess::predictor(None, 1).unwrap().apply(&image).unwrap();
+        assert_eq!((prepared.width, prepared.height), (17, 17));
+        assert_eq!(prepared.transform.offset, [-3.0, -6.0]);
+        let red = (1.0 - MEAN[0]) / STD[0];
+        assert_eq!(prepared.values[6 * 17 + 3], red);
+        assert_eq!(prepared.values[0], (124.0 / 255.0 - MEAN[0]) / STD[0]);
+    }
+
+    #[test]
+    fn broken_images_are_errors_not_panics() {
+        let name = Path::new("x.jpg");
+        let image = RgbImage::from_pixel(32, 24, image::Rgb([10, 200, 30]));
+        for bytes in [&b"hello"[..], &[0xFF, 0xD8, 0xFF, 0xDA, 1, 2, 3][..], &[0xFF, 0xD8, 0xFF, 0xDA, 0xFF, 0xD9][..]]
+        {
+            let error = decode_image(bytes, name).unwrap_err().to_string();
+            assert!(error.starts_with("x.jpg: cannot decode the image"), "{error}");
+        }
+        let mut png = Vec::new();
+        image.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+        assert_eq!(decode_image(&png, name).unwrap(), image);
+        assert!(decode_image(&png[..png.len() / 2], name).is_err());
+    }
+
+    #[test]
+    fn batches_need_a_long_edge() {
+        assert!(Preprocess::predictor(None, 2).is_err());
+        assert!(Preprocess::predictor(Some(1), 1).is_err());
+        assert_eq!(Preprocess::predictor(Some(321), 4).unwrap().padding, Padding::Square { size: 321 });
+    }
+}
