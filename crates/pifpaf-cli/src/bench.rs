@@ -15,6 +15,69 @@ pub enum Command {
     /// Median decoder time per image over fixture cases (directories of <image>/fields.npz with
     /// meta.json), single-threaded unless --parallel, reading excluded.
     Decoder(DecoderBench),
+    /// Median network forward time (eval mode, BatchNorm folded) on one input.
+    Forward(ForwardBench),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ForwardBench {
+    #[command(flatten)]
+    network: crate::network::NetworkArgs,
+    /// A preprocessed input `(batch, 3, H, W)` as .npy.
+    #[arg(long, conflicts_with = "size", required_unless_present = "size")]
+    input: Option<PathBuf>,
+    /// A synthetic input of HEIGHTxWIDTH instead (e.g. 481x641).
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(usize, usize)>,
+    /// Timed forward passes (after two untimed ones).
+    #[arg(long, default_value_t = 10)]
+    repeat: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_size(text: &str) -> Result<(usize, usize), String> {
+    let parse = |s: &str| s.trim().parse::<usize>().ok().filter(|&v| (2..=8192).contains(&v));
+    match text.split_once('x').map(|(h, w)| (parse(h), parse(w))) {
+        Some((Some(h), Some(w))) => Ok((h, w)),
+        _ => Err(format!("{text:?} is not HEIGHTxWIDTH with sides from 2 to 8192")),
+    }
+}
+
+fn forward(bench: &ForwardBench) -> Result<()> {
+    let network = bench.network.load(false)?;
+    let (values, shape) = match (&bench.input, bench.size) {
+        (Some(input), _) => {
+            let array = pifpaf::fields::read_npy(input)?;
+            let shape: [usize; 4] = array.shape().try_into()?;
+            (array.as_standard_layout().iter().copied().collect::<Vec<f32>>(), shape)
+        }
+        (None, Some((h, w))) => {
+            // A smooth, image-like pattern: the timing does not depend on the values.
+            let values =
+                (0..3 * h * w).map(|i| ((i % w) as f32 * 0.01).sin() + ((i / w) as f32 * 0.013).cos()).collect();
+            (values, [1, 3, h, w])
+        }
+        (None, None) => anyhow::bail!("give --input or --size"),
+    };
+    let mut times = Vec::with_capacity(bench.repeat);
+    for run in 0..bench.repeat.max(1) + 2 {
+        let start = Instant::now();
+        std::hint::black_box(network.fields_of(values.clone(), shape)?);
+        if run >= 2 {
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    let median = 0.5 * (times[(n - 1) / 2] + times[n / 2]);
+    if bench.json {
+        println!("{}", serde_json::json!({"input": shape, "median_ms": median, "min_ms": times[0]}));
+    } else {
+        println!("forward {shape:?}: median {median:.1} ms, fastest {:.1} ms over {n} runs", times[0]);
+    }
+    Ok(())
 }
 
 #[derive(Debug, clap::Args)]
@@ -44,6 +107,7 @@ struct CaseMeta {
 pub fn run(command: &Command) -> Result<()> {
     match command {
         Command::Decoder(bench) => bench.cases.iter().try_for_each(|case| decoder_case(case, bench)),
+        Command::Forward(bench) => forward(bench),
     }
 }
 

@@ -27,8 +27,8 @@ pub struct Args {
     output: PathBuf,
 }
 
-pub fn run(args: &Args) -> Result<()> {
-    let network = args.network.load()?;
+pub fn run(args: &Args, quiet: bool) -> Result<()> {
+    let network = args.network.load(quiet)?;
     let per_image = match (&args.input, &args.image) {
         (Some(input), _) => {
             let array = pifpaf::fields::read_npy(input)?;

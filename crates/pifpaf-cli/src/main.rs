@@ -85,7 +85,7 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     let result = match cli.command {
         Command::Predict(args) => predict::run(&args, cli.quiet),
-        Command::Fields(args) => fields::run(&args),
+        Command::Fields(args) => fields::run(&args, cli.quiet),
         Command::Decode(args) => decode::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),

@@ -1,25 +1,41 @@
 //! The network flags shared by `fields`, `predict` and `bench forward`, and loading the
 //! network they name.
 
-use std::path::PathBuf;
-
 use anyhow::Result;
-use pifpaf_nn::{Device, LoadOptions, Network};
+use indicatif::{ProgressBar, ProgressStyle};
+use pifpaf_nn::{Device, LoadOptions, Network, zoo};
 
 /// Which checkpoint to run.
 #[derive(Debug, Clone, clap::Args)]
 pub struct NetworkArgs {
-    /// An openpifpaf checkpoint file (.pkl).
-    #[arg(long)]
-    pub checkpoint: PathBuf,
+    /// A published checkpoint's name (fetched once into torch hub's cache), a URL, or a local
+    /// openpifpaf checkpoint file (.pkl).
+    #[arg(long, default_value = "shufflenetv2k16")]
+    pub checkpoint: String,
 }
 
 impl NetworkArgs {
-    /// Loads the checkpoint for inference (BatchNorm folded) on the default device.
-    pub fn load(&self) -> Result<Network> {
+    /// Resolves the checkpoint (downloading it with a progress bar if needed) and loads it for
+    /// inference (BatchNorm folded) on the default device.
+    pub fn load(&self, quiet: bool) -> Result<Network> {
+        let bar = ProgressBar::hidden();
+        let mut progress = |done: u64, total: Option<u64>| {
+            if bar.is_hidden() && !quiet {
+                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                let style = ProgressStyle::with_template("downloading {msg} {bar:40} {bytes}/{total_bytes} {eta} left");
+                bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
+                bar.set_message(self.checkpoint.clone());
+            }
+            if let Some(total) = total {
+                bar.set_length(total);
+            }
+            bar.set_position(done);
+        };
+        let path = zoo::resolve(&self.checkpoint, &mut progress)?;
+        bar.finish_and_clear();
         let started = std::time::Instant::now();
-        let network = Network::from_checkpoint(&self.checkpoint, &Device::default(), LoadOptions::default())?;
-        tracing::info!("loaded {} in {:.2?}", self.checkpoint.display(), started.elapsed());
+        let network = Network::from_checkpoint(&path, &Device::default(), LoadOptions::default())?;
+        tracing::info!("loaded {} in {:.2?}", path.display(), started.elapsed());
         Ok(network)
     }
 }

@@ -71,7 +71,7 @@ struct Computed {
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let preprocess = Preprocess::predictor(args.long_edge, args.batch_size)?;
-    let network = args.network.load()?;
+    let network = args.network.load(quiet)?;
     let (decoder, heads) = network.decoder(args.decoder.config(), args.dense_connections)?;
     for image in &args.images {
         output_path(&args.json_output, image, args.images.len())?;

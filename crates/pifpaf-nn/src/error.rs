@@ -19,6 +19,14 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// A checkpoint name could not be resolved to a file.
+    #[error("checkpoint {checkpoint}: {reason}")]
+    Checkpoint {
+        /// What `--checkpoint` said.
+        checkpoint: String,
+        /// What is wrong, and how to pass a local file.
+        reason: String,
+    },
     /// An input tensor does not fit the network.
     #[error("{what}: {reason}")]
     Input {

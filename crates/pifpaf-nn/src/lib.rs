@@ -14,6 +14,7 @@ mod loader;
 pub mod model;
 pub mod resnet;
 pub mod shufflenetv2k;
+pub mod zoo;
 
 pub use burn::tensor::{Device, Tensor};
 pub use error::{Error, Result};
