@@ -82,9 +82,15 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} images, {per_sec}, {eta} left")?),
     };
     let failures = std::sync::atomic::AtomicUsize::new(0);
-    let report = |path: &Path, error: anyhow::Error| {
-        progress.suspend(|| eprintln!("pifpaf: error: {}: {error:#}", path.display()));
+    // Errors name their image, and the other images go on; a single image's error is the
+    // command's.
+    let single_error = std::sync::Mutex::new(None);
+    let report = |error: anyhow::Error| {
         failures.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        match args.images.len() {
+            1 => *single_error.lock().unwrap_or_else(|e| e.into_inner()) = Some(error),
+            _ => progress.suspend(|| eprintln!("pifpaf: error: {error:#}")),
+        }
     };
     let (loaded_tx, loaded_rx) = sync_channel::<Loaded>(2 * args.batch_size);
     let (computed_tx, computed_rx) = sync_channel::<Computed>(2 * args.batch_size);
@@ -98,7 +104,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
                         }
                     }
                     Err(error) => {
-                        report(path, error.into());
+                        report(error.into());
                         progress.inc(1);
                     }
                 }
@@ -109,7 +115,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             for computed in computed_rx {
                 let path = &args.images[computed.index];
                 if let Err(error) = write_poses(args, &decoder, &heads, &computed, path) {
-                    report(path, error);
+                    report(error.context(path.display().to_string()));
                 }
                 progress.inc(1);
             }
@@ -133,7 +139,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
                 Err(error) => {
                     let error = anyhow::Error::from(error);
                     for loaded in &batch {
-                        report(&args.images[loaded.index], anyhow::anyhow!("{error:#}"));
+                        report(anyhow::anyhow!("{}: {error:#}", args.images[loaded.index].display()));
                         progress.inc(1);
                     }
                 }
@@ -144,6 +150,9 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         Ok(())
     })?;
     progress.finish_and_clear();
+    if let Some(error) = single_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        return Err(error);
+    }
     match failures.into_inner() {
         0 => Ok(()),
         n => anyhow::bail!("{n} of {} images failed", args.images.len()),

@@ -101,3 +101,48 @@ fn fields_match_the_network_fixture() {
         }
     }
 }
+
+/// One bad image among good ones: reported by name, the others written, exit status 1; alone,
+/// a one-line error.
+#[test]
+fn bad_images_are_reported_and_the_others_go_on() {
+    let dir = temp_dir("bad-images");
+    let good = shared().join("data/samples/000000081988.jpg");
+    let bytes = std::fs::read(&good).unwrap();
+    let truncated = dir.join("truncated.jpg");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let text = dir.join("text.png");
+    std::fs::write(&text, "not an image").unwrap();
+    let checkpoint = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/tiny/tiny.pkl");
+    let checkpoint = checkpoint.to_str().unwrap();
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let images = [good.to_str().unwrap(), truncated.to_str().unwrap(), text.to_str().unwrap()];
+    let args =
+        [&["predict", "--quiet", "--checkpoint", checkpoint, "--json-output", out.to_str().unwrap()][..], &images]
+            .concat();
+    let output = pifpaf(&args);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("truncated.jpg: cannot decode the image: the JPEG is truncated"), "{stderr}");
+    assert!(
+        stderr.contains("text.png: cannot decode the image") && stderr.contains("2 of 3 images failed"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let written = read_json(&out.join("000000081988.jpg.predictions.json"));
+    assert!(written.is_array());
+
+    for (image, needle) in [(truncated.to_str().unwrap(), "truncated"), ("absent.jpg", "absent.jpg")] {
+        let output = pifpaf(&["predict", "--checkpoint", checkpoint, image]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(1), "{stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(needle), "{stderr}");
+    }
+    let broken = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/tiny/shape-mismatch.pkl");
+    let output = pifpaf(&["predict", "--checkpoint", broken.to_str().unwrap(), good.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("shape-mismatch.pkl") && stderr.contains("base_net.stage3.0.branch2.0.weight"), "{stderr}");
+}
