@@ -16,7 +16,9 @@ use crate::loader::Loader;
 /// A composite-field head.
 #[derive(Module, Debug)]
 pub struct CompositeField4 {
-    /// `Dropout2d` on the head's input (training only; openpifpaf's `--cf4-dropout`).
+    /// Dropout on the head's input with openpifpaf's `--cf4-dropout` probability (identity in
+    /// inference). burn's is element-wise where openpifpaf's `Dropout2d` drops whole channels:
+    /// training must mind the difference.
     pub dropout: Dropout,
     /// The 1x1 convolution to `fields x components x upsample²` channels.
     pub conv: Conv2d,
