@@ -10,6 +10,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::Array4;
 use pifpaf::annotation::AnnotationJson;
+use pifpaf::image::RgbImage;
 use pifpaf::preprocess::{Prepared, Preprocess, read_image};
 
 use crate::decoder_args::DecoderArgs;
@@ -37,6 +38,10 @@ pub struct Args {
     /// Write predictions as JSON (see above).
     #[arg(long, num_args = 0..=1, value_name = "DIR")]
     json_output: Option<Option<PathBuf>>,
+    /// Also write each image with its poses drawn, as `<image file name>.predictions.jpeg`,
+    /// placed as --json-output places the JSON.
+    #[arg(long, num_args = 0..=1, value_name = "DIR")]
+    image_output: Option<Option<PathBuf>>,
     /// Also read the dense-connection CAF head `caf25`.
     #[arg(long)]
     dense_connections: bool,
@@ -44,13 +49,18 @@ pub struct Args {
     decoder: DecoderArgs,
 }
 
-/// Where the predictions of `image` go, as openpifpaf's `out_name`.
-fn output_path(arg: &Option<Option<PathBuf>>, image: &Path, n_images: usize) -> Result<Option<PathBuf>> {
+/// Where the output of `image` with `extension` goes, as openpifpaf's `out_name`.
+fn output_path(
+    arg: &Option<Option<PathBuf>>,
+    image: &Path,
+    n_images: usize,
+    extension: &str,
+) -> Result<Option<PathBuf>> {
     let name = image.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     Ok(match arg {
         None => None,
-        Some(None) => Some(image.with_file_name(format!("{name}.predictions.json"))),
-        Some(Some(dir)) if dir.is_dir() => Some(dir.join(format!("{name}.predictions.json"))),
+        Some(None) => Some(image.with_file_name(format!("{name}{extension}"))),
+        Some(Some(dir)) if dir.is_dir() => Some(dir.join(format!("{name}{extension}"))),
         Some(Some(file)) if n_images == 1 => Some(file.clone()),
         Some(Some(dir)) => {
             anyhow::bail!("--json-output {}: not a directory, and there are several images", dir.display())
@@ -58,23 +68,35 @@ fn output_path(arg: &Option<Option<PathBuf>>, image: &Path, n_images: usize) -> 
     })
 }
 
+const JSON: &str = ".predictions.json";
+const JPEG: &str = ".predictions.jpeg";
+
 struct Loaded {
     index: usize,
     prepared: Prepared,
+    /// The decoded image, kept for --image-output.
+    image: Option<RgbImage>,
 }
 
 struct Computed {
     index: usize,
     transform: pifpaf::annotation::InverseTransform,
     fields: Vec<Array4<f32>>,
+    image: Option<RgbImage>,
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let preprocess = Preprocess::predictor(args.long_edge, args.batch_size)?;
     let network = args.network.load(quiet)?;
     let (decoder, heads) = network.decoder(args.decoder.config(), args.dense_connections)?;
+    // openpifpaf draws the CAF head's skeleton.
+    let skeleton = match &network.heads[heads[1]] {
+        pifpaf::headmeta::HeadMeta::Caf(caf) => caf.skeleton.clone(),
+        pifpaf::headmeta::HeadMeta::Cif(cif) => cif.draw_skeleton.clone(),
+    };
     for image in &args.images {
-        output_path(&args.json_output, image, args.images.len())?;
+        output_path(&args.json_output, image, args.images.len(), JSON)?;
+        output_path(&args.image_output, image, args.images.len(), JPEG)?;
     }
     let progress = match quiet || args.images.len() < 2 {
         true => ProgressBar::hidden(),
@@ -97,9 +119,13 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     std::thread::scope(|scope| -> Result<()> {
         scope.spawn(|| {
             for (index, path) in args.images.iter().enumerate() {
-                match read_image(path).and_then(|image| preprocess.apply(&image)) {
-                    Ok(prepared) => {
-                        if loaded_tx.send(Loaded { index, prepared }).is_err() {
+                let loaded = read_image(path).and_then(|image| {
+                    let prepared = preprocess.apply(&image)?;
+                    Ok((prepared, args.image_output.is_some().then_some(image)))
+                });
+                match loaded {
+                    Ok((prepared, image)) => {
+                        if loaded_tx.send(Loaded { index, prepared, image }).is_err() {
                             return;
                         }
                     }
@@ -114,13 +140,13 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         let writer = scope.spawn(|| {
             for computed in computed_rx {
                 let path = &args.images[computed.index];
-                if let Err(error) = write_poses(args, &decoder, &heads, &computed, path) {
+                if let Err(error) = write_poses(args, &decoder, &heads, &skeleton, &computed, path) {
                     report(error.context(path.display().to_string()));
                 }
                 progress.inc(1);
             }
         });
-        let mut batch = Vec::with_capacity(args.batch_size);
+        let mut batch: Vec<Loaded> = Vec::with_capacity(args.batch_size);
         let mut received = loaded_rx.iter();
         loop {
             batch.clear();
@@ -131,8 +157,9 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             let prepared: Vec<&Prepared> = batch.iter().map(|l| &l.prepared).collect();
             match network.fields(&prepared) {
                 Ok(per_image) => {
-                    for (loaded, fields) in batch.iter().zip(per_image) {
-                        let computed = Computed { index: loaded.index, transform: loaded.prepared.transform, fields };
+                    for (loaded, fields) in batch.iter_mut().zip(per_image) {
+                        let (index, transform, image) = (loaded.index, loaded.prepared.transform, loaded.image.take());
+                        let computed = Computed { index, transform, fields, image };
                         computed_tx.send(computed).context("the writer stopped")?;
                     }
                 }
@@ -164,15 +191,22 @@ fn write_poses(
     args: &Args,
     decoder: &pifpaf::decoder::CifCaf,
     heads: &[usize],
+    skeleton: &[pifpaf::metadata::Connection],
     computed: &Computed,
     path: &Path,
 ) -> Result<()> {
     let cif = computed.fields[heads[0]].view();
     let cafs: Vec<_> = heads[1..].iter().map(|&i| computed.fields[i].view()).collect();
-    let poses = decoder.decode(cif, &cafs)?;
-    let json: Vec<AnnotationJson> = poses.iter().map(|pose| computed.transform.apply(pose).to_json()).collect();
+    let poses: Vec<_> = decoder.decode(cif, &cafs)?.iter().map(|pose| computed.transform.apply(pose)).collect();
+    let json: Vec<AnnotationJson> = poses.iter().map(|pose| pose.to_json()).collect();
     let text = serde_json::to_string(&json)?;
-    match output_path(&args.json_output, path, args.images.len())? {
+    if let (Some(out), Some(image)) = (output_path(&args.image_output, path, args.images.len(), JPEG)?, &computed.image)
+    {
+        let mut image = image.clone();
+        pifpaf::draw::draw_poses(&mut image, &poses, skeleton);
+        pifpaf::draw::write_jpeg(&image, &out)?;
+    }
+    match output_path(&args.json_output, path, args.images.len(), JSON)? {
         Some(out) => std::fs::write(&out, text).with_context(|| format!("cannot write {}", out.display()))?,
         None => println!("{}", serde_json::json!({"image": path, "predictions": json})),
     }

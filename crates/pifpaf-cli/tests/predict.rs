@@ -53,7 +53,7 @@ fn predict_matches_openpifpaf_on_the_detector_fixture() {
     let out = temp_dir("detector");
     let checkpoint = fixture.join("shufflenetv2k16-detector.pkl");
     let mut args = vec!["predict", "--checkpoint", checkpoint.to_str().unwrap(), "--long-edge", "321"];
-    args.extend(["--json-output", out.to_str().unwrap()]);
+    args.extend(["--json-output", out.to_str().unwrap(), "--image-output", out.to_str().unwrap()]);
     args.extend(images.iter().map(String::as_str));
     let output = pifpaf(&args);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
@@ -63,6 +63,9 @@ fn predict_matches_openpifpaf_on_the_detector_fixture() {
         let name = format!("{}.predictions.json", Path::new(image).file_name().unwrap().to_string_lossy());
         let reference = read_json(&fixture.join("predictions").join(&name));
         let ours = read_json(&out.join(&name));
+        let drawn = out.join(name.replace(".predictions.json", ".predictions.jpeg"));
+        let drawn = pifpaf::preprocess::read_image(&drawn).unwrap();
+        assert_eq!(drawn.dimensions(), pifpaf::preprocess::read_image(Path::new(image)).unwrap().dimensions());
         let (reference, ours) = (reference.as_array().unwrap(), ours.as_array().unwrap());
         let mut used = vec![false; ours.len()];
         for pose in reference {

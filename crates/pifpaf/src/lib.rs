@@ -10,6 +10,7 @@
 pub mod annotation;
 pub mod checkpoint;
 pub mod decoder;
+pub mod draw;
 mod error;
 pub mod eval;
 pub mod fields;
@@ -18,3 +19,5 @@ pub mod metadata;
 pub mod preprocess;
 
 pub use error::{Error, Result};
+/// The image crate, whose `RgbImage` the preprocessing and drawing take.
+pub use image;
