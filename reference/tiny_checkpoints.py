@@ -9,6 +9,7 @@ Written to OUT/:
   missing-tensor.pkl    one BatchNorm without its running variance
   nan-weight.pkl        a NaN in a conv weight
   process-input.pkl     an input module (openpifpaf CrossTalk) the network does not support
+  extra-tensor.pkl      a parameter no module of the network reads
 
   python tiny_checkpoints.py --out reference/fixtures/tiny
 """
@@ -80,6 +81,10 @@ def main():
     broken = tiny()
     broken.process_input = nets.CrossTalk()
     save(broken, out('process-input.pkl'))
+
+    broken = tiny()
+    broken.base_net.extra = torch.nn.Parameter(torch.zeros(3))
+    save(broken, out('extra-tensor.pkl'))
 
 
 if __name__ == '__main__':

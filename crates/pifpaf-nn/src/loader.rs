@@ -173,7 +173,7 @@ impl<'a> Loader<'a> {
         let names: Vec<&str> = self.unread.iter().take(5).map(String::as_str).collect();
         let more = self.unread.len().saturating_sub(names.len());
         let more = if more > 0 { format!(" and {more} more") } else { String::new() };
-        Err(self.fail("", format!("tensors the network does not use: {}{more}", names.join(", "))))
+        Err(self.fail("model", format!("tensors the network does not use: {}{more}", names.join(", "))))
     }
 }
 

@@ -88,7 +88,7 @@ impl Network {
             reason,
         };
         if model_class.as_deref() != Some("Shell") {
-            return Err(fail("", format!("the model is {model_class:?}, not an openpifpaf Shell")));
+            return Err(fail("model", format!("the model is {model_class:?}, not an openpifpaf Shell")));
         }
         let mut loader = Loader::new(&mut checkpoint, path.to_owned(), device, options.fold_batchnorm);
         for unsupported in ["process_input", "process_heads"] {

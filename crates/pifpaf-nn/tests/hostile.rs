@@ -46,6 +46,7 @@ fn broken_checkpoints_are_refused_with_the_module_named() {
         ("missing-tensor.pkl", "base_net.conv5.1.running_var: missing tensor"),
         ("nan-weight.pkl", "base_net.input_block.0.0.weight: non-finite value NaN"),
         ("process-input.pkl", "process_input: input and head post-processing modules are not supported"),
+        ("extra-tensor.pkl", "model: tensors the network does not use: base_net.extra"),
     ] {
         let error = load(&tiny().join(file)).unwrap_err().to_string();
         assert!(error.contains(file) && error.contains(needle), "{file}: {error}");
