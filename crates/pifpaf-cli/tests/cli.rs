@@ -1,25 +1,15 @@
 //! The `pifpaf` binary end to end: outputs on the reference fixtures, and a one-line error with
 //! a non-zero exit status, never a panic, for every bad input.
 
+mod common;
+
+use common::{pifpaf, shared, temp_dir};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use ndarray::Array4;
 use ndarray_npy::NpzWriter;
-
-fn shared() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
-}
-
-fn pifpaf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pifpaf")).args(args).output().unwrap()
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Asserts a clean failure: exit status 1 (2 for bad usage), one line on stderr that mentions
 /// `needle`.

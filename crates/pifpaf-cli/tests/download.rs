@@ -2,21 +2,14 @@
 //! tiny fixture checkpoint: download into torch hub's cache (`TORCH_HOME`), the hash check of
 //! the file name's SHA-256 prefix, reuse of the cached file, and the message when offline.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{temp_dir, tiny};
+
+use std::path::Path;
 use std::process::{Command, Output};
 
 use sha2::{Digest, Sha256};
-
-fn tiny() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/tiny")
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-download-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Serves `body` for every request until dropped; returns the base URL.
 fn serve(body: Vec<u8>) -> (String, std::thread::JoinHandle<()>, std::sync::Arc<tiny_http::Server>) {

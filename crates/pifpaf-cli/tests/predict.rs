@@ -3,24 +3,13 @@
 //! coco-mini train images, and `openpifpaf.Predictor`'s predictions at `--long-edge 321`), and
 //! the network fixture's head outputs.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+
+use common::{pifpaf, shared, temp_dir, tiny};
+
+use std::path::Path;
 
 use serde_json::Value;
-
-fn shared() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
-}
-
-fn pifpaf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pifpaf")).args(args).output().unwrap()
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-predict-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn read_json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -116,7 +105,7 @@ fn bad_images_are_reported_and_the_others_go_on() {
     std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
     let text = dir.join("text.png");
     std::fs::write(&text, "not an image").unwrap();
-    let checkpoint = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/tiny/tiny.pkl");
+    let checkpoint = tiny().join("tiny.pkl");
     let checkpoint = checkpoint.to_str().unwrap();
     let out = dir.join("out");
     std::fs::create_dir_all(&out).unwrap();
@@ -143,7 +132,7 @@ fn bad_images_are_reported_and_the_others_go_on() {
         assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
         assert!(stderr.contains(needle), "{stderr}");
     }
-    let broken = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/tiny/shape-mismatch.pkl");
+    let broken = tiny().join("shape-mismatch.pkl");
     let output = pifpaf(&["predict", "--checkpoint", broken.to_str().unwrap(), good.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
