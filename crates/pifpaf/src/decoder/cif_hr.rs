@@ -23,6 +23,16 @@ fn approx_exp(x: f32) -> f32 {
     if (-2.0..=2.0).contains(&x) { y } else { 0.0 }
 }
 
+/// The Gaussian's exponent `-0.5 * d2 / sigma2`. openpifpaf computes it in double precision
+/// (its `-0.5` is a double) and rounds to float; one float division gives the same float: the
+/// halving is exact, and a correctly rounded double quotient of floats rounded to float is the
+/// correctly rounded float quotient (double rounding is innocuous for division when the wider
+/// format has at least `2 * 24 + 2` bits).
+#[inline]
+fn exponent(d2: f32, sigma2: f32) -> f32 {
+    -0.5 * (d2 / sigma2)
+}
+
 /// One truncated Gaussian.
 #[derive(Debug, Clone, Copy, Default)]
 struct Splat {
@@ -50,7 +60,7 @@ impl Splat {
         let touched = in_box & (dx2 + dy2 <= self.sigma2);
         // the closest pixel gets the full value
         let closest = (dx2 < 0.25) & (dy2 < 0.25);
-        let falloff = approx_exp((-0.5 * f64::from(dx2 + dy2) / f64::from(self.sigma2)) as f32);
+        let falloff = approx_exp(exponent(dx2 + dy2, self.sigma2));
         let value = if closest { self.v } else { self.v * falloff };
         (if touched { value } else { 0.0 }, touched)
     }
@@ -99,22 +109,21 @@ impl CifHrField {
             (plane(layout.confidence(0)), plane(layout.vector_x(0)), plane(layout.vector_y(0)), plane(layout.scale(0)));
         let stride_f = stride as f32;
         let min_scale = (config.min_scale / stride as f64) as f32;
-        let splats: Vec<Splat> = cells
-            .iter()
-            .map(|&cell| cell as usize)
-            .filter(|&cell| f64::from(confidence[cell]) >= config.threshold && scales[cell] >= min_scale)
-            .map(|cell| {
-                let (x, y) = (xs[cell] * stride_f, ys[cell] * stride_f);
-                let sigma = (0.5 * f64::from(scales[cell]) * stride as f64).max(1.0) as f32;
-                let x0 = ((x - sigma) as i64).clamp(0, width as i64 - 1);
-                let y0 = ((y - sigma) as i64).clamp(0, height as i64 - 1);
-                let x1 = ((x + sigma + 1.0) as i64).clamp(x0 + 1, width as i64);
-                let y1 = ((y + sigma + 1.0) as i64).clamp(y0 + 1, height as i64);
-                // in range: the map is at most `Strides::MAX_BASE` times a field's size
-                let [x0, y0, x1, y1] = [x0, y0, x1, y1].map(|v| v as i32);
-                Splat { v: confidence[cell] / config.neighbors, x, y, sigma2: sigma * sigma, x0, y0, x1, y1 }
-            })
-            .collect();
+        let mut splats = Vec::with_capacity(cells.len());
+        for cell in cells.iter().map(|&cell| cell as usize) {
+            if f64::from(confidence[cell]) < config.threshold || scales[cell] < min_scale {
+                continue;
+            }
+            let (x, y) = (xs[cell] * stride_f, ys[cell] * stride_f);
+            let sigma = (0.5 * f64::from(scales[cell]) * stride as f64).max(1.0) as f32;
+            let x0 = ((x - sigma) as i64).clamp(0, width as i64 - 1);
+            let y0 = ((y - sigma) as i64).clamp(0, height as i64 - 1);
+            let x1 = ((x + sigma + 1.0) as i64).clamp(x0 + 1, width as i64);
+            let y1 = ((y + sigma + 1.0) as i64).clamp(y0 + 1, height as i64);
+            // in range: the map is at most `Strides::MAX_BASE` times a field's size
+            let [x0, y0, x1, y1] = [x0, y0, x1, y1].map(|v| v as i32);
+            splats.push(Splat { v: confidence[cell] / config.neighbors, x, y, sigma2: sigma * sigma, x0, y0, x1, y1 });
+        }
 
         // Copy every splat into the buckets of the grid its box overlaps.
         let buckets_x = width.div_ceil(BUCKET);
@@ -123,19 +132,24 @@ impl CifHrField {
             let by = s.y0 as usize / BUCKET..=(s.y1 as usize - 1) / BUCKET;
             by.flat_map(move |y| bx.clone().map(move |x| y * buckets_x + x))
         };
-        let mut starts = vec![0u32; buckets_x * height.div_ceil(BUCKET) + 1];
+        // Counting sort: count the copies per bucket, turn the counts into the end of each
+        // bucket's range, then place the splats last to first so that every bucket keeps
+        // insertion order; `starts[b]` ends up at the first of bucket `b`.
+        let n_buckets = buckets_x * height.div_ceil(BUCKET);
+        let mut starts = vec![0u32; n_buckets + 1];
         for b in splats.iter().flat_map(covered) {
-            starts[b + 1] += 1;
+            starts[b] += 1;
         }
-        for b in 1..starts.len() {
-            starts[b] += starts[b - 1];
+        let mut end = 0;
+        for start in &mut starts {
+            end += *start;
+            *start = end;
         }
-        let mut next = starts.clone();
-        let mut members = vec![Splat::default(); *starts.last().unwrap_or(&0) as usize];
-        for s in &splats {
+        let mut members = vec![Splat::default(); end as usize];
+        for s in splats.iter().rev() {
             for b in covered(s) {
-                members[next[b] as usize] = *s;
-                next[b] += 1;
+                starts[b] -= 1;
+                members[starts[b] as usize] = *s;
             }
         }
         Self { starts, members, width, height }
@@ -175,12 +189,19 @@ impl CifHrField {
         let b = (py as usize / BUCKET) * self.width.div_ceil(BUCKET) + px as usize / BUCKET;
         let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
         // Adding the 0 of an untouched splat leaves the sum as it is, so the sum runs over the
-        // touched ones in openpifpaf's order.
+        // touched ones in openpifpaf's order. The values of a chunk are independent and are
+        // computed before the (sequential) clamped sum.
         let (mut sum, mut touched) = (0.0f32, false);
-        for splat in members {
-            let (value, hit) = splat.value_at(px, py);
-            sum = (sum + value).min(1.0);
-            touched |= hit;
+        for chunk in members.chunks(8) {
+            let mut values = [0.0f32; 8];
+            for (value, splat) in values.iter_mut().zip(chunk) {
+                let (v, hit) = splat.value_at(px, py);
+                *value = v;
+                touched |= hit;
+            }
+            for value in &values[..chunk.len()] {
+                sum = (sum + value).min(1.0);
+            }
         }
         touched.then_some(sum)
     }
@@ -311,6 +332,26 @@ mod tests {
         assert_eq!(dense_reference(&cif, 8)[[0, 16, 16]], 1.0);
         assert!(field.value(20.0, 16.0).unwrap() < 1.0, "at one sigma the sum stays below the clamp");
         assert_eq!(field.value(21.0, 16.0), None, "beyond one sigma nothing is added");
+    }
+
+    #[test]
+    fn the_float_exponent_equals_the_double_one() {
+        // random squared distances up to sigma2, as the map evaluates them
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for _ in 0..1_000_000 {
+            let sigma = 1.0 + 40.0 * uniform();
+            let sigma2 = sigma * sigma;
+            let (dx, dy) = (sigma * uniform(), sigma * uniform());
+            let d2 = dx * dx + dy * dy;
+            let double = (-0.5 * f64::from(d2) / f64::from(sigma2)) as f32;
+            assert_eq!(exponent(d2, sigma2).to_bits(), double.to_bits(), "d2 {d2} sigma2 {sigma2}");
+        }
     }
 
     #[test]
