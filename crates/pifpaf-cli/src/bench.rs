@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use pifpaf::metadata::Dataset;
 
 use pifpaf::decoder::CifCafConfig;
+use pifpaf_nn::{Device, LoadOptions, Network};
 
 use crate::decode::decoder;
 
@@ -17,6 +18,43 @@ pub enum Command {
     Decoder(DecoderBench),
     /// Median network forward time (eval mode, BatchNorm folded) on one input.
     Forward(ForwardBench),
+    /// Median time to load networks for inference, each file in turn, with the ratio to the
+    /// first (e.g. a .pkl and its `pifpaf convert` .safetensors).
+    Load(LoadBench),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct LoadBench {
+    /// Local checkpoint files (.pkl or .safetensors).
+    #[arg(required = true)]
+    checkpoints: Vec<PathBuf>,
+    /// Loads per file, alternating between the files.
+    #[arg(long, default_value_t = 5)]
+    repeat: usize,
+}
+
+fn load(bench: &LoadBench) -> Result<()> {
+    let mut times = vec![Vec::with_capacity(bench.repeat); bench.checkpoints.len()];
+    for _ in 0..bench.repeat.max(1) {
+        for (path, times) in bench.checkpoints.iter().zip(&mut times) {
+            let start = Instant::now();
+            let network = Network::from_checkpoint(path, &Device::default(), LoadOptions::default())?;
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+            std::hint::black_box(network);
+        }
+    }
+    let medians: Vec<f64> = times.iter_mut().map(|t| median(t)).collect();
+    for (path, m) in bench.checkpoints.iter().zip(&medians) {
+        println!("{}: median {m:.1} ms, {:.2}x the first's time", path.display(), m / medians[0]);
+    }
+    Ok(())
+}
+
+/// The median of `times` (sorted in place).
+fn median(times: &mut [f64]) -> f64 {
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    0.5 * (times[(n - 1) / 2] + times[n / 2])
 }
 
 #[derive(Debug, clap::Args)]
@@ -69,9 +107,8 @@ fn forward(bench: &ForwardBench) -> Result<()> {
             times.push(start.elapsed().as_secs_f64() * 1e3);
         }
     }
-    times.sort_by(f64::total_cmp);
+    let median = median(&mut times);
     let n = times.len();
-    let median = 0.5 * (times[(n - 1) / 2] + times[n / 2]);
     if bench.json {
         println!("{}", serde_json::json!({"input": shape, "median_ms": median, "min_ms": times[0]}));
     } else {
@@ -108,6 +145,7 @@ pub fn run(command: &Command) -> Result<()> {
     match command {
         Command::Decoder(bench) => bench.cases.iter().try_for_each(|case| decoder_case(case, bench)),
         Command::Forward(bench) => forward(bench),
+        Command::Load(bench) => load(bench),
     }
 }
 
@@ -139,9 +177,7 @@ fn decoder_case(case: &Path, bench: &DecoderBench) -> Result<()> {
         }
         times.push(best);
     }
-    times.sort_by(f64::total_cmp);
-    let n = times.len();
-    let median = 0.5 * (times[(n - 1) / 2] + times[n / 2]);
+    let median = median(&mut times);
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     if bench.json {
         println!("{}", serde_json::json!({"case": case, "images": times.len(), "median_ms": median, "mean_ms": mean}));

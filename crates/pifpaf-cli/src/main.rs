@@ -3,6 +3,7 @@
 
 mod bench;
 mod checkpoint;
+mod convert;
 mod decode;
 mod decoder_args;
 mod eval;
@@ -41,6 +42,8 @@ enum Command {
     EvalCoco(eval::Args),
     /// List the tensors and head metas of an openpifpaf checkpoint.
     CheckpointInfo(checkpoint::Args),
+    /// Convert a checkpoint to pifpaf's safetensors format, which loads faster.
+    Convert(convert::Args),
     /// Time parts of the pipeline.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -89,6 +92,7 @@ fn main() -> ExitCode {
         Command::Decode(args) => decode::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),
+        Command::Convert(args) => convert::run(&args, cli.quiet),
         Command::Bench(command) => bench::run(&command),
     };
     match result {

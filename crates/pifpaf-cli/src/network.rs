@@ -8,8 +8,9 @@ use pifpaf_nn::{Device, LoadOptions, Network, zoo};
 /// Which checkpoint to run.
 #[derive(Debug, Clone, clap::Args)]
 pub struct NetworkArgs {
-    /// A published checkpoint's name (fetched once into torch hub's cache), a URL, or a local
-    /// openpifpaf checkpoint file (.pkl).
+    /// A published checkpoint's name (fetched once into torch hub's cache), a URL, a local
+    /// openpifpaf checkpoint file (.pkl), or a network converted by `pifpaf convert`
+    /// (.safetensors).
     #[arg(long, default_value = "shufflenetv2k16")]
     pub checkpoint: String,
 }
@@ -18,6 +19,15 @@ impl NetworkArgs {
     /// Resolves the checkpoint (downloading it with a progress bar if needed) and loads it for
     /// inference (BatchNorm folded) on the default device.
     pub fn load(&self, quiet: bool) -> Result<Network> {
+        let path = self.resolve(quiet)?;
+        let started = std::time::Instant::now();
+        let network = Network::from_checkpoint(&path, &Device::default(), LoadOptions::default())?;
+        tracing::info!("loaded {} in {:.2?}", path.display(), started.elapsed());
+        Ok(network)
+    }
+
+    /// The local file of the checkpoint, downloaded with a progress bar if needed.
+    pub fn resolve(&self, quiet: bool) -> Result<std::path::PathBuf> {
         let bar = ProgressBar::hidden();
         let mut progress = |done: u64, total: Option<u64>| {
             if bar.is_hidden() && !quiet {
@@ -33,9 +43,6 @@ impl NetworkArgs {
         };
         let path = zoo::resolve(&self.checkpoint, &mut progress)?;
         bar.finish_and_clear();
-        let started = std::time::Instant::now();
-        let network = Network::from_checkpoint(&path, &Device::default(), LoadOptions::default())?;
-        tracing::info!("loaded {} in {:.2?}", path.display(), started.elapsed());
-        Ok(network)
+        Ok(path)
     }
 }

@@ -138,3 +138,35 @@ fn bad_images_are_reported_and_the_others_go_on() {
     assert_eq!(output.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("shape-mismatch.pkl") && stderr.contains("base_net.stage3.0.branch2.0.weight"), "{stderr}");
 }
+
+#[test]
+fn a_converted_checkpoint_predicts_the_same_poses() {
+    let fixture = shared().join("reference/fixtures/detector");
+    let out = temp_dir("converted");
+    let checkpoint = fixture.join("shufflenetv2k16-detector.pkl");
+    let converted = out.join("detector.safetensors");
+    let output = pifpaf(&["convert", "--checkpoint", checkpoint.to_str().unwrap(), "-o", converted.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let id = read_json(&fixture.join("meta.json"))["ids"][0].as_u64().unwrap();
+    let image = shared().join(format!("data/coco-mini/train2017/{id:012}.jpg"));
+    let mut predictions = Vec::new();
+    for (name, file) in [("pkl", &checkpoint), ("safetensors", &converted)] {
+        let dir = out.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let args = [
+            "predict",
+            "--checkpoint",
+            file.to_str().unwrap(),
+            "--long-edge",
+            "321",
+            "--json-output",
+            dir.to_str().unwrap(),
+        ];
+        let output = pifpaf(&[&args[..], &[image.to_str().unwrap()]].concat());
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        let name = format!("{}.predictions.json", image.file_name().unwrap().to_string_lossy());
+        predictions.push(std::fs::read_to_string(dir.join(name)).unwrap());
+    }
+    assert!(predictions[0].len() > 2, "no poses: {}", predictions[0]);
+    assert_eq!(predictions[0], predictions[1]);
+}

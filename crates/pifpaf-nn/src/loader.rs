@@ -6,14 +6,15 @@ use std::collections::BTreeSet;
 use std::path::PathBuf;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use pifpaf::checkpoint::pickle::Value;
-use pifpaf::checkpoint::{Checkpoint, DType};
+use pifpaf::checkpoint::saved::SavedModel;
+use pifpaf::checkpoint::tree::{ModuleNode, ModuleTree};
+use serde_json::Value as Json;
 
 use crate::{Error, Result};
 
-/// A checkpoint being turned into modules.
+/// A saved network being turned into modules.
 pub(crate) struct Loader<'a> {
-    checkpoint: &'a mut Checkpoint,
+    saved: &'a mut SavedModel,
     path: PathBuf,
     device: Device,
     /// Fold each BatchNorm into the convolution before it (inference).
@@ -22,14 +23,10 @@ pub(crate) struct Loader<'a> {
 }
 
 impl<'a> Loader<'a> {
-    pub fn new(checkpoint: &'a mut Checkpoint, path: PathBuf, device: &Device, fold_batchnorm: bool) -> Self {
-        let unread = checkpoint
-            .tensors()
-            .iter()
-            .filter(|(_, info)| info.dtype == DType::F32)
-            .map(|(name, _)| name.clone())
-            .collect();
-        Self { checkpoint, path, device: device.clone(), fold_batchnorm, unread }
+    pub fn new(saved: &'a mut SavedModel, device: &Device, fold_batchnorm: bool) -> Self {
+        let unread = saved.tensors().iter().map(|(name, _)| (*name).to_owned()).collect();
+        let path = saved.path().to_owned();
+        Self { saved, path, device: device.clone(), fold_batchnorm, unread }
     }
 
     pub fn device(&self) -> &Device {
@@ -41,62 +38,44 @@ impl<'a> Loader<'a> {
         Error::Architecture { path: self.path.clone(), module: module.to_owned(), reason: reason.into() }
     }
 
-    fn module(&self, path: &str) -> Result<Value> {
-        self.checkpoint.module(path).ok_or_else(|| self.fail(path, "no such module"))
+    fn module(&self, path: &str) -> Result<&ModuleNode> {
+        self.saved.tree().get(path).ok_or_else(|| self.fail(path, "no such module"))
     }
 
     /// Whether the module `path` exists and is not `None`.
     pub fn exists(&self, path: &str) -> bool {
-        self.checkpoint.module(path).is_some_and(|m| m != Value::None)
+        self.saved.tree().get(path).is_some()
     }
 
     /// The class name of the module at `path`, e.g. `Conv2d`.
     pub fn class(&self, path: &str) -> Result<String> {
-        let module = self.module(path)?;
-        let (_, name) = self.checkpoint.class_of(module).ok_or_else(|| self.fail(path, "not a module object"))?;
-        Ok(name.to_owned())
+        Ok(self.module(path)?.class.clone())
     }
 
     /// The submodules of `path` that are not `None`, as full paths, in registration order.
     pub fn children(&self, path: &str) -> Result<Vec<String>> {
-        let module = self.module(path)?;
-        let pickle = self.checkpoint.pickle();
-        let entries = self
-            .checkpoint
-            .attribute(module, "_modules")
-            .and_then(|m| pickle.entries(m))
-            .ok_or_else(|| self.fail(path, "has no submodules"))?;
-        entries
-            .iter()
-            .filter(|(_, child)| *child != Value::None)
-            .map(|(key, _)| {
-                let name = pickle.str(*key).ok_or_else(|| self.fail(path, "a submodule name is not a string"))?;
-                Ok(if path.is_empty() { name.to_owned() } else { format!("{path}.{name}") })
-            })
-            .collect()
+        Ok(self.module(path)?.children.iter().map(|name| ModuleTree::child_path(path, name)).collect())
     }
 
-    fn attribute(&self, path: &str, name: &str) -> Result<Value> {
-        let module = self.module(path)?;
-        self.checkpoint.attribute(module, name).ok_or_else(|| self.fail(path, format!("no attribute {name}")))
+    fn attribute(&self, path: &str, name: &str) -> Result<&Json> {
+        self.module(path)?.attributes.get(name).ok_or_else(|| self.fail(path, format!("no attribute {name}")))
     }
 
     /// An integer attribute, or each integer of a tuple attribute such as `stride`.
     pub fn ints(&self, path: &str, name: &str) -> Result<Vec<usize>> {
         let value = self.attribute(path, name)?;
-        let pickle = self.checkpoint.pickle();
-        let items: Vec<Value> = match value {
-            Value::Int(_) => vec![value],
-            _ => pickle
-                .items(value)
-                .map(<[Value]>::to_vec)
-                .ok_or_else(|| self.fail(path, format!("{name} is {}, not integers", pickle.to_json(value))))?,
+        let items = match value {
+            Json::Array(items) => items.as_slice(),
+            _ => std::slice::from_ref(value),
         };
         items
             .iter()
             .map(|v| match v {
-                Value::Int(i) => usize::try_from(*i).map_err(|_| self.fail(path, format!("{name} is negative"))),
-                _ => Err(self.fail(path, format!("{name} is not an integer"))),
+                Json::Number(n) if n.is_i64() || n.is_u64() => n
+                    .as_u64()
+                    .and_then(|i| usize::try_from(i).ok())
+                    .ok_or_else(|| self.fail(path, format!("{name} is negative"))),
+                _ => Err(self.fail(path, format!("{name} is {value}, not integers"))),
             })
             .collect()
     }
@@ -120,31 +99,33 @@ impl<'a> Loader<'a> {
 
     /// A float attribute.
     pub fn float(&self, path: &str, name: &str) -> Result<f64> {
-        match self.attribute(path, name)? {
-            Value::Float(f) if f.is_finite() => Ok(f),
-            Value::Int(i) => Ok(i as f64),
-            _ => Err(self.fail(path, format!("{name} is not a finite number"))),
-        }
+        self.attribute(path, name)?
+            .as_f64()
+            .filter(|f| f.is_finite())
+            .ok_or_else(|| self.fail(path, format!("{name} is not a finite number")))
     }
 
     /// A string attribute.
     pub fn string(&self, path: &str, name: &str) -> Result<String> {
-        let value = self.attribute(path, name)?;
-        self.checkpoint
-            .pickle()
-            .str(value)
+        self.attribute(path, name)?
+            .as_str()
             .map(str::to_owned)
             .ok_or_else(|| self.fail(path, format!("{name} is not a string")))
     }
 
-    /// Whether the checkpoint holds the float tensor `name`.
+    /// A boolean attribute.
+    pub fn boolean(&self, path: &str, name: &str) -> Result<bool> {
+        self.attribute(path, name)?.as_bool().ok_or_else(|| self.fail(path, format!("{name} is not a boolean")))
+    }
+
+    /// Whether the saved network holds the float tensor `name`.
     pub fn has_tensor(&self, name: &str) -> bool {
-        self.checkpoint.tensors().iter().any(|(n, info)| n == name && info.dtype == DType::F32)
+        self.saved.tensors().iter().any(|(n, _)| *n == name)
     }
 
     /// The values of tensor `name`, which must have `shape`.
     pub fn values(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
-        let found = self.checkpoint.tensors().iter().find(|(n, _)| n == name).map(|(_, info)| info.shape.clone());
+        let found = self.saved.tensors().iter().find(|(n, _)| *n == name).map(|(_, shape)| shape.to_vec());
         match found {
             None => return Err(self.fail(name, "missing tensor")),
             Some(found) if found != shape => {
@@ -152,7 +133,7 @@ impl<'a> Loader<'a> {
             }
             Some(_) => {}
         }
-        let values = self.checkpoint.read_f32(name)?;
+        let values = self.saved.read_f32(name)?;
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             return Err(self.fail(name, format!("non-finite value {} at flat index {i}", values[i])));
         }
@@ -165,7 +146,7 @@ impl<'a> Loader<'a> {
         Tensor::from_data(TensorData::new(values, shape), &self.device)
     }
 
-    /// Fails if the checkpoint has float tensors no module read.
+    /// Fails if the saved network has float tensors no module read.
     pub fn finish(self) -> Result<()> {
         if self.unread.is_empty() {
             return Ok(());
@@ -174,15 +155,5 @@ impl<'a> Loader<'a> {
         let more = self.unread.len().saturating_sub(names.len());
         let more = if more > 0 { format!(" and {more} more") } else { String::new() };
         Err(self.fail("model", format!("tensors the network does not use: {}{more}", names.join(", "))))
-    }
-}
-
-impl Loader<'_> {
-    /// A boolean attribute.
-    pub fn boolean(&self, path: &str, name: &str) -> Result<bool> {
-        match self.attribute(path, name)? {
-            Value::Bool(b) => Ok(b),
-            _ => Err(self.fail(path, format!("{name} is not a boolean"))),
-        }
     }
 }

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
-use pifpaf::checkpoint::Checkpoint;
+use pifpaf::checkpoint::saved::SavedModel;
 use pifpaf::headmeta::HeadMeta;
 
 use crate::head::CompositeField4;
@@ -77,11 +77,12 @@ pub struct Network {
 }
 
 impl Network {
-    /// Reads an openpifpaf checkpoint (`.pkl`), without executing any of its pickle code.
+    /// Reads an openpifpaf checkpoint (`.pkl`), without executing any of its pickle code, or
+    /// pifpaf's safetensors conversion of one ([`pifpaf::checkpoint::saved`]).
     pub fn from_checkpoint(path: &Path, device: &Device, options: LoadOptions) -> Result<Self> {
-        let mut checkpoint = Checkpoint::open(path)?;
-        let heads = checkpoint.heads()?;
-        let model_class = checkpoint.module("").and_then(|m| checkpoint.class_of(m)).map(|(_, c)| c.to_owned());
+        let mut saved = SavedModel::open(path)?;
+        let heads = saved.heads()?;
+        let model_class = saved.tree().get("").map(|m| m.class.clone());
         let fail = |module: &str, reason: String| Error::Architecture {
             path: path.to_owned(),
             module: module.to_owned(),
@@ -90,7 +91,7 @@ impl Network {
         if model_class.as_deref() != Some("Shell") {
             return Err(fail("model", format!("the model is {model_class:?}, not an openpifpaf Shell")));
         }
-        let mut loader = Loader::new(&mut checkpoint, path.to_owned(), device, options.fold_batchnorm);
+        let mut loader = Loader::new(&mut saved, device, options.fold_batchnorm);
         for unsupported in ["process_input", "process_heads"] {
             if loader.exists(unsupported) {
                 return Err(loader.fail(unsupported, "input and head post-processing modules are not supported"));

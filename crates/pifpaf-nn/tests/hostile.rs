@@ -64,7 +64,7 @@ fn truncated_and_foreign_files_are_refused() {
         let path = dir.join(name);
         std::fs::write(&path, content).unwrap();
         let error = load(&path).unwrap_err().to_string();
-        assert!(error.contains(name) && error.contains("not a PyTorch zip checkpoint"), "{name}: {error}");
+        assert!(error.contains(name) && error.contains("PyTorch zip checkpoint"), "{name}: {error}");
     }
     let error = load(&dir.join("absent.pkl")).unwrap_err().to_string();
     assert!(error.contains("absent.pkl"), "{error}");

@@ -1,36 +1,31 @@
 //! The head metas of a checkpoint as typed [`HeadMeta`]s, converted at the boundary:
 //! openpifpaf's 1-based skeletons become 0-based, and its load-time defaults are applied.
 
+use std::path::Path;
+
 use serde_json::Value as Json;
 
+#[cfg(doc)]
 use super::Checkpoint;
-use super::pickle::Value;
 use crate::headmeta::{CafMeta, CifMeta, HeadMeta, Strides};
 use crate::metadata::Connection;
 use crate::{Error, Result};
 
-impl Checkpoint {
-    /// The heads of the model, in `head_nets` order, as the decoder and network read them.
-    ///
-    /// Applies openpifpaf's `model_migration` defaults: a CIF without `score_weights` weighs its
-    /// first three keypoints 3x, and `base_stride` comes from the base network.
-    pub fn heads(&self) -> Result<Vec<HeadMeta>> {
-        let net_stride =
-            self.module("base_net").and_then(|net| self.attribute(net, "stride")).and_then(|stride| match stride {
-                Value::Int(s) => u64::try_from(s).ok(),
-                _ => None,
-            });
-        self.head_metas()?
-            .iter()
-            .enumerate()
-            .map(|(i, json)| {
-                head_meta(json, net_stride).map_err(|reason| Error::Checkpoint {
-                    path: self.path.clone(),
-                    reason: format!("head {i}: {reason}"),
-                })
-            })
-            .collect()
-    }
+/// The head metas `metas` (JSON as [`Checkpoint::head_metas`] gives them) of the network saved
+/// in `path`, whose base network has output stride `net_stride`, as typed [`HeadMeta`]s, in
+/// `head_nets` order, as the decoder and network read them.
+///
+/// Applies openpifpaf's `model_migration` defaults: a CIF without `score_weights` weighs its
+/// first three keypoints 3x, and `base_stride` comes from the base network.
+pub(super) fn typed(metas: &[Json], net_stride: Option<u64>, path: &Path) -> Result<Vec<HeadMeta>> {
+    metas
+        .iter()
+        .enumerate()
+        .map(|(i, json)| {
+            head_meta(json, net_stride)
+                .map_err(|reason| Error::Checkpoint { path: path.to_owned(), reason: format!("head {i}: {reason}") })
+        })
+        .collect()
 }
 
 fn head_meta(json: &Json, net_stride: Option<u64>) -> std::result::Result<HeadMeta, String> {

@@ -4,6 +4,8 @@
 
 mod heads;
 pub mod pickle;
+pub mod saved;
+pub mod tree;
 
 use std::fs::File;
 use std::io::Read;
