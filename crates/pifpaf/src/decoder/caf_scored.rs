@@ -1,7 +1,7 @@
 //! CAF associations above threshold, rescored with the high-resolution CIF map and split into
 //! forward and backward lists per connection (openpifpaf `utils::CafScored`).
 
-use super::cif_hr::{CifHr, CifHrField, PixelMemo};
+use super::cif_hr::{CifHr, CifHrField, PixelMemo, Reading};
 use super::for_each_field;
 use crate::Result;
 use crate::fields::FieldView;
@@ -70,12 +70,21 @@ impl CafScored {
             cafs.iter().flat_map(|caf| (0..caf.layout().n_fields).map(move |f| (caf, f))).collect();
         debug_assert_eq!(fields.len(), skeleton.len());
         let stride_f = stride as f32;
-        let rescore = |target: Option<&CifHrField>, memo: &mut PixelMemo, x: f32, y: f32, c: f32| -> f32 {
+        // The rescored confidence, or `None` where the map is too low for it to exceed the
+        // threshold (then the map is not summed).
+        let rescore = |target: Option<&CifHrField>, memo: &mut PixelMemo, x: f32, y: f32, c: f32| -> Option<f32> {
             if !config.rescore {
-                return c;
+                return Some(c);
             }
-            let hr_value = target.and_then(|hr| hr.value_memo(x, y, memo)).map_or(0.0, f64::from);
-            (f64::from(c) * (config.cif_floor + (1.0 - config.cif_floor) * hr_value)) as f32
+            let score =
+                |hr_value: f64| (f64::from(c) * (config.cif_floor + (1.0 - config.cif_floor) * hr_value)) as f32;
+            let Some(hr) = target else { return Some(score(0.0)) };
+            // c * (floor + (1 - floor) * hr) > threshold needs hr above this
+            let min = (config.threshold / f64::from(c) - config.cif_floor) / (1.0 - config.cif_floor);
+            match hr.read(x, y, min - 1e-6, memo) {
+                Reading::Below => None,
+                Reading::Value(value) => Some(score(value.map_or(0.0, f64::from))),
+            }
         };
         let lists = for_each_field(fields.len(), parallel, |k| -> Result<_> {
             let (caf, f) = fields[k];
@@ -110,14 +119,12 @@ impl CafScored {
                     s1: s1[cell] * stride_f,
                     s2: s2[cell] * stride_f,
                 };
-                let back =
-                    Association { c: rescore(hr_from, &mut memo_from, ahead.x1, ahead.y1, c), ..ahead.reversed() };
-                let ahead = Association { c: rescore(hr_to, &mut memo_to, ahead.x2, ahead.y2, c), ..ahead };
-                if f64::from(ahead.c) > config.threshold {
-                    forward.push(ahead);
+                let passes = |c: f32| f64::from(c) > config.threshold;
+                if let Some(c) = rescore(hr_from, &mut memo_from, ahead.x1, ahead.y1, c).filter(|&c| passes(c)) {
+                    backward.push(Association { c, ..ahead.reversed() });
                 }
-                if f64::from(back.c) > config.threshold {
-                    backward.push(back);
+                if let Some(c) = rescore(hr_to, &mut memo_to, ahead.x2, ahead.y2, c).filter(|&c| passes(c)) {
+                    forward.push(Association { c, ..ahead });
                 }
             }
             Ok((forward, backward))

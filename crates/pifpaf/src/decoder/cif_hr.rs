@@ -90,6 +90,8 @@ impl Default for CifHrConfig {
 pub struct CifHrField {
     starts: Vec<u32>,
     members: Vec<Splat>,
+    /// Per bucket, the sum of its splats' values: no pixel of the bucket exceeds it.
+    bounds: Vec<f32>,
     width: usize,
     height: usize,
 }
@@ -146,13 +148,15 @@ impl CifHrField {
             *start = end;
         }
         let mut members = vec![Splat::default(); end as usize];
+        let mut bounds = vec![0.0f32; n_buckets];
         for s in splats.iter().rev() {
             for b in covered(s) {
                 starts[b] -= 1;
                 members[starts[b] as usize] = *s;
+                bounds[b] += s.v;
             }
         }
-        Self { starts, members, width, height }
+        Self { starts, members, bounds, width, height }
     }
 
     /// The map at `(x, y)` rounded to the nearest pixel (openpifpaf `cifhr_value`): `None`
@@ -162,16 +166,23 @@ impl CifHrField {
         self.pixel(px, py)
     }
 
-    /// [`CifHrField::value`] through `memo`, which remembers recent pixels: the CAF
-    /// associations of one connection mostly point at the same few pixels.
-    pub fn value_memo(&self, x: f32, y: f32, memo: &mut PixelMemo) -> Option<f32> {
-        let (px, py) = self.nearest_pixel(x, y)?;
+    /// [`CifHrField::value`] for a reader that can only use values of at least `min`, through
+    /// `memo`, which remembers recent pixels (the CAF associations of one connection mostly
+    /// point at the same few pixels): [`Reading::Below`] without summing the Gaussians where
+    /// the pixel's bucket cannot reach `min`. Every Gaussian's value is at most its `v`, so the
+    /// sum of the `v` of a bucket's splats, with a margin for rounding, bounds its pixels.
+    pub fn read(&self, x: f32, y: f32, min: f64, memo: &mut PixelMemo) -> Reading {
+        let Some((px, py)) = self.nearest_pixel(x, y) else { return Reading::Value(None) };
+        let bound = f64::from(self.bounds[self.bucket(px, py)]) * (1.0 + 1e-3) + 1e-7;
+        if bound < min {
+            return Reading::Below;
+        }
         let key = (py as usize * self.width + px as usize) as u32;
         let slot = &mut memo.slots[(key as usize).wrapping_mul(0x9e37_79b9) >> 26 & (MEMO_SLOTS - 1)];
         if slot.0 != key {
             *slot = (key, self.pixel(px, py));
         }
-        slot.1
+        Reading::Value(slot.1)
     }
 
     /// The pixel nearest to `(x, y)` inside the map (openpifpaf's `int(x + 0.5)` after its
@@ -185,8 +196,12 @@ impl CifHrField {
         Some(((f64::from(x) + 0.5) as i32, (f64::from(y) + 0.5) as i32))
     }
 
+    fn bucket(&self, px: i32, py: i32) -> usize {
+        (py as usize / BUCKET) * self.width.div_ceil(BUCKET) + px as usize / BUCKET
+    }
+
     fn pixel(&self, px: i32, py: i32) -> Option<f32> {
-        let b = (py as usize / BUCKET) * self.width.div_ceil(BUCKET) + px as usize / BUCKET;
+        let b = self.bucket(px, py);
         let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
         // Adding the 0 of an untouched splat leaves the sum as it is, so the sum runs over the
         // touched ones in openpifpaf's order. The values of a chunk are independent and are
@@ -205,6 +220,15 @@ impl CifHrField {
         }
         touched.then_some(sum)
     }
+}
+
+/// What [`CifHrField::read`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Reading {
+    /// The map is below the reader's minimum there.
+    Below,
+    /// The map's value, `None` outside it or where no Gaussian reaches.
+    Value(Option<f32>),
 }
 
 /// Slots of a [`PixelMemo`].
@@ -312,6 +336,33 @@ mod tests {
         let max_diff = rendered.iter().zip(&dense).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
         assert!(max_diff < 1e-6, "max diff {max_diff}");
         assert_eq!(hr.value(0, -0.5, 0.0), None);
+    }
+
+    #[test]
+    fn the_bucket_bounds_hold_every_value() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/reference/fixtures/decoder/val-801-noise05/139/fields.npz");
+        let cif = crate::fields::read_npz(&path, &["cif"]).unwrap().remove(0);
+        let view = FieldView::new(cif.view(), FieldLayout::cif(17), "cif").unwrap();
+        let (mut below, mut read) = (0, 0);
+        for f in 0..17 {
+            let field = CifHrField::new(&view, f, &view.active_cells(f, 0.2).unwrap(), 8, &CifHrConfig::default());
+            let mut memo = PixelMemo::default();
+            for y in 0..field.height {
+                for x in 0..field.width {
+                    let (x, y) = (x as f32, y as f32);
+                    let value = field.value(x, y);
+                    // never below its own value; the same value when read
+                    match field.read(x, y, f64::from(value.unwrap_or(0.0)), &mut memo) {
+                        Reading::Below => panic!("field {f} at ({x}, {y}): bound below {value:?}"),
+                        Reading::Value(v) => assert_eq!(v, value),
+                    }
+                    below += usize::from(field.read(x, y, 0.05, &mut memo) == Reading::Below);
+                    read += 1;
+                }
+            }
+        }
+        assert!(below > read / 2, "the bound rules out {below} of {read} pixels at 0.05");
     }
 
     #[test]

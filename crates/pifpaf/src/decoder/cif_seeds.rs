@@ -1,7 +1,7 @@
 //! Seeds: the CIF cells that start a pose, rescored against the high-resolution map (openpifpaf
 //! `utils::CifSeeds`).
 
-use super::cif_hr::CifHrField;
+use super::cif_hr::{CifHrField, PixelMemo, Reading};
 use crate::fields::FieldView;
 
 /// A seed: keypoint type, score and position and scale in input pixels.
@@ -61,6 +61,7 @@ pub fn field_seeds(
             .all(|other| confidence[other] <= confidence[cell])
     };
     let mut seeds = Vec::with_capacity(cells.len());
+    let mut memo = PixelMemo::default();
     for cell in cells.iter().map(|&cell| cell as usize) {
         let c = confidence[cell];
         if f64::from(c) < config.threshold || (config.nms && !is_local_max(cell)) {
@@ -68,8 +69,12 @@ pub fn field_seeds(
         }
         let (x, y) = (xs[cell] * stride_f, ys[cell] * stride_f);
         let v = if config.rescore {
-            let hr_value = hr.value(x, y).map_or(-1.0, f64::from);
-            (0.9 * hr_value + 0.1 * f64::from(c)) as f32
+            // 0.9 * hr + 0.1 * c >= threshold needs hr of at least this
+            let min = (config.threshold - 0.1 * f64::from(c)) / 0.9;
+            match hr.read(x, y, min - 1e-6, &mut memo) {
+                Reading::Below => continue,
+                Reading::Value(value) => (0.9 * value.map_or(-1.0, f64::from) + 0.1 * f64::from(c)) as f32,
+            }
         } else {
             c
         };
