@@ -11,6 +11,7 @@ pub mod annotation;
 pub mod checkpoint;
 pub mod decoder;
 pub mod draw;
+pub mod encoder;
 mod error;
 pub mod eval;
 pub mod fields;

@@ -1,0 +1,62 @@
+//! The CIF encoder against openpifpaf 0.13.11's on coco-mini val images
+//! (`reference/fixtures/encoder`, made by `reference/encoder_fixture.py`): images with a crowd,
+//! with self-hidden keypoints, and plain ones; the same targets, NaN where openpifpaf has NaN.
+
+use std::path::{Path, PathBuf};
+
+use pifpaf::encoder::{CifEncoder, GroundTruth};
+use pifpaf::headmeta::{PoseHeads, Strides};
+use pifpaf::metadata::Dataset;
+use serde_json::Value;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/encoder")
+}
+
+fn ground_truth(json: &Value) -> Vec<GroundTruth> {
+    let floats = |v: &Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect::<Vec<_>>();
+    json["annotations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| GroundTruth {
+            keypoints: a["keypoints"].as_array().unwrap().iter().map(|k| floats(k).try_into().unwrap()).collect(),
+            bbox: floats(&a["bbox"]).try_into().unwrap(),
+            iscrowd: a["iscrowd"].as_u64().unwrap() != 0,
+        })
+        .collect()
+}
+
+#[test]
+fn cif_targets_equal_openpifpafs() {
+    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
+    let encoder = CifEncoder::new(&heads.cif);
+    let mut cases: Vec<PathBuf> = std::fs::read_dir(fixtures())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    cases.sort();
+    let mut kinds = std::collections::BTreeSet::new();
+    for case in &cases {
+        let json: Value = serde_json::from_str(&std::fs::read_to_string(case).unwrap()).unwrap();
+        kinds.insert(json["kind"].as_str().unwrap().to_owned());
+        let size = json["size"].as_array().unwrap();
+        let size = (size[0].as_u64().unwrap() as usize, size[1].as_u64().unwrap() as usize);
+        let valid_area: Vec<f64> = json["valid_area"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let ours = encoder.encode(&ground_truth(&json), size, Some(valid_area.try_into().unwrap()));
+        let expected = pifpaf::fields::read_npz(&case.with_extension("npz"), &["cif"]).unwrap().remove(0);
+        assert_eq!(ours.dim(), expected.dim(), "{}", case.display());
+        let mut encoded = 0;
+        for ((index, a), b) in ours.indexed_iter().zip(expected.iter()) {
+            assert!(
+                (a.is_nan() && b.is_nan()) || (a - b).abs() <= 1e-5,
+                "{} at {index:?}: ours {a}, openpifpaf {b}",
+                case.display()
+            );
+            encoded += usize::from(index.1 == 0 && *b == 1.0);
+        }
+        assert!(encoded > 0, "{}: no keypoint encoded", case.display());
+    }
+    assert_eq!(kinds.into_iter().collect::<Vec<_>>(), ["crowd", "plain", "selfhidden"]);
+}
