@@ -1,14 +1,17 @@
-"""CIF encoder targets of openpifpaf 0.13.11 on coco-mini images, for the encoder parity test.
+"""CIF and CAF encoder targets of openpifpaf 0.13.11 on coco-mini images, for the encoder parity test.
 
 For each chosen image: its person annotations through NormalizeAnnotations and CenterPadTight(16)
-(the eval preprocessing without rescale), then openpifpaf's Cif encoder with CocoKp's CIF head
-meta (base stride 16, upsample 2: stride 8; AnnRescaler with self-hidden suppression; bmin 0.1).
+(the eval preprocessing without rescale), then openpifpaf's Cif and Caf encoders with CocoKp's
+head metas (base stride 16, upsample 2: stride 8; AnnRescaler with self-hidden suppression; bmin
+0.1).
 The images are the first ones of the annotation file with a crowd annotation, the first ones
-where self-hidden suppression hides a keypoint, and the first others.
+where self-hidden suppression hides a keypoint, and the first others; every image is also
+encoded after RescaleAbsolute(321) (`<image id>-321.*`), as `pifpaf encode --long-edge 321`.
 
 Written per image:
-  OUT/<image id>.npz   cif (17, 5, H, W) float32: [intensity, dx, dy, bmin, scale], NaN where
-                       openpifpaf has NaN
+  OUT/<image id>.npz   cif (17, 5, H, W) float32: [intensity, dx, dy, bmin, scale] and
+                       caf (19, 9, H, W): [intensity, dx1, dy1, dx2, dy2, bmin1, bmin2, scale1,
+                       scale2], NaN where openpifpaf has NaN
   OUT/<image id>.json  {"annotations": [{"keypoints": [[x, y, v] * 17], "bbox": [x, y, w, h],
                        "iscrowd": 0|1}] in padded-image pixels, as the encoder receives them,
                        "size": [width, height] of the padded image, "valid_area": [x, y, w, h]}
@@ -66,39 +69,47 @@ def main():
             kinds[kind].append(image_id)
 
     datamodule = CocoKp()
-    cif_meta = copy.deepcopy(datamodule.head_metas[0])
-    cif_meta.base_stride = 16
-    cif_meta.upsample_stride = 2
-    encoder = openpifpaf.encoder.Cif(cif_meta, bmin=0.1)
-    preprocess = openpifpaf.transforms.Compose([
-        openpifpaf.transforms.NormalizeAnnotations(),
-        openpifpaf.transforms.CenterPadTight(16),
-    ])
+    cif_meta, caf_meta = (copy.deepcopy(m) for m in datamodule.head_metas[:2])
+    for m in (cif_meta, caf_meta):
+        m.base_stride = 16
+        m.upsample_stride = 2
+    cif_encoder = openpifpaf.encoder.Cif(cif_meta, bmin=0.1)
+    caf_encoder = openpifpaf.encoder.Caf(caf_meta, bmin=0.1)
+    def preprocess(long_edge):
+        return openpifpaf.transforms.Compose([
+            openpifpaf.transforms.NormalizeAnnotations(),
+        ] + ([openpifpaf.transforms.RescaleAbsolute(long_edge)] if long_edge else []) + [
+            openpifpaf.transforms.CenterPadTight(16),
+        ])
 
     os.makedirs(args.out, exist_ok=True)
     for kind, ids in kinds.items():
-        for image_id in ids:
+        for image_id, long_edge in ((i, e) for i in ids for e in (None, 321)):
             info = images[image_id]
             image = PIL.Image.new('RGB', (info['width'], info['height']))
             meta = {'image_id': image_id}
-            image, anns, meta = preprocess(image, copy.deepcopy(anns_of[image_id]), meta)
+            image, anns, meta = preprocess(long_edge)(image, copy.deepcopy(anns_of[image_id]), meta)
+            name = '{}-{}'.format(image_id, long_edge) if long_edge else str(image_id)
             encoded_image = openpifpaf.transforms.EVAL_TRANSFORM(image, anns, meta)[0]
-            cif = encoder(encoded_image, copy.deepcopy(anns), meta).numpy()
+            cif = cif_encoder(encoded_image, copy.deepcopy(anns), meta).numpy()
+            caf = caf_encoder(encoded_image, copy.deepcopy(anns), meta).numpy()
             annotations = [{
                 'keypoints': a['keypoints'].tolist(),
                 'bbox': a['bbox'].tolist(),
                 'iscrowd': int(a['iscrowd']),
             } for a in anns]
-            np.savez_compressed(os.path.join(args.out, '{}.npz'.format(image_id)),
-                                cif=cif.astype(np.float32))
-            with open(os.path.join(args.out, '{}.json'.format(image_id)), 'w') as f:
+            np.savez_compressed(os.path.join(args.out, name + '.npz'),
+                                cif=cif.astype(np.float32), caf=caf.astype(np.float32))
+            with open(os.path.join(args.out, name + '.json'), 'w') as f:
                 json.dump({
                     'kind': kind,
+                    'image_id': image_id,
+                    'long_edge': long_edge,
                     'annotations': annotations,
                     'size': list(image.size),
                     'valid_area': [float(v) for v in meta['valid_area']],
                 }, f)
-            print(kind, image_id, cif.shape, len(anns), 'annotations')
+            print(kind, name, cif.shape, caf.shape, len(anns), 'annotations')
 
 
 if __name__ == '__main__':

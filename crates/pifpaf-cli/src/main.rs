@@ -6,6 +6,7 @@ mod checkpoint;
 mod convert;
 mod decode;
 mod decoder_args;
+mod encode;
 mod eval;
 mod fields;
 mod network;
@@ -38,6 +39,8 @@ enum Command {
     Fields(fields::Args),
     /// Decode composite fields (`.npz` with arrays `cif`, `caf`) into poses.
     Decode(decode::Args),
+    /// Training targets (CIF, CAF) of one annotated image, as openpifpaf's encoders make them.
+    Encode(encode::Args),
     /// COCO keypoint AP/AR of a results file against a ground truth.
     EvalCoco(eval::Args),
     /// List the tensors and head metas of an openpifpaf checkpoint.
@@ -90,6 +93,7 @@ fn main() -> ExitCode {
         Command::Predict(args) => predict::run(&args, cli.quiet),
         Command::Fields(args) => fields::run(&args, cli.quiet),
         Command::Decode(args) => decode::run(&args, cli.quiet),
+        Command::Encode(args) => encode::run(&args),
         Command::EvalCoco(args) => eval::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),
         Command::Convert(args) => convert::run(&args, cli.quiet),

@@ -9,6 +9,7 @@
 
 pub mod annotation;
 pub mod checkpoint;
+pub mod dataset;
 pub mod decoder;
 pub mod draw;
 pub mod encoder;

@@ -1,10 +1,11 @@
-//! The CIF encoder against openpifpaf 0.13.11's on coco-mini val images
+//! The CIF and CAF encoders against openpifpaf 0.13.11's on coco-mini val images
 //! (`reference/fixtures/encoder`, made by `reference/encoder_fixture.py`): images with a crowd,
 //! with self-hidden keypoints, and plain ones; the same targets, NaN where openpifpaf has NaN.
 
 use std::path::{Path, PathBuf};
 
-use pifpaf::encoder::{CifEncoder, GroundTruth};
+use ndarray::Array4;
+use pifpaf::encoder::{CafEncoder, CifEncoder, GroundTruth};
 use pifpaf::headmeta::{PoseHeads, Strides};
 use pifpaf::metadata::Dataset;
 use serde_json::Value;
@@ -27,10 +28,22 @@ fn ground_truth(json: &Value) -> Vec<GroundTruth> {
         .collect()
 }
 
+/// NaN where `expected` is NaN, within 1e-5 elsewhere, and at least one cell of intensity 1.
+fn assert_targets(ours: &Array4<f32>, expected: &Array4<f32>, what: &str) {
+    assert_eq!(ours.dim(), expected.dim(), "{what}");
+    let mut encoded = 0;
+    for ((index, a), b) in ours.indexed_iter().zip(expected.iter()) {
+        assert!((a.is_nan() && b.is_nan()) || (a - b).abs() <= 1e-5, "{what} at {index:?}: ours {a}, openpifpaf {b}");
+        encoded += usize::from(index.1 == 0 && *b == 1.0);
+    }
+    assert!(encoded > 0, "{what}: nothing encoded");
+}
+
 #[test]
-fn cif_targets_equal_openpifpafs() {
+fn cif_and_caf_targets_equal_openpifpafs() {
     let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
-    let encoder = CifEncoder::new(&heads.cif);
+    let cif = CifEncoder::new(&heads.cif);
+    let caf = CafEncoder::new(&heads.caf, &heads.cif.pose);
     let mut cases: Vec<PathBuf> = std::fs::read_dir(fixtures())
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -44,19 +57,12 @@ fn cif_targets_equal_openpifpafs() {
         let size = json["size"].as_array().unwrap();
         let size = (size[0].as_u64().unwrap() as usize, size[1].as_u64().unwrap() as usize);
         let valid_area: Vec<f64> = json["valid_area"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-        let ours = encoder.encode(&ground_truth(&json), size, Some(valid_area.try_into().unwrap()));
-        let expected = pifpaf::fields::read_npz(&case.with_extension("npz"), &["cif"]).unwrap().remove(0);
-        assert_eq!(ours.dim(), expected.dim(), "{}", case.display());
-        let mut encoded = 0;
-        for ((index, a), b) in ours.indexed_iter().zip(expected.iter()) {
-            assert!(
-                (a.is_nan() && b.is_nan()) || (a - b).abs() <= 1e-5,
-                "{} at {index:?}: ours {a}, openpifpaf {b}",
-                case.display()
-            );
-            encoded += usize::from(index.1 == 0 && *b == 1.0);
-        }
-        assert!(encoded > 0, "{}: no keypoint encoded", case.display());
+        let valid_area = Some(valid_area.try_into().unwrap());
+        let annotations = ground_truth(&json);
+        let expected = pifpaf::fields::read_npz(&case.with_extension("npz"), &["cif", "caf"]).unwrap();
+        let name = case.display();
+        assert_targets(&cif.encode(&annotations, size, valid_area), &expected[0], &format!("{name} cif"));
+        assert_targets(&caf.encode(&annotations, size, valid_area), &expected[1], &format!("{name} caf"));
     }
     assert_eq!(kinds.into_iter().collect::<Vec<_>>(), ["crowd", "plain", "selfhidden"]);
 }

@@ -4,7 +4,7 @@
 //! belongs to the closer one. NaN marks what the loss ignores: the regressions, `b_min` and
 //! scales away from keypoints, and the intensity over the background mask.
 
-use ndarray::{Array3, Array4, s};
+use ndarray::{Array3, Array4, ArrayViewMut3, s};
 
 use super::rescaler::{AnnRescaler, GroundTruth, Suppression};
 use crate::headmeta::CifMeta;
@@ -131,23 +131,23 @@ impl Fields {
     /// The unpadded targets, masked outside `valid_area` (field cells).
     fn into_targets(self, (h, w): (usize, usize), valid_area: Option<[f64; 4]>) -> Array4<f32> {
         let n = self.intensity.dim().0;
-        let (p0, p1) = (PADDING, PADDING);
-        let crop3 = |a: &Array3<f32>| a.slice(s![.., p0..p0 + h, p1..p1 + w]).to_owned();
-        let mut planes = [
-            crop3(&self.intensity),
-            self.regression.slice(s![.., 0, p0..p0 + h, p1..p1 + w]).to_owned(),
-            self.regression.slice(s![.., 1, p0..p0 + h, p1..p1 + w]).to_owned(),
-            crop3(&self.bmin),
-            crop3(&self.scale),
-        ];
-        if let Some(area) = valid_area {
-            for (k, plane) in planes.iter_mut().enumerate() {
-                mask_valid_area(plane, area, if k == 0 { 0.0 } else { f32::NAN });
-            }
-        }
+        let crop = s![.., PADDING..PADDING + h, PADDING..PADDING + w];
         let mut out = Array4::zeros((n, 5, h, w));
-        for (k, plane) in planes.iter().enumerate() {
-            out.slice_mut(s![.., k, .., ..]).assign(plane);
+        out.slice_mut(s![.., 0, .., ..]).assign(&self.intensity.slice(crop));
+        for d in 0..2 {
+            out.slice_mut(s![.., 1 + d, .., ..]).assign(&self.regression.slice(s![
+                ..,
+                d,
+                PADDING..PADDING + h,
+                PADDING..PADDING + w
+            ]));
+        }
+        out.slice_mut(s![.., 3, .., ..]).assign(&self.bmin.slice(crop));
+        out.slice_mut(s![.., 4, .., ..]).assign(&self.scale.slice(crop));
+        if let Some(area) = valid_area {
+            for k in 0..5 {
+                mask_valid_area(out.slice_mut(s![.., k, .., ..]), area, if k == 0 { 0.0 } else { f32::NAN });
+            }
         }
         out
     }
@@ -155,7 +155,7 @@ impl Fields {
 
 /// openpifpaf `mask_valid_area`: `fill` left of and above the area, and from one cell beyond
 /// its far edges.
-pub(crate) fn mask_valid_area(plane: &mut Array3<f32>, [x, y, w, h]: [f64; 4], fill: f32) {
+pub(crate) fn mask_valid_area(mut plane: ArrayViewMut3<'_, f32>, [x, y, w, h]: [f64; 4], fill: f32) {
     let (_, rows, cols) = plane.dim();
     if y >= 1.0 {
         plane.slice_mut(s![.., ..(y as usize).min(rows), ..]).fill(fill);

@@ -16,6 +16,24 @@ pub struct GroundTruth {
     pub iscrowd: bool,
 }
 
+impl GroundTruth {
+    /// The annotation after a preprocessing's rescale and padding (openpifpaf `_scale` and
+    /// `CenterPadTight` on annotations).
+    pub fn transformed(&self, geometry: &crate::preprocess::Geometry) -> Self {
+        let keypoints = self
+            .keypoints
+            .iter()
+            .map(|&[x, y, v]| {
+                let [x, y] = geometry.point([x, y]);
+                [x, y, v]
+            })
+            .collect();
+        let [x, y] = geometry.point([self.bbox[0], self.bbox[1]]);
+        let [w, h] = [0, 1].map(|d| (f64::from(self.bbox[2 + d]) * geometry.scale[d]) as f32);
+        Self { keypoints, bbox: [x, y, w, h], iscrowd: self.iscrowd }
+    }
+}
+
 /// Which keypoints the encoders leave out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Suppression {

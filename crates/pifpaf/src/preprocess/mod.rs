@@ -46,6 +46,42 @@ pub struct Preprocess {
     pub padding: Padding,
 }
 
+/// Where a preprocessing puts an image of a given size: openpifpaf's `meta` after
+/// `RescaleAbsolute` and the padding, which the annotations of training data follow.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geometry {
+    /// Size after rescaling, before padding.
+    pub rescaled: (u32, u32),
+    /// Size after padding.
+    pub padded: (u32, u32),
+    /// Rescale factors per axis, from the corner pixels' centres (openpifpaf `_scale`).
+    pub scale: [f64; 2],
+    /// Padding on the left and top.
+    pub shift: [u32; 2],
+}
+
+impl Geometry {
+    /// openpifpaf's `valid_area` after the preprocessing: `[x, y, w, h]` of the image content
+    /// in padded pixels (`NormalizeAnnotations` starts it at `[0, 0, w - 1, h - 1]`).
+    pub fn valid_area(&self, (w, h): (u32, u32)) -> [f64; 4] {
+        [
+            f64::from(self.shift[0]),
+            f64::from(self.shift[1]),
+            f64::from(w - 1) * self.scale[0],
+            f64::from(h - 1) * self.scale[1],
+        ]
+    }
+
+    /// A point of the original image in padded pixels, in openpifpaf's precision (the float32
+    /// coordinate multiplied in double precision, then shifted in single precision).
+    pub fn point(&self, [x, y]: [f32; 2]) -> [f32; 2] {
+        [
+            (f64::from(x) * self.scale[0]) as f32 + self.shift[0] as f32,
+            (f64::from(y) * self.scale[1]) as f32 + self.shift[1] as f32,
+        ]
+    }
+}
+
 /// A preprocessed image.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prepared {
@@ -77,15 +113,12 @@ impl Preprocess {
         Ok(Self { long_edge, padding })
     }
 
-    /// Rescales, pads and normalizes `image`.
-    pub fn apply(&self, image: &RgbImage) -> Result<Prepared> {
-        let (w, h) = image.dimensions();
+    /// Where this preprocessing puts an image of `(w, h)` pixels.
+    pub fn geometry(&self, (w, h): (u32, u32)) -> Result<Geometry> {
         if w == 0 || h == 0 {
             return Err(Error::invalid("image", "it has no pixels"));
         }
-        let mut transform = InverseTransform::default();
-        let rescaled;
-        let image = match self.long_edge {
+        let (rescaled, scale) = match self.long_edge {
             Some(edge) => {
                 let (tw, th) = rescaled_size(w, h, edge);
                 if w < 2 || h < 2 || tw < 1 || th < 1 {
@@ -94,21 +127,32 @@ impl Preprocess {
                         format!("{w}x{h} is too small to rescale to long edge {edge}"),
                     ));
                 }
-                rescaled = bilinear::resize(image, tw, th);
-                // openpifpaf `_scale`: factors from the corner pixels' centres.
-                transform.scale = [(tw - 1) as f32 / (w - 1) as f32, (th - 1) as f32 / (h - 1) as f32];
-                &rescaled
+                ((tw, th), [f64::from(tw - 1) / f64::from(w - 1), f64::from(th - 1) / f64::from(h - 1)])
             }
-            None => image,
+            None => ((w, h), [1.0, 1.0]),
         };
-        let (w, h) = image.dimensions();
-        let (target_w, target_h) = match self.padding {
+        let (w, h) = rescaled;
+        let padded = match self.padding {
             Padding::Tight { multiple } => (tight(w, multiple), tight(h, multiple)),
             Padding::Square { size } => (size.max(w), size.max(h)),
         };
-        let (left, top) = ((target_w - w) / 2, (target_h - h) / 2);
-        transform.offset = [-(left as f32), -(top as f32)];
-        let (tw, th) = (target_w as usize, target_h as usize);
+        Ok(Geometry { rescaled, padded, scale, shift: [(padded.0 - w) / 2, (padded.1 - h) / 2] })
+    }
+
+    /// Rescales, pads and normalizes `image`.
+    pub fn apply(&self, image: &RgbImage) -> Result<Prepared> {
+        let geometry = self.geometry(image.dimensions())?;
+        let rescaled;
+        let image = if geometry.rescaled == image.dimensions() {
+            image
+        } else {
+            rescaled = bilinear::resize(image, geometry.rescaled.0, geometry.rescaled.1);
+            &rescaled
+        };
+        let transform =
+            InverseTransform { offset: geometry.shift.map(|s| -(s as f32)), scale: geometry.scale.map(|s| s as f32) };
+        let (w, (tw, th), [left, top]) = (image.width(), geometry.padded, geometry.shift);
+        let (tw, th) = (tw as usize, th as usize);
         let mut values = vec![0.0f32; 3 * tw * th];
         for (c, plane) in values.chunks_exact_mut(tw * th).enumerate() {
             let normalize = |v: u8| (f32::from(v) / 255.0 - MEAN[c]) / STD[c];

@@ -1,0 +1,3 @@
+//! Training and evaluation data: the COCO keypoint annotation format ([`coco`]).
+
+pub mod coco;
