@@ -11,7 +11,9 @@ encoded after RescaleAbsolute(321) (`<image id>-321.*`), as `pifpaf encode --lon
 Written per image:
   OUT/<image id>.npz   cif (17, 5, H, W) float32: [intensity, dx, dy, bmin, scale] and
                        caf (19, 9, H, W): [intensity, dx1, dy1, dx2, dy2, bmin1, bmin2, scale1,
-                       scale2], NaN where openpifpaf has NaN
+                       scale2], NaN where openpifpaf has NaN, and caf25 (25, 9, H, W): the
+                       dense connections (CocoKp's `--cocokp-with-dense` head: only in the
+                       field of view, left out where the sparse skeleton is shorter)
   OUT/<image id>.json  {"annotations": [{"keypoints": [[x, y, v] * 17], "bbox": [x, y, w, h],
                        "iscrowd": 0|1}] in padded-image pixels, as the encoder receives them,
                        "size": [width, height] of the padded image, "valid_area": [x, y, w, h]}
@@ -68,13 +70,15 @@ def main():
         if len(kinds[kind]) < args.per_kind:
             kinds[kind].append(image_id)
 
+    CocoKp.with_dense = True
     datamodule = CocoKp()
-    cif_meta, caf_meta = (copy.deepcopy(m) for m in datamodule.head_metas[:2])
-    for m in (cif_meta, caf_meta):
+    cif_meta, caf_meta, dense_meta = (copy.deepcopy(m) for m in datamodule.head_metas)
+    for m in (cif_meta, caf_meta, dense_meta):
         m.base_stride = 16
         m.upsample_stride = 2
     cif_encoder = openpifpaf.encoder.Cif(cif_meta, bmin=0.1)
     caf_encoder = openpifpaf.encoder.Caf(caf_meta, bmin=0.1)
+    dense_encoder = openpifpaf.encoder.Caf(dense_meta, bmin=0.1)
     def preprocess(long_edge):
         return openpifpaf.transforms.Compose([
             openpifpaf.transforms.NormalizeAnnotations(),
@@ -93,13 +97,15 @@ def main():
             encoded_image = openpifpaf.transforms.EVAL_TRANSFORM(image, anns, meta)[0]
             cif = cif_encoder(encoded_image, copy.deepcopy(anns), meta).numpy()
             caf = caf_encoder(encoded_image, copy.deepcopy(anns), meta).numpy()
+            caf25 = dense_encoder(encoded_image, copy.deepcopy(anns), meta).numpy()
             annotations = [{
                 'keypoints': a['keypoints'].tolist(),
                 'bbox': a['bbox'].tolist(),
                 'iscrowd': int(a['iscrowd']),
             } for a in anns]
             np.savez_compressed(os.path.join(args.out, name + '.npz'),
-                                cif=cif.astype(np.float32), caf=caf.astype(np.float32))
+                                cif=cif.astype(np.float32), caf=caf.astype(np.float32),
+                                caf25=caf25.astype(np.float32))
             with open(os.path.join(args.out, name + '.json'), 'w') as f:
                 json.dump({
                     'kind': kind,

@@ -28,13 +28,16 @@ pub struct Args {
     /// Rescale the image's long edge to this many pixels first.
     #[arg(long)]
     long_edge: Option<u32>,
+    /// Also write `caf25` `(25, 9, H, W)`: the dense connections (`--cocokp-with-dense`).
+    #[arg(long)]
+    dense_connections: bool,
     /// The .npz file to write.
     #[arg(long)]
     output: PathBuf,
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2)?, false)?;
+    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2)?, args.dense_connections)?;
     let coco = CocoKeypoints::open(&args.annotations, 1, heads.cif.keypoints.len())?;
     let entry = coco
         .image(args.image_id)
@@ -47,6 +50,12 @@ pub fn run(args: &Args) -> Result<()> {
     let size = (size.0 as usize, size.1 as usize);
     let cif = CifEncoder::new(&heads.cif).encode(&annotations, size, valid_area);
     let caf = CafEncoder::new(&heads.caf, &heads.cif.pose).encode(&annotations, size, valid_area);
-    pifpaf::fields::write_npz(&args.output, &[("cif", cif.view().into_dyn()), ("caf", caf.view().into_dyn())])?;
+    let dense = heads
+        .dense
+        .as_ref()
+        .map(|dense| CafEncoder::dense(dense, &heads.caf, &heads.cif.pose).encode(&annotations, size, valid_area));
+    let mut arrays = vec![("cif", cif.view().into_dyn()), ("caf", caf.view().into_dyn())];
+    arrays.extend(dense.as_ref().map(|d| ("caf25", d.view().into_dyn())));
+    pifpaf::fields::write_npz(&args.output, &arrays)?;
     Ok(())
 }

@@ -32,6 +32,7 @@ fn encode(annotations: &Path, image_id: &str, long_edge: Option<u64>, out: &Path
     if let Some(edge) = long_edge {
         args.extend(["--long-edge".to_owned(), edge.to_string()]);
     }
+    args.push("--dense-connections".to_owned());
     pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
@@ -48,8 +49,9 @@ fn encode_writes_openpifpafs_targets() {
         let target = out.join(path.with_extension("npz").file_name().unwrap());
         let output = encode(&annotations(), &meta["image_id"].to_string(), meta["long_edge"].as_u64(), &target);
         assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-        let ours = pifpaf::fields::read_npz(&target, &["cif", "caf"]).unwrap();
-        let expected = pifpaf::fields::read_npz(&path.with_extension("npz"), &["cif", "caf"]).unwrap();
+        let names = ["cif", "caf", "caf25"];
+        let ours = pifpaf::fields::read_npz(&target, &names).unwrap();
+        let expected = pifpaf::fields::read_npz(&path.with_extension("npz"), &names).unwrap();
         for (a, b) in ours.iter().zip(&expected) {
             assert_eq!(a.dim(), b.dim(), "{}", path.display());
             let same = a.iter().zip(b).all(|(x, y)| (x.is_nan() && y.is_nan()) || (x - y).abs() <= 1e-5);

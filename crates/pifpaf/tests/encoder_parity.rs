@@ -1,6 +1,7 @@
 //! The CIF and CAF encoders against openpifpaf 0.13.11's on coco-mini val images
 //! (`reference/fixtures/encoder`, made by `reference/encoder_fixture.py`): images with a crowd,
-//! with self-hidden keypoints, and plain ones; the same targets, NaN where openpifpaf has NaN.
+//! with self-hidden keypoints, and plain ones, with and without a rescale; the same targets
+//! (CIF, CAF and the dense CAF), NaN where openpifpaf has NaN.
 
 use std::path::{Path, PathBuf};
 
@@ -44,6 +45,8 @@ fn cif_and_caf_targets_equal_openpifpafs() {
     let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
     let cif = CifEncoder::new(&heads.cif);
     let caf = CafEncoder::new(&heads.caf, &heads.cif.pose);
+    let dense = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), true).unwrap().dense.unwrap();
+    let dense = CafEncoder::dense(&dense, &heads.caf, &heads.cif.pose);
     let mut cases: Vec<PathBuf> = std::fs::read_dir(fixtures())
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -59,10 +62,11 @@ fn cif_and_caf_targets_equal_openpifpafs() {
         let valid_area: Vec<f64> = json["valid_area"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
         let valid_area = Some(valid_area.try_into().unwrap());
         let annotations = ground_truth(&json);
-        let expected = pifpaf::fields::read_npz(&case.with_extension("npz"), &["cif", "caf"]).unwrap();
+        let expected = pifpaf::fields::read_npz(&case.with_extension("npz"), &["cif", "caf", "caf25"]).unwrap();
         let name = case.display();
         assert_targets(&cif.encode(&annotations, size, valid_area), &expected[0], &format!("{name} cif"));
         assert_targets(&caf.encode(&annotations, size, valid_area), &expected[1], &format!("{name} caf"));
+        assert_targets(&dense.encode(&annotations, size, valid_area), &expected[2], &format!("{name} caf25"));
     }
     assert_eq!(kinds.into_iter().collect::<Vec<_>>(), ["crowd", "plain", "selfhidden"]);
 }

@@ -57,6 +57,18 @@ impl CafEncoder {
         }
     }
 
+    /// The encoder of the dense-connection head `dense` (openpifpaf's `caf25`) beside the
+    /// sparse head `sparse`: as openpifpaf's CocoKp configures it, only connections inside the
+    /// image are encoded, and a dense connection is left out where both its keypoints have a
+    /// sparse one shorter than half its length (`dense_to_sparse_radius` 2).
+    pub fn dense(dense: &CafMeta, sparse: &CafMeta, pose: &[[f32; 3]]) -> Self {
+        Self {
+            sparse: Some(SparseSkeleton { connections: sparse.skeleton.clone(), radius: 2.0 }),
+            only_in_field_of_view: true,
+            ..Self::new(dense, pose)
+        }
+    }
+
     /// The targets for `annotations` on an image of `(width, height)` pixels whose content
     /// covers `valid_area` (`[x, y, w, h]`, pixels).
     ///
@@ -217,5 +229,35 @@ impl Fields {
             }
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::headmeta::{PoseHeads, Strides};
+    use crate::metadata::Dataset;
+
+    #[test]
+    fn only_in_field_of_view_leaves_out_connections_leaving_the_image() {
+        let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
+        // a person whose first connection (left ankle - left knee) leaves the image at the
+        // bottom; every keypoint visible
+        let mut keypoints = vec![[40.0f32, 40.0, 2.0]; 17];
+        for (k, kp) in keypoints.iter_mut().enumerate() {
+            kp[0] += 4.0 * k as f32;
+        }
+        let (a, b) = heads.caf.skeleton[0];
+        keypoints[a] = [60.0, 90.0, 2.0];
+        keypoints[b] = [60.0, 70.0, 2.0];
+        let person = GroundTruth { keypoints, bbox: [30.0, 30.0, 80.0, 60.0], iscrowd: false };
+        let mut encoder = CafEncoder::new(&heads.caf, &heads.cif.pose);
+        let encoded = |encoder: &CafEncoder| {
+            let targets = encoder.encode(std::slice::from_ref(&person), (81, 81), None);
+            targets.slice(s![0, 0, .., ..]).iter().filter(|&&v| v == 1.0).count()
+        };
+        assert!(encoded(&encoder) > 0);
+        encoder.only_in_field_of_view = true;
+        assert_eq!(encoded(&encoder), 0);
     }
 }
