@@ -4,15 +4,12 @@
 //! a cell near two segments of the same connection belongs to the closer one (perpendicular
 //! distance). NaN marks what the loss ignores.
 
-use ndarray::{Array3, Array4, s};
+use ndarray::Array4;
 
-use super::cif::mask_valid_area;
 use super::rescaler::{AnnRescaler, GroundTruth, Suppression};
+use super::{PADDING, PaddedTargets};
 use crate::headmeta::CafMeta;
 use crate::metadata::Connection;
-
-/// Cells of padding around the field while filling.
-const PADDING: usize = 10;
 
 /// The dense-skeleton rule (openpifpaf `sparse_skeleton`, `dense_to_sparse_radius`): a dense
 /// connection is left out where both its keypoints have a shorter sparse connection than its
@@ -84,15 +81,7 @@ impl CafEncoder {
         let n = self.meta.skeleton.len();
         let bg_mask = self.rescaler.bg_mask(annotations, size, (self.min_size as f32 - 1.0) / 2.0);
         let (h, w) = bg_mask.dim();
-        let mut fields = Fields::new(n, (h + 2 * PADDING, w + 2 * PADDING));
-        for ((j, i), &foreground) in bg_mask.indexed_iter() {
-            if !foreground {
-                for f in 0..n {
-                    fields.distance[[f, j + PADDING, i + PADDING]] = 1.0;
-                    fields.planes[[f, 0, j + PADDING, i + PADDING]] = f32::NAN;
-                }
-            }
-        }
+        let mut targets = PaddedTargets::new(n, 9, &bg_mask);
         let bmin = (self.bmin / self.rescaler.stride() as f64) as f32;
         let visible = |k: &[f32; 3]| k[2] > self.v_threshold;
         let outside = |k: &[f32; 3]| k[0] < 0.0 || k[1] < 0.0 || k[0] > (w - 1) as f32 || k[1] > (h - 1) as f32;
@@ -115,10 +104,10 @@ impl CafEncoder {
                     continue;
                 }
                 let scales = [a, b].map(|k| (scale * f64::from(self.meta.sigmas[k])) as f32);
-                fields.fill(field, ka, kb, self.min_size, &Values { bmin, scales });
+                fill(&mut targets, field, ka, kb, self.min_size, &Values { bmin, scales });
             }
         }
-        fields.into_targets((h, w), valid_area.map(|va| self.rescaler.valid_area(va)))
+        targets.into_targets(valid_area.map(|va| self.rescaler.valid_area(va)))
     }
 
     /// The length of the shortest sparse connection of keypoint `k` between visible keypoints.
@@ -145,95 +134,63 @@ struct Values {
     scales: [f32; 2],
 }
 
-/// The padded fields being filled.
-struct Fields {
-    /// `(connection, component, y, x)` in the output's component order.
-    planes: Array4<f32>,
-    /// Distance of each cell to the segment it belongs to so far.
-    distance: Array3<f32>,
-}
-
 /// numpy's `linspace(start, stop, num)`: `start + k * step`, the last one exactly `stop`.
 fn linspace(start: f64, stop: f64, num: usize) -> impl Iterator<Item = f64> {
     let step = (stop - start) / (num - 1) as f64;
     (0..num).map(move |k| if k + 1 == num { stop } else { k as f64 * step + start })
 }
 
-impl Fields {
-    fn new(n: usize, (h, w): (usize, usize)) -> Self {
-        let mut planes = Array4::from_elem((n, 9, h, w), f32::NAN);
-        planes.slice_mut(s![.., 0, .., ..]).fill(0.0);
-        Self { planes, distance: Array3::from_elem((n, h, w), f32::INFINITY) }
-    }
-
-    /// The association of connection `field` from `a` to `b` (field cells).
-    fn fill(&mut self, field: usize, a: &[f32; 3], b: &[f32; 3], size: usize, values: &Values) {
-        let (_, _, h, w) = self.planes.dim();
-        let offset = [b[0] - a[0], b[1] - a[1]];
-        let offset_d = distance(a, b);
-        // the neighbourhood of a segment point, x fastest (numpy's meshgrid)
-        let half = 0.5 * (size as f64 - 1.0);
-        let grid: Vec<f64> = linspace(-half, half, size).collect();
-        let num = 2.max(offset_d.ceil() as usize);
-        let margin = ((size as f64 / 2.0) / (f64::from(offset_d) + f64::EPSILON)).clamp(0.25, 0.4);
-        let mut filled: Vec<(usize, usize)> = Vec::with_capacity(num * size * size);
-        for f in linspace(margin, 1.0 - margin, num) {
-            // numpy multiplies the float32 offset by the scalar in single precision
-            let point = [0, 1].map(|d| a[d] + f as f32 * offset[d]);
-            for &gy in &grid {
-                for &gx in &grid {
-                    let cell = |v: f32, g: f64| (f64::from(v) + g).round_ties_even() as i64 + PADDING as i64;
-                    let (i, j) = (cell(point[0], gx), cell(point[1], gy));
-                    if i < 0 || j < 0 || i as usize >= w || j as usize >= h {
-                        continue;
-                    }
-                    let (i, j) = (i as usize, j as usize);
-                    if filled.contains(&(i, j)) {
-                        continue;
-                    }
-                    filled.push((i, j));
-                    // the cell's perpendicular distance to the line through a and b
-                    let (fx, fy) = ((i - PADDING) as f64, (j - PADDING) as f64);
-                    let (ox, oy) = (fx - f64::from(a[0]), fy - f64::from(a[1]));
-                    let d =
-                        (f64::from(offset[1]) * ox - f64::from(offset[0]) * oy).abs() / (f64::from(offset_d) + 0.01);
-                    if d > f64::from(self.distance[[field, j, i]]) {
-                        continue;
-                    }
-                    self.distance[[field, j, i]] = d as f32;
-                    let cell_values = [
-                        1.0,
-                        (f64::from(a[0]) - fx) as f32,
-                        (f64::from(a[1]) - fy) as f32,
-                        (f64::from(b[0]) - fx) as f32,
-                        (f64::from(b[1]) - fy) as f32,
-                        values.bmin,
-                        values.bmin,
-                        values.scales[0],
-                        values.scales[1],
-                    ];
-                    for (k, v) in cell_values.into_iter().enumerate() {
-                        self.planes[[field, k, j, i]] = v;
-                    }
+/// The association of connection `field` from `a` to `b` (field cells).
+fn fill(targets: &mut PaddedTargets, field: usize, a: &[f32; 3], b: &[f32; 3], size: usize, values: &Values) {
+    let (h, w) = targets.padded_dim();
+    let offset = [b[0] - a[0], b[1] - a[1]];
+    let offset_d = distance(a, b);
+    // the neighbourhood of a segment point, x fastest (numpy's meshgrid)
+    let half = 0.5 * (size as f64 - 1.0);
+    let grid: Vec<f64> = linspace(-half, half, size).collect();
+    let num = 2.max(offset_d.ceil() as usize);
+    let margin = ((size as f64 / 2.0) / (f64::from(offset_d) + f64::EPSILON)).clamp(0.25, 0.4);
+    let mut filled: Vec<(usize, usize)> = Vec::with_capacity(num * size * size);
+    for f in linspace(margin, 1.0 - margin, num) {
+        // numpy multiplies the float32 offset by the scalar in single precision
+        let point = [0, 1].map(|d| a[d] + f as f32 * offset[d]);
+        for &gy in &grid {
+            for &gx in &grid {
+                let cell = |v: f32, g: f64| (f64::from(v) + g).round_ties_even() as i64 + PADDING as i64;
+                let (i, j) = (cell(point[0], gx), cell(point[1], gy));
+                if i < 0 || j < 0 || i as usize >= w || j as usize >= h {
+                    continue;
                 }
+                let (i, j) = (i as usize, j as usize);
+                if filled.contains(&(i, j)) {
+                    continue;
+                }
+                filled.push((i, j));
+                // the cell's perpendicular distance to the line through a and b
+                let (fx, fy) = ((i - PADDING) as f64, (j - PADDING) as f64);
+                let (ox, oy) = (fx - f64::from(a[0]), fy - f64::from(a[1]));
+                let d = (f64::from(offset[1]) * ox - f64::from(offset[0]) * oy).abs() / (f64::from(offset_d) + 0.01);
+                let cell_values = [
+                    1.0,
+                    (f64::from(a[0]) - fx) as f32,
+                    (f64::from(a[1]) - fy) as f32,
+                    (f64::from(b[0]) - fx) as f32,
+                    (f64::from(b[1]) - fy) as f32,
+                    values.bmin,
+                    values.bmin,
+                    values.scales[0],
+                    values.scales[1],
+                ];
+                targets.claim(field, (j, i), d, true, &cell_values);
             }
         }
-    }
-
-    /// The unpadded targets, masked outside `valid_area` (field cells).
-    fn into_targets(self, (h, w): (usize, usize), valid_area: Option<[f64; 4]>) -> Array4<f32> {
-        let mut out = self.planes.slice(s![.., .., PADDING..PADDING + h, PADDING..PADDING + w]).to_owned();
-        if let Some(area) = valid_area {
-            for k in 0..9 {
-                mask_valid_area(out.slice_mut(s![.., k, .., ..]), area, if k == 0 { 0.0 } else { f32::NAN });
-            }
-        }
-        out
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use ndarray::s;
+
     use super::*;
     use crate::headmeta::{PoseHeads, Strides};
     use crate::metadata::Dataset;
