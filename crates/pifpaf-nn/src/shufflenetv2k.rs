@@ -37,7 +37,9 @@ impl InvertedResidualK {
             let x2 = x.clone().narrow(1, half, channels - half);
             (x.narrow(1, 0, half), forward_chain(&self.branch2, x2))
         } else {
-            (forward_chain(&self.branch1, x.clone()), forward_chain(&self.branch2, x))
+            // branch2 first: its 1x1 convolution consumes the copy, and branch1 gets `x` unshared
+            let b = forward_chain(&self.branch2, x.clone());
+            (forward_chain(&self.branch1, x), b)
         };
         let [n, c, h, w] = a.dims();
         Tensor::stack::<5>(vec![a, b], 2).reshape([n, 2 * c, h, w])

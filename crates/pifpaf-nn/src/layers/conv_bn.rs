@@ -4,9 +4,10 @@
 use burn::module::{Module, Param};
 use burn::nn::conv::Conv2d;
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
-use burn::tensor::Tensor;
 use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
 
+use super::DepthwiseStride2;
 use crate::Result;
 use crate::loader::Loader;
 
@@ -19,6 +20,10 @@ pub struct ConvBn {
     pub bn: Option<BatchNorm>,
     /// Whether a ReLU follows.
     pub relu: bool,
+    /// For inference on the CPU, a depth-wise convolution with stride 2 (BatchNorm folded) runs
+    /// as [`DepthwiseStride2`] instead of burn's convolution.
+    #[module(skip)]
+    pub depthwise: Option<DepthwiseStride2>,
 }
 
 impl ConvBn {
@@ -28,6 +33,9 @@ impl ConvBn {
     /// - `x`: `[batch, channels_in, height, width]`
     /// - output: `[batch, channels_out, height_out, width_out]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        if let Some(depthwise) = &self.depthwise {
+            return depthwise.forward(x);
+        }
         let mut x = self.conv.forward(x);
         if let Some(bn) = &self.bn {
             x = bn.forward(x);
@@ -107,6 +115,17 @@ impl ConvBn {
                 }
             }
         };
+        let depthwise = (bn.is_none()
+            && loader.fold_batchnorm
+            && groups == in_channels
+            && groups == out_channels
+            && stride == [2, 2]
+            && dilation == [1, 1]
+            && *loader.device() == Device::flex())
+        .then(|| {
+            let bias = bias.clone().unwrap_or_else(|| vec![0.0; out_channels]);
+            DepthwiseStride2::new(weight.clone(), bias, kernel_size, padding, relu)
+        });
         let conv = Conv2d {
             weight: Param::from_tensor(loader.tensor(weight, shape)),
             bias: bias.map(|b| Param::from_tensor(loader.tensor(b, [out_channels]))),
@@ -116,7 +135,7 @@ impl ConvBn {
             groups,
             padding: PaddingConfig2d::Explicit(padding[0], padding[1], padding[0], padding[1]),
         };
-        Ok(Self { conv, bn, relu })
+        Ok(Self { conv, bn, relu, depthwise })
     }
 
     /// Loads a PyTorch `Sequential` of `Conv2d`, `BatchNorm2d` and `ReLU` modules (nested
