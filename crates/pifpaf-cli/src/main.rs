@@ -45,7 +45,7 @@ enum Command {
     EvalCoco(eval::Args),
     /// List the tensors and head metas of an openpifpaf checkpoint.
     CheckpointInfo(checkpoint::Args),
-    /// Convert a checkpoint to pifpaf's safetensors format, which loads faster.
+    /// Convert a checkpoint to pifpaf's safetensors format (no pickle; standard tooling).
     Convert(convert::Args),
     /// Time parts of the pipeline.
     #[command(subcommand)]
