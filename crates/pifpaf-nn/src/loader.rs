@@ -120,12 +120,12 @@ impl<'a> Loader<'a> {
 
     /// Whether the saved network holds the float tensor `name`.
     pub fn has_tensor(&self, name: &str) -> bool {
-        self.saved.tensors().iter().any(|(n, _)| *n == name)
+        self.saved.shape(name).is_some()
     }
 
     /// The values of tensor `name`, which must have `shape`.
     pub fn values(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
-        let found = self.saved.tensors().iter().find(|(n, _)| *n == name).map(|(_, shape)| shape.to_vec());
+        let found = self.saved.shape(name).map(<[usize]>::to_vec);
         match found {
             None => return Err(self.fail(name, "missing tensor")),
             Some(found) if found != shape => {

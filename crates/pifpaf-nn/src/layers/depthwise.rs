@@ -40,26 +40,19 @@ impl DepthwiseStride2 {
         output.par_chunks_mut(oh * ow).zip(input.par_chunks(h * w)).enumerate().for_each(|(plane, (out, inp))| {
             let channel = plane % c;
             let weights = &self.weight[channel * kh * kw..(channel + 1) * kh * kw];
-            self.plane(inp, (h, w), out, (oh, ow), weights, self.bias[channel]);
+            self.plane(inp, (h, w), out, ow, weights, self.bias[channel]);
         });
         Tensor::from_data(TensorData::new(output, [n, c, oh, ow]), &device)
     }
 
-    fn plane(
-        &self,
-        input: &[f32],
-        (h, w): (usize, usize),
-        out: &mut [f32],
-        (oh, ow): (usize, usize),
-        weights: &[f32],
-        bias: f32,
-    ) {
+    /// One `(h, w)` input plane into its output plane of width `ow`.
+    fn plane(&self, input: &[f32], (h, w): (usize, usize), out: &mut [f32], ow: usize, weights: &[f32], bias: f32) {
         let [kh, kw] = self.kernel;
         let [ph, pw] = self.padding;
         // even and odd columns of every row
         let (we, wo) = (w.div_ceil(2), w / 2);
         let mut even = vec![0.0f32; h * we];
-        let mut odd = vec![0.0f32; h * wo.max(1)];
+        let mut odd = vec![0.0f32; h * wo];
         for (y, row) in input.chunks_exact(w).enumerate() {
             for (x, &v) in row.iter().enumerate() {
                 if x % 2 == 0 {
@@ -100,7 +93,6 @@ impl DepthwiseStride2 {
                 }
             }
         }
-        debug_assert_eq!(out.len(), oh * ow);
     }
 }
 

@@ -140,6 +140,20 @@ impl SavedModel {
         }
     }
 
+    /// The shape of float tensor `name`, if there is one.
+    pub fn shape(&self, name: &str) -> Option<&[usize]> {
+        match &self.weights {
+            Weights::Pickle(checkpoint) => checkpoint
+                .tensors()
+                .iter()
+                .find(|(n, info)| n == name && info.dtype == DType::F32)
+                .map(|(_, info)| info.shape.as_slice()),
+            Weights::SafeTensors { tensors, .. } => {
+                tensors.iter().find(|(n, _, _)| n == name).map(|(_, shape, _)| shape.as_slice())
+            }
+        }
+    }
+
     /// The values of float tensor `name`, row-major.
     pub fn read_f32(&mut self, name: &str) -> Result<Vec<f32>> {
         match &mut self.weights {
