@@ -11,6 +11,7 @@ mod eval;
 mod fields;
 mod network;
 mod predict;
+mod train;
 
 use std::process::ExitCode;
 
@@ -41,6 +42,8 @@ enum Command {
     Decode(decode::Args),
     /// Training targets (CIF, CAF) of one annotated image, as openpifpaf's encoders make them.
     Encode(encode::Args),
+    /// Train a network on a keypoint dataset (openpifpaf's recipe and flags).
+    Train(Box<train::Args>),
     /// COCO keypoint AP/AR of a results file against a ground truth.
     EvalCoco(eval::Args),
     /// List the tensors and head metas of an openpifpaf checkpoint.
@@ -94,6 +97,7 @@ fn main() -> ExitCode {
         Command::Fields(args) => fields::run(&args, cli.quiet),
         Command::Decode(args) => decode::run(&args, cli.quiet),
         Command::Encode(args) => encode::run(&args),
+        Command::Train(args) => train::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),
         Command::Convert(args) => convert::run(&args, cli.quiet),

@@ -27,6 +27,9 @@ pub enum Error {
         /// What is wrong, and how to pass a local file.
         reason: String,
     },
+    /// Training cannot go on: targets that do not fit the heads, a loss that is not finite.
+    #[error("training: {0}")]
+    Training(String),
     /// An input tensor does not fit the network.
     #[error("{what}: {reason}")]
     Input {

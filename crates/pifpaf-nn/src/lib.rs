@@ -7,15 +7,18 @@
 #![warn(missing_docs)]
 
 mod error;
+pub mod factory;
 pub mod head;
 mod inference;
 pub mod layers;
 mod loader;
+pub mod loss;
 pub mod model;
 pub mod resnet;
 pub mod shufflenetv2k;
+pub mod train;
 pub mod zoo;
 
-pub use burn::tensor::{Device, Tensor};
+pub use burn::tensor::{Device, Tensor, TensorData};
 pub use error::{Error, Result};
 pub use model::{LoadOptions, Network, Shell};

@@ -2,13 +2,15 @@
 //! their shapes checked, and the hyper-parameters (stride, padding, groups, epsilon, ...) from
 //! the pickled module attributes, so that every variant of a base network is built as saved.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashMap};
 use std::path::PathBuf;
 
+use burn::module::{Param, ParamId, RunningState};
 use burn::tensor::{Device, Tensor, TensorData};
 use pifpaf::checkpoint::saved::SavedModel;
 use pifpaf::checkpoint::tree::{ModuleNode, ModuleTree};
 use serde_json::Value as Json;
+use sha2::{Digest, Sha256};
 
 use crate::{Error, Result};
 
@@ -20,13 +22,17 @@ pub(crate) struct Loader<'a> {
     /// Fold each BatchNorm into the convolution before it (inference).
     pub fold_batchnorm: bool,
     unread: BTreeSet<String>,
+    names: HashMap<ParamId, String>,
 }
+
+/// The PyTorch name of every parameter and running statistic of a loaded (unfolded) network.
+pub(crate) type ParamNames = HashMap<ParamId, String>;
 
 impl<'a> Loader<'a> {
     pub fn new(saved: &'a mut SavedModel, device: &Device, fold_batchnorm: bool) -> Self {
         let unread = saved.tensors().iter().map(|(name, _)| (*name).to_owned()).collect();
         let path = saved.path().to_owned();
-        Self { saved, path, device: device.clone(), fold_batchnorm, unread }
+        Self { saved, path, device: device.clone(), fold_batchnorm, unread, names: HashMap::new() }
     }
 
     pub fn device(&self) -> &Device {
@@ -146,10 +152,44 @@ impl<'a> Loader<'a> {
         Tensor::from_data(TensorData::new(values, shape), &self.device)
     }
 
-    /// Fails if the saved network has float tensors no module read.
-    pub fn finish(self) -> Result<()> {
+    /// A parameter with the values read for `name`, which it is saved under again (unless the
+    /// network is folded, when parameters no longer equal saved tensors).
+    ///
+    /// Its id is derived from the name, so that every load of a network gives its parameters
+    /// the same ids: an optimizer's saved state (keyed by id) fits the network saved with it.
+    pub fn param<const D: usize>(&mut self, name: &str, values: Vec<f32>, shape: [usize; D]) -> Param<Tensor<D>> {
+        let mut param = Param::from_tensor(self.tensor(values, shape));
+        if !self.fold_batchnorm {
+            param.id = self.name(name);
+        }
+        param
+    }
+
+    /// A running statistic (a BatchNorm buffer), named and identified as
+    /// [`param`](Self::param) does.
+    pub fn running<const D: usize>(
+        &mut self,
+        name: &str,
+        values: Vec<f32>,
+        shape: [usize; D],
+    ) -> RunningState<Tensor<D>> {
+        let id = self.name(name);
+        RunningState::with_id(id, self.tensor(values, shape))
+    }
+
+    /// Records `name` under its id, the first 8 bytes of its SHA-256.
+    fn name(&mut self, name: &str) -> ParamId {
+        let digest = Sha256::digest(name.as_bytes());
+        let id = ParamId::from(u64::from_le_bytes(digest[..8].try_into().unwrap_or_default()));
+        self.names.insert(id, name.to_owned());
+        id
+    }
+
+    /// The names of the parameters built; fails if the saved network has float tensors no module
+    /// read.
+    pub fn finish(self) -> Result<ParamNames> {
         if self.unread.is_empty() {
-            return Ok(());
+            return Ok(self.names);
         }
         let names: Vec<&str> = self.unread.iter().take(5).map(String::as_str).collect();
         let more = self.unread.len().saturating_sub(names.len());

@@ -3,13 +3,15 @@
 
 use std::path::Path;
 
-use burn::module::Module;
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Tensor};
 use pifpaf::checkpoint::saved::SavedModel;
+use pifpaf::checkpoint::tree::ModuleTree;
 use pifpaf::headmeta::HeadMeta;
+use serde_json::Value as Json;
 
 use crate::head::CompositeField4;
-use crate::loader::Loader;
+use crate::loader::{Loader, ParamNames};
 use crate::resnet::Resnet;
 use crate::shufflenetv2k::ShuffleNetV2K;
 use crate::{Error, Result};
@@ -50,6 +52,13 @@ impl Shell {
         let features = self.base_net.forward(x);
         self.head_nets.iter().map(|head| head.forward(features.clone())).collect()
     }
+
+    /// Every head's raw output as in training (`[batch, fields, components, h, w]`, see
+    /// [`CompositeField4::forward_raw`]).
+    pub fn forward_raw(&self, x: Tensor<4>) -> Vec<Tensor<5>> {
+        let features = self.base_net.forward(x);
+        self.head_nets.iter().map(|head| head.forward_raw(features.clone())).collect()
+    }
 }
 
 /// How to build a network from a checkpoint.
@@ -74,23 +83,34 @@ pub struct Network {
     /// The head metas, one per head, in head order.
     pub heads: Vec<HeadMeta>,
     device: Device,
+    /// What the network was built from, to save it again: module tree, head metas as saved,
+    /// source name, and the PyTorch name of every parameter (empty when folded).
+    tree: ModuleTree,
+    head_metas: Vec<Json>,
+    source: String,
+    names: ParamNames,
 }
 
 impl Network {
     /// Reads an openpifpaf checkpoint (`.pkl`), without executing any of its pickle code, or
     /// pifpaf's safetensors conversion of one ([`pifpaf::checkpoint::saved`]).
     pub fn from_checkpoint(path: &Path, device: &Device, options: LoadOptions) -> Result<Self> {
-        let mut saved = SavedModel::open(path)?;
+        Self::from_saved(SavedModel::open(path)?, device, options)
+    }
+
+    /// Builds the network a [`SavedModel`] describes.
+    pub fn from_saved(mut saved: SavedModel, device: &Device, options: LoadOptions) -> Result<Self> {
         let heads = saved.heads()?;
+        let path = saved.path().to_owned();
         let model_class = saved.tree().get("").map(|m| m.class.clone());
-        let fail = |module: &str, reason: String| Error::Architecture {
-            path: path.to_owned(),
-            module: module.to_owned(),
-            reason,
-        };
         if model_class.as_deref() != Some("Shell") {
-            return Err(fail("model", format!("the model is {model_class:?}, not an openpifpaf Shell")));
+            return Err(Error::Architecture {
+                path,
+                module: "model".into(),
+                reason: format!("the model is {model_class:?}, not an openpifpaf Shell"),
+            });
         }
+        let (tree, head_metas, source) = (saved.tree().clone(), saved.head_metas().to_vec(), saved.source().to_owned());
         let mut loader = Loader::new(&mut saved, device, options.fold_batchnorm);
         for unsupported in ["process_input", "process_heads"] {
             if loader.exists(unsupported) {
@@ -112,12 +132,69 @@ impl Network {
             .zip(&heads)
             .map(|(path, meta)| CompositeField4::load(&mut loader, path, meta))
             .collect::<Result<Vec<_>>>()?;
-        loader.finish()?;
-        Ok(Self { shell: Shell { base_net, head_nets }, heads, device: device.clone() })
+        let names = loader.finish()?;
+        Ok(Self {
+            shell: Shell { base_net, head_nets },
+            heads,
+            device: device.clone(),
+            tree,
+            head_metas,
+            source,
+            names,
+        })
     }
 
     /// The device the network runs on.
     pub fn device(&self) -> Device {
         self.device.clone()
+    }
+
+    /// The network with `shell` (e.g. the trained or averaged modules of this network) in
+    /// place of its modules, as a [`SavedModel`] at `path`: every parameter and running
+    /// statistic under its PyTorch name, the module tree and head metas as loaded.
+    pub fn to_saved(&self, shell: &Shell, path: &Path) -> Result<SavedModel> {
+        if self.names.is_empty() {
+            return Err(Error::Training("a network loaded with folded BatchNorm cannot be saved".into()));
+        }
+        let mut collector = Collector { names: &self.names, tensors: Vec::new(), unnamed: 0, non_finite: None };
+        shell.visit(&mut collector);
+        if collector.unnamed > 0 {
+            return Err(Error::Training(format!("{} parameters have no saved name", collector.unnamed)));
+        }
+        if let Some(name) = collector.non_finite {
+            return Err(Error::Training(format!("{name} is not finite: training diverged (try a lower --lr)")));
+        }
+        let mut tensors = collector.tensors;
+        tensors.sort_by(|a, b| a.0.cmp(&b.0));
+        Ok(SavedModel::from_parts(path, self.source.clone(), self.tree.clone(), self.head_metas.clone(), tensors)?)
+    }
+}
+
+/// Collects every float parameter and running statistic with its PyTorch name.
+struct Collector<'a> {
+    names: &'a ParamNames,
+    tensors: Vec<(String, Vec<usize>, Vec<f32>)>,
+    unnamed: usize,
+    /// The first tensor with a NaN or infinity.
+    non_finite: Option<String>,
+}
+
+impl ModuleVisitor for Collector<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let Some(name) = self.names.get(&param.id) else {
+            self.unnamed += 1;
+            return;
+        };
+        let tensor = param.val();
+        let shape = tensor.dims().to_vec();
+        match tensor.into_data().convert::<f32>().try_into_vec::<f32>() {
+            Ok(values) => {
+                if self.non_finite.is_none() && values.iter().any(|v| !v.is_finite()) {
+                    self.non_finite = Some(name.clone());
+                }
+                self.tensors.push((name.clone(), shape, values));
+            }
+            Err(_) => self.unnamed += 1,
+        }
     }
 }

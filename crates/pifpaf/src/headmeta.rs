@@ -66,6 +66,35 @@ impl FieldLayout {
         debug_assert!(i < self.n_scales);
         1 + self.n_confidences + 2 * self.n_vectors + i
     }
+
+    /// Components per field of the training targets (openpifpaf's encoders):
+    /// `[intensity, (dx, dy).., b_min.., scale..]`, one `b_min` per vector.
+    pub fn target_components(&self) -> usize {
+        1 + 3 * self.n_vectors + self.n_scales
+    }
+
+    /// Target index of the intensity (the confidence's target; NaN or negative: ignored).
+    pub fn target_intensity(&self) -> usize {
+        0
+    }
+
+    /// Target index of the x offset of vector `i`; its y offset follows.
+    pub fn target_vector_x(&self, i: usize) -> usize {
+        debug_assert!(i < self.n_vectors);
+        1 + 2 * i
+    }
+
+    /// Target index of vector `i`'s `b_min`.
+    pub fn target_bmin(&self, i: usize) -> usize {
+        debug_assert!(i < self.n_vectors);
+        1 + 2 * self.n_vectors + i
+    }
+
+    /// Target index of scale `i`.
+    pub fn target_scale(&self, i: usize) -> usize {
+        debug_assert!(i < self.n_scales);
+        1 + 3 * self.n_vectors + i
+    }
 }
 
 /// The strides of a head: the base network's output stride and the head's sub-pixel upsampling.
@@ -283,6 +312,17 @@ mod tests {
         assert_eq!(caf.n_components(), 8);
         assert_eq!((caf.vector_x(0), caf.vector_y(0), caf.vector_x(1), caf.vector_y(1)), (2, 3, 4, 5));
         assert_eq!((caf.scale(0), caf.scale(1)), (6, 7));
+    }
+
+    #[test]
+    fn target_layouts_match_openpifpaf_encoders() {
+        let cif = FieldLayout::cif(17);
+        assert_eq!(cif.target_components(), 5);
+        assert_eq!((cif.target_vector_x(0), cif.target_bmin(0), cif.target_scale(0)), (1, 3, 4));
+        let caf = FieldLayout::caf(19);
+        assert_eq!(caf.target_components(), 9);
+        assert_eq!((caf.target_vector_x(0), caf.target_vector_x(1)), (1, 3));
+        assert_eq!((caf.target_bmin(0), caf.target_bmin(1), caf.target_scale(0), caf.target_scale(1)), (5, 6, 7, 8));
     }
 
     #[test]

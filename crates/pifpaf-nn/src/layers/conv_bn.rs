@@ -1,7 +1,7 @@
 //! A convolution, its BatchNorm and ReLU as one unit, loaded from PyTorch modules and, for
 //! inference, with the BatchNorm folded into the convolution's weights and bias.
 
-use burn::module::{Module, Param};
+use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
@@ -107,10 +107,10 @@ impl ConvBn {
                     let device = loader.device().clone();
                     let mut module =
                         BatchNormConfig::new(out_channels).with_epsilon(epsilon).with_momentum(momentum).init(&device);
-                    module.gamma = Param::from_tensor(loader.tensor(gamma, [out_channels]));
-                    module.beta = Param::from_tensor(loader.tensor(beta, [out_channels]));
-                    module.running_mean = burn::module::RunningState::new(loader.tensor(mean, [out_channels]));
-                    module.running_var = burn::module::RunningState::new(loader.tensor(var, [out_channels]));
+                    module.gamma = loader.param(&format!("{path}.weight"), gamma, [out_channels]);
+                    module.beta = loader.param(&format!("{path}.bias"), beta, [out_channels]);
+                    module.running_mean = loader.running(&format!("{path}.running_mean"), mean, [out_channels]);
+                    module.running_var = loader.running(&format!("{path}.running_var"), var, [out_channels]);
                     Some(module)
                 }
             }
@@ -127,8 +127,8 @@ impl ConvBn {
             DepthwiseStride2::new(weight.clone(), bias, kernel_size, padding, relu)
         });
         let conv = Conv2d {
-            weight: Param::from_tensor(loader.tensor(weight, shape)),
-            bias: bias.map(|b| Param::from_tensor(loader.tensor(b, [out_channels]))),
+            weight: loader.param(&format!("{conv}.weight"), weight, shape),
+            bias: bias.map(|b| loader.param(&bias_name, b, [out_channels])),
             stride,
             kernel_size,
             dilation,

@@ -17,7 +17,7 @@ use crate::{Error, Result};
 ///
 /// Applies openpifpaf's `model_migration` defaults: a CIF without `score_weights` weighs its
 /// first three keypoints 3x, and `base_stride` comes from the base network.
-pub(super) fn typed(metas: &[Json], net_stride: Option<u64>, path: &Path) -> Result<Vec<HeadMeta>> {
+pub fn typed(metas: &[Json], net_stride: Option<u64>, path: &Path) -> Result<Vec<HeadMeta>> {
     metas
         .iter()
         .enumerate()
@@ -26,6 +26,37 @@ pub(super) fn typed(metas: &[Json], net_stride: Option<u64>, path: &Path) -> Res
                 .map_err(|reason| Error::Checkpoint { path: path.to_owned(), reason: format!("head {i}: {reason}") })
         })
         .collect()
+}
+
+/// `meta` as openpifpaf saves a head meta (its dataclass fields plus `"class"`; 1-based
+/// skeletons): the inverse of [`typed`], for networks built by pifpaf.
+pub fn untyped(meta: &HeadMeta) -> Json {
+    let one_based = |skeleton: &[Connection]| skeleton.iter().map(|&(a, b)| [a + 1, b + 1]).collect::<Vec<_>>();
+    let strides = meta.strides();
+    match meta {
+        HeadMeta::Cif(m) => serde_json::json!({
+            "class": "Cif",
+            "name": m.name,
+            "dataset": m.dataset,
+            "keypoints": m.keypoints,
+            "sigmas": m.sigmas,
+            "pose": m.pose,
+            "draw_skeleton": one_based(&m.draw_skeleton),
+            "score_weights": m.score_weights,
+            "base_stride": strides.base(),
+            "upsample_stride": strides.upsample(),
+        }),
+        HeadMeta::Caf(m) => serde_json::json!({
+            "class": "Caf",
+            "name": m.name,
+            "dataset": m.dataset,
+            "keypoints": m.keypoints,
+            "sigmas": m.sigmas,
+            "skeleton": one_based(&m.skeleton),
+            "base_stride": strides.base(),
+            "upsample_stride": strides.upsample(),
+        }),
+    }
 }
 
 fn head_meta(json: &Json, net_stride: Option<u64>) -> std::result::Result<HeadMeta, String> {
@@ -118,4 +149,21 @@ fn skeleton(json: &Json, key: &str, n: usize) -> std::result::Result<Vec<Connect
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::headmeta::PoseHeads;
+    use crate::metadata::Dataset;
+
+    #[test]
+    fn untyped_metas_read_back_as_they_were() {
+        for dataset in [Dataset::CocoKp, Dataset::CrowdPose, Dataset::ApolloCar24] {
+            let heads = PoseHeads::new(dataset, Strides::new(16, 2).unwrap(), false).unwrap();
+            let metas = [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
+            let json: Vec<Json> = metas.iter().map(untyped).collect();
+            assert_eq!(typed(&json, None, Path::new("x")).unwrap(), metas);
+        }
+    }
 }

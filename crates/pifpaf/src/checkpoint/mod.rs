@@ -2,7 +2,7 @@
 //! `{'model': Shell, 'epoch', 'meta'}`), read without executing any pickle code: the tensors by
 //! their module path, module attributes, and the head metas as data.
 
-mod heads;
+pub mod heads;
 pub mod pickle;
 pub mod saved;
 pub mod tree;

@@ -32,6 +32,8 @@ enum Weights {
         /// Name, shape and byte range of every tensor, in file order.
         tensors: Vec<(String, Vec<usize>, std::ops::Range<usize>)>,
     },
+    /// Name, shape and values of every tensor, e.g. of a network being trained.
+    Memory(Vec<(String, Vec<usize>, Vec<f32>)>),
 }
 
 /// A network as saved: module tree, head metas and float tensors.
@@ -62,6 +64,25 @@ impl SavedModel {
             });
         }
         Self::open_safetensors(path)
+    }
+
+    /// A network held in memory, e.g. one being trained: `path` names it in messages (and is
+    /// where it will be saved), `source` is what it was made from.
+    pub fn from_parts(
+        path: &Path,
+        source: String,
+        tree: ModuleTree,
+        head_metas: Vec<Json>,
+        tensors: Vec<(String, Vec<usize>, Vec<f32>)>,
+    ) -> Result<Self> {
+        let fail = |reason: String| Error::Checkpoint { path: path.to_owned(), reason };
+        tree.validate().map_err(fail)?;
+        if let Some((name, shape, values)) =
+            tensors.iter().find(|(_, shape, v)| shape.iter().product::<usize>() != v.len())
+        {
+            return Err(fail(format!("{name}: {} values for shape {shape:?}", values.len())));
+        }
+        Ok(Self { path: path.to_owned(), source, tree, head_metas, weights: Weights::Memory(tensors) })
     }
 
     fn open_safetensors(path: &Path) -> Result<Self> {
@@ -137,6 +158,9 @@ impl SavedModel {
             Weights::SafeTensors { tensors, .. } => {
                 tensors.iter().map(|(name, shape, _)| (name.as_str(), shape.as_slice())).collect()
             }
+            Weights::Memory(tensors) => {
+                tensors.iter().map(|(name, shape, _)| (name.as_str(), shape.as_slice())).collect()
+            }
         }
     }
 
@@ -149,6 +173,9 @@ impl SavedModel {
                 .find(|(n, info)| n == name && info.dtype == DType::F32)
                 .map(|(_, info)| info.shape.as_slice()),
             Weights::SafeTensors { tensors, .. } => {
+                tensors.iter().find(|(n, _, _)| n == name).map(|(_, shape, _)| shape.as_slice())
+            }
+            Weights::Memory(tensors) => {
                 tensors.iter().find(|(n, _, _)| n == name).map(|(_, shape, _)| shape.as_slice())
             }
         }
@@ -165,6 +192,10 @@ impl SavedModel {
                 })?;
                 Ok(bytes[range.clone()].chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
             }
+            Weights::Memory(tensors) => match tensors.iter().find(|(n, _, _)| n == name) {
+                Some((_, _, values)) => Ok(values.clone()),
+                None => Err(Error::Checkpoint { path: self.path.clone(), reason: format!("no tensor {name}") }),
+            },
         }
     }
 

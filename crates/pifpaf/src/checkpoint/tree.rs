@@ -53,6 +53,12 @@ impl ModuleTree {
         if path.is_empty() { name.to_owned() } else { format!("{path}.{name}") }
     }
 
+    /// Adds (or replaces) the module at `path`, e.g. when describing a network built from
+    /// scratch; [`validate`](Self::validate) checks the whole tree afterwards.
+    pub fn insert(&mut self, path: &str, node: ModuleNode) {
+        self.modules.insert(path.to_owned(), node);
+    }
+
     /// Checks that every listed child exists, so that a tree read from a file is whole.
     pub fn validate(&self) -> std::result::Result<(), String> {
         if !self.modules.contains_key("") {

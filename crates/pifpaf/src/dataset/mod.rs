@@ -1,3 +1,5 @@
-//! Training and evaluation data: the COCO keypoint annotation format ([`coco`]).
+//! Training and evaluation data: the COCO keypoint annotation format ([`coco`]) and the
+//! batches of encoded training samples ([`training`]).
 
 pub mod coco;
+pub mod training;

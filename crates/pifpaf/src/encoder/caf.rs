@@ -81,7 +81,7 @@ impl CafEncoder {
         let n = self.meta.skeleton.len();
         let bg_mask = self.rescaler.bg_mask(annotations, size, (self.min_size as f32 - 1.0) / 2.0);
         let (h, w) = bg_mask.dim();
-        let mut targets = PaddedTargets::new(n, 9, &bg_mask);
+        let mut targets = PaddedTargets::new(n, self.meta.layout().target_components(), &bg_mask);
         let bmin = (self.bmin / self.rescaler.stride() as f64) as f32;
         let visible = |k: &[f32; 3]| k[2] > self.v_threshold;
         let outside = |k: &[f32; 3]| k[0] < 0.0 || k[1] < 0.0 || k[0] > (w - 1) as f32 || k[1] > (h - 1) as f32;

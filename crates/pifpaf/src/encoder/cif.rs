@@ -45,7 +45,7 @@ impl CifEncoder {
     ) -> Array4<f32> {
         let n = self.meta.keypoints.len();
         let bg_mask = self.rescaler.bg_mask(annotations, size, (SIDE as f32 - 1.0) / 2.0);
-        let mut targets = PaddedTargets::new(n, 5, &bg_mask);
+        let mut targets = PaddedTargets::new(n, self.meta.layout().target_components(), &bg_mask);
         let bmin = (self.bmin / self.rescaler.stride() as f64) as f32;
         for keypoints in self.rescaler.keypoint_sets(annotations) {
             let scale = self.rescaler.scale(&keypoints);

@@ -151,21 +151,26 @@ impl Preprocess {
         };
         let transform =
             InverseTransform { offset: geometry.shift.map(|s| -(s as f32)), scale: geometry.scale.map(|s| s as f32) };
-        let (w, (tw, th), [left, top]) = (image.width(), geometry.padded, geometry.shift);
+        let (tw, th) = geometry.padded;
+        let mut padded = RgbImage::from_pixel(tw, th, image::Rgb(PAD_FILL));
+        image::imageops::replace(&mut padded, image, i64::from(geometry.shift[0]), i64::from(geometry.shift[1]));
+        let values = normalize(&padded);
         let (tw, th) = (tw as usize, th as usize);
-        let mut values = vec![0.0f32; 3 * tw * th];
-        for (c, plane) in values.chunks_exact_mut(tw * th).enumerate() {
-            let normalize = |v: u8| (f32::from(v) / 255.0 - MEAN[c]) / STD[c];
-            plane.fill(normalize(PAD_FILL[c]));
-            for (y, row) in image.rows().enumerate() {
-                let start = (y + top as usize) * tw + left as usize;
-                for (out, pixel) in plane[start..start + w as usize].iter_mut().zip(row) {
-                    *out = normalize(pixel.0[c]);
-                }
-            }
-        }
         Ok(Prepared { values, height: th, width: tw, transform })
     }
+}
+
+/// `ToTensor` and ImageNet normalization: `(v / 255 - mean) / std` per channel, as
+/// `(3, height, width)` row-major.
+pub fn normalize(image: &RgbImage) -> Vec<f32> {
+    let n = image.width() as usize * image.height() as usize;
+    let mut values = vec![0.0f32; 3 * n];
+    for (c, plane) in values.chunks_exact_mut(n).enumerate() {
+        for (out, pixel) in plane.iter_mut().zip(image.pixels()) {
+            *out = (f32::from(pixel.0[c]) / 255.0 - MEAN[c]) / STD[c];
+        }
+    }
+    values
 }
 
 /// `CenterPadTight`'s side: the next `k * multiple + 1` at or above `side`.

@@ -1,0 +1,302 @@
+//! `pifpaf train`: trains a network (from scratch or from a checkpoint) on a keypoint dataset
+//! with openpifpaf's recipe and flag names, writing a checkpoint after every epoch.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use pifpaf::augment::AugmentConfig;
+use pifpaf::dataset::coco::CocoKeypoints;
+use pifpaf::dataset::training::{Batch, TrainingData, Transforms};
+use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides};
+use pifpaf::metadata::Dataset;
+use pifpaf_nn::loss::{CompositeLoss, HeadTargets, LossConfig, MultiHeadLoss};
+use pifpaf_nn::train::{LrSchedule, OptimizerConfig, TrainConfig, Trainer};
+use pifpaf_nn::{Device, LoadOptions, Network, Tensor, TensorData, factory};
+use serde_json::json;
+
+/// Train a network on COCO keypoints (openpifpaf's `python -m openpifpaf.train` flags).
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dataset (only cocokp so far).
+    #[arg(long, default_value = "cocokp")]
+    dataset: String,
+    /// Training annotations (COCO keypoint JSON).
+    #[arg(long)]
+    cocokp_train_annotations: PathBuf,
+    /// Training images.
+    #[arg(long)]
+    cocokp_train_image_dir: PathBuf,
+    /// Validation annotations.
+    #[arg(long)]
+    cocokp_val_annotations: Option<PathBuf>,
+    /// Validation images.
+    #[arg(long)]
+    cocokp_val_image_dir: Option<PathBuf>,
+    /// Side of the square training images.
+    #[arg(long, default_value_t = 385)]
+    cocokp_square_edge: u32,
+    /// Head upsample stride (sub-pixel convolution).
+    #[arg(long, default_value_t = 1)]
+    cocokp_upsample: usize,
+    /// Also train the dense-connection head.
+    #[arg(long)]
+    cocokp_with_dense: bool,
+    /// Train without augmentation (rescale and pad only).
+    #[arg(long)]
+    cocokp_no_augmentation: bool,
+    /// Skip images with fewer annotated people.
+    #[arg(long, default_value_t = 1)]
+    cocokp_min_kp_anns: usize,
+    /// The base network of a new network (from scratch): shufflenetv2k16, ..., or
+    /// shufflenetv2k-mini (small, for quick CPU runs).
+    #[arg(long, default_value = "shufflenetv2k16", conflicts_with = "checkpoint")]
+    basenet: String,
+    /// Fine-tune this checkpoint (openpifpaf .pkl or pifpaf .safetensors) instead.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Epochs.
+    #[arg(long, default_value_t = 1)]
+    epochs: usize,
+    /// Batches per epoch at most (all by default).
+    #[arg(long)]
+    train_batches: Option<usize>,
+    /// Validation batches at most.
+    #[arg(long)]
+    val_batches: Option<usize>,
+    /// Validate every this many epochs.
+    #[arg(long, default_value_t = 1)]
+    val_interval: usize,
+    /// Images per batch.
+    #[arg(long, default_value_t = 8)]
+    batch_size: usize,
+    /// Learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// SGD momentum (Adam's beta1).
+    #[arg(long, default_value_t = 0.9)]
+    momentum: f64,
+    /// Plain momentum instead of Nesterov's.
+    #[arg(long)]
+    no_nesterov: bool,
+    /// Weight decay.
+    #[arg(long, default_value_t = 0.0)]
+    weight_decay: f64,
+    /// Adam instead of SGD.
+    #[arg(long)]
+    adam: bool,
+    /// Adam's beta2.
+    #[arg(long, default_value_t = 0.999)]
+    beta2: f64,
+    /// Adam's epsilon.
+    #[arg(long, default_value_t = 1e-6)]
+    adam_eps: f64,
+    /// Clip every gradient element to this magnitude.
+    #[arg(long)]
+    clip_grad_value: Option<f64>,
+    /// Epochs at which to decay the learning rate.
+    #[arg(long, num_args = 1..)]
+    lr_decay: Vec<f64>,
+    /// Learning-rate decay factor.
+    #[arg(long, default_value_t = 0.1)]
+    lr_decay_factor: f64,
+    /// Epochs a decay takes.
+    #[arg(long, default_value_t = 1.0)]
+    lr_decay_epochs: f64,
+    /// Epoch the warm-up starts.
+    #[arg(long, default_value_t = 0.0)]
+    lr_warm_up_start_epoch: f64,
+    /// Warm-up epochs.
+    #[arg(long, default_value_t = 1.0)]
+    lr_warm_up_epochs: f64,
+    /// Learning-rate factor at the start of the warm-up.
+    #[arg(long, default_value_t = 0.001)]
+    lr_warm_up_factor: f64,
+    /// Decay of the parameter average (0: none).
+    #[arg(long, default_value_t = 0.01)]
+    ema: f64,
+    /// Loss weight of every head component (three per head: confidence, vectors, scales).
+    #[arg(long, num_args = 1..)]
+    lambdas: Vec<f64>,
+    /// Seed of the initialization, the data order and the augmentations.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Where to write the network: `OUT.epochNNN` after every epoch, `OUT` at the end, and the
+    /// JSON-lines log `OUT.log`.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run(args: &Args, quiet: bool) -> Result<()> {
+    let dataset: Dataset = args.dataset.parse()?;
+    if dataset != Dataset::CocoKp {
+        bail!("--dataset {}: only cocokp can be trained so far", args.dataset);
+    }
+    if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 {
+        bail!("--batch-size, --epochs and --val-interval must be at least 1");
+    }
+    let device = Device::default().autodiff();
+    let network = match &args.checkpoint {
+        Some(path) => Network::from_checkpoint(path, &device, LoadOptions { fold_batchnorm: false })?,
+        None => {
+            let heads = PoseHeads::new(dataset, Strides::new(16, args.cocokp_upsample)?, args.cocokp_with_dense)?;
+            let mut metas = vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
+            metas.extend(heads.dense.map(HeadMeta::Caf));
+            let saved = factory::from_scratch(&args.basenet, &metas, args.seed, &args.out)?;
+            Network::from_saved(saved, &device, LoadOptions { fold_batchnorm: false })?
+        }
+    };
+    let heads = network.heads.clone();
+    let pose = dataset.pose();
+    let open = |annotations: &Path, images: &Path, transforms: Transforms| -> Result<Arc<TrainingData>> {
+        let coco = CocoKeypoints::open(annotations, 1, pose.n_keypoints())?;
+        Ok(Arc::new(TrainingData::new(coco, images, pose, &heads, transforms, args.cocokp_min_kp_anns)?))
+    };
+    let transforms = match args.cocokp_no_augmentation {
+        true => Transforms::Eval(args.cocokp_square_edge),
+        false => Transforms::Train(AugmentConfig { square_edge: args.cocokp_square_edge, ..Default::default() }),
+    };
+    let train_data = open(&args.cocokp_train_annotations, &args.cocokp_train_image_dir, transforms)?;
+    let val_data = match (&args.cocokp_val_annotations, &args.cocokp_val_image_dir) {
+        (Some(a), Some(d)) => Some(open(a, d, Transforms::Eval(args.cocokp_square_edge))?),
+        (None, None) => None,
+        _ => bail!("give both --cocokp-val-annotations and --cocokp-val-image-dir, or neither"),
+    };
+    let steps_per_epoch = (train_data.len() / args.batch_size).min(args.train_batches.unwrap_or(usize::MAX));
+    if steps_per_epoch == 0 {
+        bail!("{} training images make no batch of {}", train_data.len(), args.batch_size);
+    }
+
+    let losses = heads.iter().map(|meta| CompositeLoss::new(meta, None)).collect::<pifpaf_nn::Result<Vec<_>>>()?;
+    let lambdas = (!args.lambdas.is_empty()).then(|| args.lambdas.clone());
+    let loss = MultiHeadLoss::new(LossConfig::default(), losses, lambdas)?;
+    let config = TrainConfig {
+        optimizer: OptimizerConfig {
+            momentum: args.momentum,
+            nesterov: !args.no_nesterov,
+            weight_decay: args.weight_decay,
+            adam: args.adam,
+            beta2: args.beta2,
+            adam_eps: args.adam_eps,
+            clip_grad_value: args.clip_grad_value,
+        },
+        schedule: LrSchedule {
+            lr: args.lr,
+            decay: args.lr_decay.clone(),
+            decay_factor: args.lr_decay_factor,
+            decay_epochs: args.lr_decay_epochs,
+            warm_up_start_epoch: args.lr_warm_up_start_epoch,
+            warm_up_epochs: args.lr_warm_up_epochs,
+            warm_up_factor: args.lr_warm_up_factor,
+            ..Default::default()
+        },
+        ema_decay: args.ema,
+    };
+    let mut trainer = Trainer::new(network, loss, config, steps_per_epoch)?;
+    let mut log = Log::create(&args.out)?;
+    log.write(&json!({"type": "config", "field_names": trainer.loss().names(), "args": format!("{args:?}")}))?;
+
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((steps_per_epoch * args.epochs) as u64) };
+    let style = ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg} {elapsed} ({eta} left)");
+    bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
+    let device = trainer.network().device().inner();
+    for epoch in 0..args.epochs {
+        bar.set_prefix(format!("epoch {}/{}", epoch + 1, args.epochs));
+        trainer.start_epoch();
+        let started = Instant::now();
+        let (mut epoch_loss, mut last) = (0.0, Instant::now());
+        let batches = train_data.batches(args.batch_size, args.seed, epoch, true, Some(steps_per_epoch));
+        for (i, batch) in batches.enumerate() {
+            let batch = batch?;
+            let data_time = last.elapsed().as_secs_f64();
+            let (images, targets) = tensors(&batch, &heads, &device)?;
+            let report = trainer.train_step(images, &targets)?;
+            epoch_loss += report.loss;
+            bar.set_message(format!("loss {:.3}", report.loss));
+            bar.inc(1);
+            log.write(&json!({
+                "type": "train", "epoch": epoch, "batch": i, "n_batches": steps_per_epoch,
+                "time": round(last.elapsed().as_secs_f64()), "data_time": round(data_time),
+                "lr": report.lr, "loss": round(report.loss), "head_losses": report.head_losses.iter().map(|l| round(*l)).collect::<Vec<_>>(),
+            }))?;
+            last = Instant::now();
+        }
+        let checkpoint = epoch_path(&args.out, epoch + 1);
+        trainer.save(&checkpoint)?;
+        log.write(&json!({
+            "type": "train-epoch", "epoch": epoch + 1, "loss": round(epoch_loss / steps_per_epoch as f64),
+            "time": round(started.elapsed().as_secs_f64()), "checkpoint": checkpoint.display().to_string(),
+        }))?;
+        if let Some(val) = val_data.as_ref().filter(|_| (epoch + 1) % args.val_interval == 0) {
+            let started = Instant::now();
+            let (mut total, mut sums, mut n) = (0.0, vec![0.0; trainer.loss().names().len()], 0usize);
+            for batch in val.batches(args.batch_size, args.seed, epoch, false, args.val_batches) {
+                let batch = batch?;
+                let (images, targets) = tensors(&batch, &heads, &device)?;
+                let report = trainer.val_step(images, &targets)?;
+                total += report.loss;
+                sums.iter_mut().zip(&report.head_losses).for_each(|(s, l)| *s += l);
+                n += 1;
+            }
+            let n = n.max(1) as f64;
+            log.write(&json!({
+                "type": "val-epoch", "epoch": epoch + 1, "loss": round(total / n),
+                "head_losses": sums.iter().map(|s| round(s / n)).collect::<Vec<_>>(), "time": round(started.elapsed().as_secs_f64()),
+            }))?;
+        }
+    }
+    bar.finish_and_clear();
+    std::fs::copy(epoch_path(&args.out, args.epochs), &args.out)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    if !quiet {
+        eprintln!("wrote {} ({} steps)", args.out.display(), trainer.step());
+    }
+    Ok(())
+}
+
+/// openpifpaf's checkpoint name for an epoch: `OUT.epochNNN`.
+fn epoch_path(out: &Path, epoch: usize) -> PathBuf {
+    let mut name = out.as_os_str().to_owned();
+    name.push(format!(".epoch{epoch:03}"));
+    PathBuf::from(name)
+}
+
+fn round(v: f64) -> f64 {
+    (v * 1e5).round() / 1e5
+}
+
+/// A batch as tensors: the images on the training device, the targets as the loss needs them.
+fn tensors(batch: &Batch, heads: &[HeadMeta], device: &Device) -> Result<(Tensor<4>, Vec<HeadTargets>)> {
+    let images = Tensor::<4>::from_data(TensorData::new(batch.images.clone(), batch.shape), device);
+    let targets = heads
+        .iter()
+        .zip(&batch.targets)
+        .map(|(meta, t)| HeadTargets::new(meta.layout(), t.view(), device))
+        .collect::<pifpaf_nn::Result<Vec<_>>>()?;
+    Ok((images, targets))
+}
+
+/// The JSON-lines training log (openpifpaf's `OUT.log`), flushed after every line.
+struct Log {
+    file: std::io::BufWriter<std::fs::File>,
+    path: PathBuf,
+}
+
+impl Log {
+    fn create(out: &Path) -> Result<Self> {
+        let mut path = out.as_os_str().to_owned();
+        path.push(".log");
+        let path = PathBuf::from(path);
+        let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+        Ok(Self { file: std::io::BufWriter::new(file), path })
+    }
+
+    fn write(&mut self, value: &serde_json::Value) -> Result<()> {
+        writeln!(self.file, "{value}")
+            .and_then(|()| self.file.flush())
+            .with_context(|| format!("cannot write {}", self.path.display()))
+    }
+}

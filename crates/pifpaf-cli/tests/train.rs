@@ -1,0 +1,163 @@
+//! `pifpaf train` end to end on two coco-mini train images (the CI smoke version of the
+//! learning run): the loss is finite and falls over a few steps on the same batch, every epoch
+//! writes a checkpoint that `pifpaf predict` loads, and bad inputs fail with one-line errors.
+
+mod common;
+
+use common::{pifpaf, shared, temp_dir};
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+/// A COCO file with the first `n` images of coco-mini train that show people with keypoints.
+fn subset(dir: &Path, n: usize) -> PathBuf {
+    let path = shared().join("data/coco-mini/annotations/person_keypoints_train2017.json");
+    let mut coco: Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    let mut keep = Vec::new();
+    for image in coco["images"].as_array().unwrap() {
+        let id = image["id"].as_u64().unwrap();
+        let people = coco["annotations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|a| a["image_id"] == id && a["iscrowd"] == 0 && a["num_keypoints"].as_u64().unwrap_or(0) > 5);
+        if people.count() > 0 && keep.len() < n {
+            keep.push(id);
+        }
+    }
+    coco["images"] = coco["images"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| keep.contains(&i["id"].as_u64().unwrap()))
+        .cloned()
+        .collect();
+    let annotations: Vec<Value> = coco["annotations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| keep.contains(&a["image_id"].as_u64().unwrap()))
+        .cloned()
+        .collect();
+    coco["annotations"] = annotations.into();
+    let out = dir.join("train.json");
+    std::fs::write(&out, coco.to_string()).unwrap();
+    out
+}
+
+fn train_args(annotations: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let images = shared().join("data/coco-mini/train2017");
+    let mut args: Vec<String> = [
+        "train",
+        "--cocokp-train-annotations",
+        &annotations.display().to_string(),
+        "--cocokp-train-image-dir",
+        &images.display().to_string(),
+        "--cocokp-square-edge",
+        "161",
+        "--cocokp-upsample",
+        "2",
+        "--batch-size",
+        "2",
+        "--out",
+        &out.display().to_string(),
+        "--quiet",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    if !extra.contains(&"--basenet") {
+        args.extend(["--basenet".to_owned(), "shufflenetv2k-mini".to_owned()]);
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+fn log(out: &Path) -> Vec<Value> {
+    let text = std::fs::read_to_string(format!("{}.log", out.display())).unwrap();
+    text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+#[test]
+fn training_lowers_the_loss_and_writes_checkpoints_predict_loads() {
+    let dir = temp_dir("train");
+    let annotations = subset(&dir, 2);
+    let out = dir.join("model.pt");
+    let args = train_args(
+        &annotations,
+        &out,
+        &[
+            "--epochs",
+            "4",
+            "--cocokp-no-augmentation",
+            "--lr",
+            "0.001",
+            "--momentum",
+            "0.95",
+            "--clip-grad-value",
+            "10",
+            "--lr-warm-up-start-epoch=-1",
+            "--lr-warm-up-epochs",
+            "0",
+        ],
+    );
+    let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+
+    let steps: Vec<f64> =
+        log(&out).iter().filter(|l| l["type"] == "train").map(|l| l["loss"].as_f64().unwrap()).collect();
+    assert_eq!(steps.len(), 4, "one batch of two images a epoch");
+    assert!(steps.iter().all(|l| l.is_finite() && *l > 0.0), "{steps:?}");
+    assert!(steps[3] < steps[0], "the loss on the same batch does not fall: {steps:?}");
+    for epoch in 1..=4 {
+        assert!(Path::new(&format!("{}.epoch{epoch:03}", out.display())).exists());
+    }
+
+    let image = shared().join("data/coco-mini/train2017").join("000000000036.jpg");
+    let image = if image.exists() {
+        image
+    } else {
+        std::fs::read_dir(shared().join("data/coco-mini/train2017")).unwrap().next().unwrap().unwrap().path()
+    };
+    let predictions = dir.join("predictions");
+    std::fs::create_dir_all(&predictions).unwrap();
+    let run = pifpaf(&[
+        "predict",
+        &image.display().to_string(),
+        "--checkpoint",
+        &out.display().to_string(),
+        "--json-output",
+        &predictions.display().to_string(),
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let name = format!("{}.predictions.json", image.file_name().unwrap().to_string_lossy());
+    let poses: Value = serde_json::from_slice(&std::fs::read(predictions.join(name)).unwrap()).unwrap();
+    assert!(poses.is_array());
+}
+
+#[test]
+fn bad_training_inputs_fail_with_one_line() {
+    let dir = temp_dir("train-bad");
+    let out = dir.join("model.pt");
+    let missing = dir.join("missing.json");
+    let empty = dir.join("empty.json");
+    std::fs::write(&empty, r#"{"images": [], "annotations": []}"#).unwrap();
+    let broken = dir.join("broken.json");
+    std::fs::write(&broken, "{").unwrap();
+    for (annotations, extra, needle) in [
+        (&missing, &[][..], "missing.json"),
+        (&empty, &[][..], "no image"),
+        (&broken, &[][..], "broken.json"),
+        (&empty, &["--basenet", "vgg16"][..], "unknown base network"),
+        (&empty, &["--batch-size", "0"][..], "batch-size"),
+    ] {
+        let args = train_args(annotations, &out, extra);
+        let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success(), "{annotations:?} {extra:?}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(needle), "{needle}: {stderr}");
+    }
+}

@@ -1,0 +1,242 @@
+//! The training loss (paper Sec. IV-B, eq. 2-5; openpifpaf `network.losses`): per head a
+//! composite loss of confidence ([`bce`]), localization ([`regression`]) and scale ([`scale`])
+//! components, summed over fields and pixels and divided by the batch size; the heads'
+//! components weighted by their lambdas into one total.
+//!
+//! Every function takes the heads' raw training-mode outputs (see
+//! [`CompositeField4::forward_raw`](crate::head::CompositeField4::forward_raw)) and the
+//! encoders' targets ([`HeadTargets`]) and is differentiable where openpifpaf's is: the focal
+//! target of the confidence loss and the imputed scales are detached, as there.
+
+mod bce;
+mod regression;
+mod scale;
+mod targets;
+
+use burn::tensor::Tensor;
+use pifpaf::headmeta::{FieldLayout, HeadMeta};
+
+pub use targets::HeadTargets;
+
+use crate::{Error, Result};
+
+/// The loss settings, with openpifpaf's defaults and CLI names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LossConfig {
+    /// `--focal-alpha`: scale of the focal modification (0: none).
+    pub focal_alpha: f64,
+    /// `--focal-gamma`: focal exponent (0: plain BCE).
+    pub focal_gamma: f64,
+    /// `--bce-soft-clamp`.
+    pub bce_soft_clamp: Option<f64>,
+    /// `--bce-background-clamp`: background logits below this have no loss.
+    pub background_clamp: Option<f64>,
+    /// `--b-scale`: Laplace width of the scale loss.
+    pub b_scale: f64,
+    /// `--scale-soft-clamp`.
+    pub scale_soft_clamp: Option<f64>,
+    /// `--regression-soft-clamp`.
+    pub regression_soft_clamp: Option<f64>,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self {
+            focal_alpha: 0.5,
+            focal_gamma: 1.0,
+            bce_soft_clamp: Some(5.0),
+            background_clamp: Some(-15.0),
+            b_scale: 1.0,
+            scale_soft_clamp: Some(5.0),
+            regression_soft_clamp: Some(5.0),
+        }
+    }
+}
+
+impl LossConfig {
+    fn validate(&self) -> Result<()> {
+        let clamps = [self.bce_soft_clamp, self.scale_soft_clamp, self.regression_soft_clamp];
+        if !(self.focal_gamma >= 0.0 && self.focal_alpha.is_finite() && self.b_scale > 0.0)
+            || clamps.iter().flatten().any(|c| c.is_nan() || *c <= 0.0)
+        {
+            return Err(Error::Training(format!("invalid loss settings {self:?}")));
+        }
+        Ok(())
+    }
+}
+
+/// openpifpaf's `SoftClamp`: above `max`, `max + ln(1 - max + l)`, so the gradient falls off
+/// like `1 / l` instead of staying constant.
+fn soft_clamp(l: Tensor<5>, max: f64) -> Tensor<5> {
+    let above = l.clone().greater_elem(max);
+    // clamped below so that the unused branch stays finite
+    let clamped = (l.clone() - (max - 1.0)).clamp_min(1.0).log() + max;
+    l.mask_where(above, clamped)
+}
+
+/// PyTorch's `smooth_l1_loss(d, 0)` with beta 1: `½ d²` inside `|d| < 1`, `|d| - ½` outside.
+fn smooth_l1(d: Tensor<5>) -> Tensor<5> {
+    let a = d.clone().abs();
+    let inside = a.clone().lower_elem(1.0);
+    (a - 0.5).mask_where(inside, d.clone() * d * 0.5)
+}
+
+/// The learned spread as openpifpaf bounds it: `3 tanh(b / 3)`.
+fn uncertainty(spread: Tensor<5>) -> Tensor<5> {
+    (spread / 3.0).tanh() * 3.0
+}
+
+/// The composite loss of one head (openpifpaf `CompositeLoss`): three losses, named
+/// `<dataset>.<head>.c`, `.vec` and `.scales`.
+#[derive(Debug, Clone)]
+pub struct CompositeLoss {
+    prefix: String,
+    layout: FieldLayout,
+    weights: Option<Vec<f32>>,
+}
+
+impl CompositeLoss {
+    /// The loss of `meta`'s head; `weights` per field are openpifpaf's `training_weights`.
+    pub fn new(meta: &HeadMeta, weights: Option<Vec<f32>>) -> Result<Self> {
+        let layout = meta.layout();
+        if weights.as_ref().is_some_and(|w| w.len() != layout.n_fields || w.iter().any(|v| !v.is_finite())) {
+            return Err(Error::Training(format!("{}: need {} finite training weights", meta.name(), layout.n_fields)));
+        }
+        if layout.n_confidences != 1 || layout.n_vectors > layout.n_scales {
+            return Err(Error::Training(format!("{}: no loss for this head's layout {layout:?}", meta.name())));
+        }
+        let prefix = match meta {
+            HeadMeta::Cif(m) => format!("{}.{}", m.dataset, m.name),
+            HeadMeta::Caf(m) => format!("{}.{}", m.dataset, m.name),
+        };
+        Ok(Self { prefix, layout, weights })
+    }
+
+    /// The names of this head's losses, in the order [`forward`](Self::forward) returns them.
+    pub fn names(&self) -> [String; 3] {
+        [".c", ".vec", ".scales"].map(|suffix| format!("{}{suffix}", self.prefix))
+    }
+
+    /// The confidence, localization and scale losses, each summed and divided by the batch size.
+    ///
+    /// # Shapes
+    /// - `x`: `[batch, fields, components, height, width]`, the raw head output
+    /// - output: three `[1]`
+    pub fn forward(&self, config: &LossConfig, x: Tensor<5>, t: &HeadTargets) -> Result<[Tensor<1>; 3]> {
+        let [b, f, c, h, w] = x.dims();
+        if [b, f, h, w] != t.field_shape() || c != self.layout.n_components() {
+            return Err(Error::Training(format!(
+                "{}: a head output of shape {:?} does not fit targets of {:?}",
+                self.prefix,
+                x.dims(),
+                t.field_shape()
+            )));
+        }
+        let component = |i: usize| x.clone().narrow(2, i, 1);
+        let spread = component(self.layout.spread());
+        let weights = self
+            .weights
+            .as_ref()
+            .map(|w| Tensor::<5>::from_data(burn::tensor::TensorData::new(w.clone(), [1, f, 1, 1, 1]), &x.device()));
+        let total = |parts: Vec<Tensor<5>>| {
+            let sum = parts.into_iter().map(|l| match &weights {
+                Some(w) => (l * w.clone()).sum(),
+                None => l.sum(),
+            });
+            sum.reduce(|a, b| a + b).unwrap_or_else(|| Tensor::zeros([1], &x.device())) / b as f64
+        };
+
+        let confidence = bce::loss(config, component(self.layout.confidence(0)), spread.clone(), &t.confidence);
+        let vectors = t
+            .vectors
+            .iter()
+            .enumerate()
+            .map(|(i, tv)| {
+                let vx = self.layout.vector_x(i);
+                let parts = [component(vx), component(vx + 1), component(self.layout.scale(i)), spread.clone()];
+                regression::loss(config, parts, tv)
+            })
+            .collect();
+        let scales = t
+            .scales
+            .iter()
+            .enumerate()
+            .map(|(i, ts)| scale::loss(config, component(self.layout.scale(i)), ts))
+            .collect();
+        Ok([total(vec![confidence]), total(vectors), total(scales)])
+    }
+}
+
+/// The losses of all heads and their weighted total (openpifpaf `MultiHeadLoss`).
+#[derive(Debug, Clone)]
+pub struct MultiHeadLoss {
+    config: LossConfig,
+    heads: Vec<CompositeLoss>,
+    lambdas: Vec<f64>,
+}
+
+/// What [`MultiHeadLoss::forward`] computes.
+pub struct Losses {
+    /// The weighted total, to back-propagate.
+    pub total: Tensor<1>,
+    /// Every head's losses by name, as [`MultiHeadLoss::names`] lists them.
+    pub values: Vec<f64>,
+}
+
+impl MultiHeadLoss {
+    /// The loss of `heads`, each component weighted by its lambda (`--lambdas` per head
+    /// component; `None`: all 1).
+    pub fn new(config: LossConfig, heads: Vec<CompositeLoss>, lambdas: Option<Vec<f64>>) -> Result<Self> {
+        config.validate()?;
+        let n = heads.len() * 3;
+        let lambdas = lambdas.unwrap_or_else(|| vec![1.0; n]);
+        if lambdas.len() != n || lambdas.iter().any(|l| !(*l >= 0.0 && l.is_finite())) {
+            return Err(Error::Training(format!("need {n} non-negative lambdas, one per head loss, got {lambdas:?}")));
+        }
+        Ok(Self { config, heads, lambdas })
+    }
+
+    /// The weight of every loss in the total, in [`names`](Self::names) order.
+    pub fn lambdas(&self) -> &[f64] {
+        &self.lambdas
+    }
+
+    /// The names of the losses, e.g. `cocokp.cif.c`.
+    pub fn names(&self) -> Vec<String> {
+        self.heads.iter().flat_map(CompositeLoss::names).collect()
+    }
+
+    /// The losses of the raw head outputs `outputs` against `targets`, one per head; an error
+    /// when a loss is not finite (openpifpaf raises there too).
+    pub fn forward(&self, outputs: Vec<Tensor<5>>, targets: &[HeadTargets]) -> Result<Losses> {
+        if outputs.len() != self.heads.len() || targets.len() != self.heads.len() {
+            return Err(Error::Training(format!(
+                "{} heads, {} outputs and {} targets",
+                self.heads.len(),
+                outputs.len(),
+                targets.len()
+            )));
+        }
+        let mut parts = Vec::with_capacity(self.lambdas.len());
+        for ((head, x), t) in self.heads.iter().zip(outputs).zip(targets) {
+            parts.extend(head.forward(&self.config, x, t)?);
+        }
+        let values = Tensor::cat(parts.iter().map(|p| p.clone().detach()).collect(), 0);
+        let values: Vec<f64> = values
+            .into_data()
+            .convert::<f64>()
+            .try_into_vec()
+            .map_err(|e| Error::Training(format!("reading the losses: {e:?}")))?;
+        let names = self.names();
+        if let Some((name, value)) = names.iter().zip(&values).find(|(_, v)| !v.is_finite()) {
+            return Err(Error::Training(format!("loss {name} is not finite ({value})")));
+        }
+        let total = parts
+            .into_iter()
+            .zip(&self.lambdas)
+            .map(|(l, &lambda)| l * lambda)
+            .reduce(|a, b| a + b)
+            .ok_or_else(|| Error::Training("no heads to train".into()))?;
+        Ok(Losses { total, values })
+    }
+}

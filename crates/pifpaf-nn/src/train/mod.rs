@@ -1,0 +1,205 @@
+//! Training (paper Sec. V-C; openpifpaf `network.Trainer`): one optimizer step per batch of
+//! images and targets — raw head outputs, the multi-head loss, back-propagation, SGD with
+//! Nesterov momentum (or Adam) at the scheduled learning rate, and the parameter average that
+//! validation and the saved checkpoints use.
+
+pub mod ema;
+pub mod schedule;
+
+use std::path::Path;
+
+use burn::grad_clipping::GradientClippingConfig;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::momentum::MomentumConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, SgdConfig};
+use burn::tensor::Tensor;
+
+use crate::loss::{HeadTargets, MultiHeadLoss};
+use crate::{Error, Network, Result, Shell};
+pub use ema::Ema;
+pub use schedule::LrSchedule;
+
+/// The optimizer's settings, with openpifpaf's CLI names and defaults (the paper's recipe is
+/// `--momentum 0.95 --weight-decay 1e-5`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimizerConfig {
+    /// `--momentum`: SGD momentum, Adam's beta1.
+    pub momentum: f64,
+    /// `--no-nesterov` unsets it.
+    pub nesterov: bool,
+    /// `--weight-decay`.
+    pub weight_decay: f64,
+    /// `--adam`: Adam instead of SGD.
+    pub adam: bool,
+    /// `--beta2`.
+    pub beta2: f64,
+    /// `--adam-eps`.
+    pub adam_eps: f64,
+    /// `--clip-grad-value`: clip every gradient element to `±value`.
+    pub clip_grad_value: Option<f64>,
+}
+
+impl Default for OptimizerConfig {
+    fn default() -> Self {
+        Self {
+            momentum: 0.9,
+            nesterov: true,
+            weight_decay: 0.0,
+            adam: false,
+            beta2: 0.999,
+            adam_eps: 1e-6,
+            clip_grad_value: None,
+        }
+    }
+}
+
+impl OptimizerConfig {
+    fn init(&self) -> Result<ModuleOptimizer> {
+        let valid = (0.0..1.0).contains(&self.momentum)
+            && (0.0..1.0).contains(&self.beta2)
+            && self.weight_decay >= 0.0
+            && self.adam_eps > 0.0
+            && self.clip_grad_value.is_none_or(|v| v > 0.0);
+        if !valid {
+            return Err(Error::Training(format!("invalid optimizer settings {self:?}")));
+        }
+        let decay = (self.weight_decay > 0.0).then(|| WeightDecayConfig::new(self.weight_decay as f32));
+        let clipping = self.clip_grad_value.map(|v| GradientClippingConfig::Value(v as f32));
+        Ok(if self.adam {
+            AdamConfig::new()
+                .with_beta_1(self.momentum as f32)
+                .with_beta_2(self.beta2 as f32)
+                .with_epsilon(self.adam_eps as f32)
+                .with_weight_decay(decay)
+                .with_grad_clipping(clipping)
+                .init()
+        } else {
+            // PyTorch's SGD: no dampening
+            let momentum = (self.momentum > 0.0).then_some(MomentumConfig {
+                momentum: self.momentum,
+                dampening: 0.0,
+                nesterov: self.nesterov,
+            });
+            SgdConfig::new().with_momentum(momentum).with_weight_decay(decay).with_gradient_clipping(clipping).init()
+        })
+    }
+}
+
+/// Everything a training run is configured with besides data and network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainConfig {
+    /// The optimizer.
+    pub optimizer: OptimizerConfig,
+    /// The learning-rate schedule.
+    pub schedule: LrSchedule,
+    /// `--ema`: the decay of the parameter average (0: none).
+    pub ema_decay: f64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self { optimizer: OptimizerConfig::default(), schedule: LrSchedule::default(), ema_decay: 0.01 }
+    }
+}
+
+/// What one step reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepReport {
+    /// The weighted total loss.
+    pub loss: f64,
+    /// Every head loss, in [`MultiHeadLoss::names`] order.
+    pub head_losses: Vec<f64>,
+    /// The learning rate the step used.
+    pub lr: f64,
+}
+
+/// A network being trained.
+pub struct Trainer {
+    network: Network,
+    optimizer: ModuleOptimizer,
+    loss: MultiHeadLoss,
+    config: TrainConfig,
+    steps_per_epoch: usize,
+    step: usize,
+    ema: Option<Ema>,
+}
+
+impl Trainer {
+    /// Trains `network`, which must be on an autodiff device and loaded unfolded, with
+    /// `loss`; the schedule's epochs last `steps_per_epoch` steps.
+    pub fn new(network: Network, loss: MultiHeadLoss, config: TrainConfig, steps_per_epoch: usize) -> Result<Self> {
+        if !network.device().is_autodiff() {
+            return Err(Error::Training("the network is not on an autodiff device".into()));
+        }
+        if !(0.0..=1.0).contains(&config.ema_decay) || steps_per_epoch == 0 {
+            return Err(Error::Training(format!("EMA decay {} or {steps_per_epoch} steps an epoch", config.ema_decay)));
+        }
+        let optimizer = config.optimizer.init()?;
+        Ok(Self { network, optimizer, loss, config, steps_per_epoch, step: 0, ema: None })
+    }
+
+    /// The steps done so far.
+    pub fn step(&self) -> usize {
+        self.step
+    }
+
+    /// The loss.
+    pub fn loss(&self) -> &MultiHeadLoss {
+        &self.loss
+    }
+
+    /// The network, with its current (not averaged) parameters.
+    pub fn network(&self) -> &Network {
+        &self.network
+    }
+
+    /// Starts an epoch: the parameter average restarts (openpifpaf's `ema_restore`).
+    pub fn start_epoch(&mut self) {
+        self.ema = None;
+    }
+
+    /// One optimizer step on `images` and their `targets` (one per head).
+    ///
+    /// # Shapes
+    /// - `images`: `[batch, 3, height, width]`, normalized
+    pub fn train_step(&mut self, images: Tensor<4>, targets: &[HeadTargets]) -> Result<StepReport> {
+        let lr = self.config.schedule.lr(self.step, self.steps_per_epoch);
+        let images = images.to_device(&self.network.device());
+        let outputs = self.network.shell.forward_raw(images);
+        let losses = self.loss.forward(outputs, targets)?;
+        let loss = losses.values.iter().zip(self.loss.lambdas()).map(|(v, l)| v * l).sum();
+        let grads = GradientsParams::from_grads(losses.total.backward(), &self.network.shell);
+        self.network.shell = self.optimizer.step(lr, self.network.shell.clone(), grads);
+        self.step += 1;
+        if self.config.ema_decay > 0.0 {
+            match &mut self.ema {
+                Some(ema) => ema.update(&self.network.shell),
+                None => self.ema = Some(Ema::new(&self.network.shell, self.config.ema_decay)),
+            }
+        }
+        Ok(StepReport { loss, head_losses: losses.values, lr })
+    }
+
+    /// The losses of a batch without training (validation), with the averaged parameters.
+    pub fn val_step(&self, images: Tensor<4>, targets: &[HeadTargets]) -> Result<StepReport> {
+        let shell = self.averaged();
+        let images = images.to_device(&self.network.device());
+        let losses = self.loss.forward(shell.forward_raw(images), targets)?;
+        let loss = losses.values.iter().zip(self.loss.lambdas()).map(|(v, l)| v * l).sum();
+        Ok(StepReport { loss, head_losses: losses.values, lr: 0.0 })
+    }
+
+    /// The modules with the averaged parameters (the current ones without an average).
+    pub fn averaged(&self) -> Shell {
+        match &self.ema {
+            Some(ema) => ema.apply(self.network.shell.clone()),
+            None => self.network.shell.clone(),
+        }
+    }
+
+    /// Writes the averaged network to `path` in pifpaf's own format, atomically: what
+    /// `pifpaf predict --checkpoint` loads.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        Ok(self.network.to_saved(&self.averaged(), path)?.save_safetensors(path)?)
+    }
+}

@@ -1,0 +1,264 @@
+//! Training data (openpifpaf `CocoDataset` with `annotation_filter` and its `DataLoader`): the
+//! images of a keypoint dataset that show at least one person with a keypoint, each decoded,
+//! augmented ([`crate::augment`]) and encoded into every head's targets on worker threads, and
+//! stacked into batches that a background thread prepares ahead of the training loop (a
+//! bounded queue of two batches).
+//!
+//! Every sample's random choices come from the run's seed, the epoch and the sample's place in
+//! the epoch, and the epoch's order from the seed and the epoch: a run, and a resumed run,
+//! see the same batches.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, sync_channel};
+use std::thread::JoinHandle;
+
+use ndarray::{Array4, Array5, Axis};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand::seq::SliceRandom;
+use rayon::prelude::*;
+
+use super::coco::CocoKeypoints;
+use crate::augment::{self, AugmentConfig, Sample};
+use crate::encoder::caf::CafEncoder;
+use crate::encoder::cif::CifEncoder;
+use crate::headmeta::HeadMeta;
+use crate::metadata::PoseMeta;
+use crate::preprocess::{normalize, read_image};
+use crate::{Error, Result};
+
+/// The encoder of one head.
+#[derive(Debug, Clone)]
+enum HeadEncoder {
+    Cif(CifEncoder),
+    Caf(CafEncoder),
+}
+
+/// How samples are transformed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Transforms {
+    /// The training augmentations.
+    Train(AugmentConfig),
+    /// No augmentation (validation): rescale and pad to this square edge.
+    Eval(u32),
+}
+
+/// A dataset ready to be encoded for training.
+#[derive(Debug)]
+pub struct TrainingData {
+    coco: CocoKeypoints,
+    image_dir: PathBuf,
+    ids: Vec<u64>,
+    pose: &'static PoseMeta,
+    encoders: Vec<HeadEncoder>,
+    transforms: Transforms,
+}
+
+/// One encoded sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Encoded {
+    /// The normalized image, `(3, height, width)` row-major.
+    pub image: Vec<f32>,
+    /// `[3, height, width]`.
+    pub shape: [usize; 3],
+    /// Every head's targets, `(fields, target components, h, w)`.
+    pub targets: Vec<Array4<f32>>,
+}
+
+/// A batch: images and every head's targets.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Batch {
+    /// Normalized images, `[batch, 3, edge, edge]` row-major.
+    pub images: Vec<f32>,
+    /// The images' shape.
+    pub shape: [usize; 4],
+    /// Per head, the targets `[batch, fields, target components, h, w]`.
+    pub targets: Vec<Array5<f32>>,
+    /// The images' ids.
+    pub image_ids: Vec<u64>,
+}
+
+impl TrainingData {
+    /// The images of `coco` (in `image_dir`) with at least `min_kp_anns` non-crowd annotations
+    /// with a visible keypoint, encoded for `heads` (CIF, CAF and optionally the dense CAF, as
+    /// openpifpaf's keypoint datamodules) of a dataset with pose `pose`.
+    pub fn new(
+        coco: CocoKeypoints,
+        image_dir: &Path,
+        pose: &'static PoseMeta,
+        heads: &[HeadMeta],
+        transforms: Transforms,
+        min_kp_anns: usize,
+    ) -> Result<Self> {
+        let encoders = match heads {
+            [HeadMeta::Cif(cif), HeadMeta::Caf(caf), rest @ ..] => {
+                let mut encoders = vec![
+                    HeadEncoder::Cif(CifEncoder::new(cif)),
+                    HeadEncoder::Caf(CafEncoder::new(caf, pose.upright_pose)),
+                ];
+                match rest {
+                    [] => {}
+                    [HeadMeta::Caf(dense)] => {
+                        encoders.push(HeadEncoder::Caf(CafEncoder::dense(dense, caf, pose.upright_pose)))
+                    }
+                    _ => return Err(Error::invalid("heads", "expected CIF, CAF and at most a dense CAF")),
+                }
+                encoders
+            }
+            _ => return Err(Error::invalid("heads", "expected CIF, CAF and at most a dense CAF")),
+        };
+        let ids = coco
+            .images()
+            .iter()
+            .map(|image| image.id)
+            .filter(|&id| {
+                let people = coco.ground_truth(id).iter().filter(|a| !a.iscrowd);
+                people.filter(|a| a.keypoints.iter().any(|k| k[2] > 0.0)).count() >= min_kp_anns.max(1)
+            })
+            .collect::<Vec<_>>();
+        if ids.is_empty() {
+            return Err(Error::invalid(
+                coco.path().display().to_string(),
+                format!("no image has {} annotated people with keypoints", min_kp_anns.max(1)),
+            ));
+        }
+        Ok(Self { coco, image_dir: image_dir.to_owned(), ids, pose, encoders, transforms })
+    }
+
+    /// The number of images used.
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Whether no image is used (never: [`new`](Self::new) refuses that).
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+
+    /// Decodes, transforms and encodes image `index` of the dataset (random choices from
+    /// `rng`): the normalized image and every head's targets.
+    pub fn sample(&self, index: usize, rng: &mut StdRng) -> Result<Encoded> {
+        let id = self.ids[index];
+        let entry = self.coco.image(id).ok_or_else(|| Error::invalid("dataset", format!("no image {id}")))?;
+        let path = self.image_dir.join(&entry.file_name);
+        let sample = Sample::new(read_image(&path)?, self.coco.ground_truth(id).to_vec());
+        let sample = match &self.transforms {
+            Transforms::Train(config) => augment::train(sample, self.pose, config, rng),
+            Transforms::Eval(edge) => augment::eval(sample, *edge),
+        }
+        .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
+        let (w, h) = sample.image.dimensions();
+        let size = (w as usize, h as usize);
+        let targets = self
+            .encoders
+            .iter()
+            .map(|encoder| match encoder {
+                HeadEncoder::Cif(e) => e.encode(&sample.annotations, size, Some(sample.valid_area)),
+                HeadEncoder::Caf(e) => e.encode(&sample.annotations, size, Some(sample.valid_area)),
+            })
+            .collect();
+        Ok(Encoded { image: normalize(&sample.image), shape: [3, h as usize, w as usize], targets })
+    }
+
+    /// The batches of epoch `epoch`: the images in an order shuffled by `(seed, epoch)` when
+    /// `shuffle`, `batch_size` at a time, the last incomplete batch dropped (openpifpaf's
+    /// `drop_last`), at most `limit` batches; prepared on a background thread.
+    pub fn batches(
+        self: &Arc<Self>,
+        batch_size: usize,
+        seed: u64,
+        epoch: usize,
+        shuffle: bool,
+        limit: Option<usize>,
+    ) -> Loader {
+        let mut order: Vec<usize> = (0..self.len()).collect();
+        if shuffle {
+            order.shuffle(&mut StdRng::seed_from_u64(mix(seed, epoch as u64, u64::MAX)));
+        }
+        let batch_size = batch_size.max(1);
+        let n = (order.len() / batch_size).min(limit.unwrap_or(usize::MAX));
+        let (sender, receiver) = sync_channel(2);
+        let data = Arc::clone(self);
+        let handle = std::thread::spawn(move || {
+            for b in 0..n {
+                let batch = data.batch(&order[b * batch_size..(b + 1) * batch_size], seed, epoch, b * batch_size);
+                if sender.send(batch).is_err() {
+                    return;
+                }
+            }
+        });
+        Loader { receiver, handle: Some(handle), len: n }
+    }
+
+    fn batch(&self, indices: &[usize], seed: u64, epoch: usize, first: usize) -> Result<Batch> {
+        let samples = indices
+            .par_iter()
+            .enumerate()
+            .map(|(i, &index)| {
+                self.sample(index, &mut StdRng::seed_from_u64(mix(seed, epoch as u64, (first + i) as u64)))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let shape = samples[0].shape;
+        if let Some(other) = samples.iter().find(|s| s.shape != shape) {
+            return Err(Error::invalid(
+                "batch",
+                format!("images of shapes {shape:?} and {:?} do not stack", other.shape),
+            ));
+        }
+        let images = samples.iter().flat_map(|s| s.image.iter().copied()).collect();
+        let targets = (0..self.encoders.len())
+            .map(|head| {
+                let views: Vec<_> = samples.iter().map(|s| s.targets[head].view()).collect();
+                ndarray::stack(Axis(0), &views).map_err(|e| Error::invalid("batch", e.to_string()))
+            })
+            .collect::<Result<_>>()?;
+        let image_ids = indices.iter().map(|&i| self.ids[i]).collect();
+        Ok(Batch { images, shape: [indices.len(), shape[0], shape[1], shape[2]], targets, image_ids })
+    }
+}
+
+/// A seed from the run's seed, the epoch and a position (splitmix64 finalizer of their mix).
+fn mix(seed: u64, epoch: u64, position: u64) -> u64 {
+    let mut z = seed ^ epoch.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ position.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The batches of an epoch, as a background thread prepares them.
+pub struct Loader {
+    receiver: Receiver<Result<Batch>>,
+    handle: Option<JoinHandle<()>>,
+    len: usize,
+}
+
+impl Loader {
+    /// The number of batches.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are no batches.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+impl Iterator for Loader {
+    type Item = Result<Batch>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        match self.receiver.recv() {
+            Ok(batch) => Some(batch),
+            Err(_) => {
+                if let Some(handle) = self.handle.take()
+                    && handle.join().is_err()
+                {
+                    return Some(Err(Error::invalid("data loader", "a worker thread panicked")));
+                }
+                None
+            }
+        }
+    }
+}
