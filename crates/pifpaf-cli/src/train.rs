@@ -125,9 +125,54 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Where to write the network: `OUT.epochNNN` after every epoch, `OUT` at the end, and the
-    /// JSON-lines log `OUT.log`.
+    /// JSON-lines log `OUT.log`; what `--resume` needs goes to `OUT.state.json` and the files
+    /// it names.
     #[arg(long)]
     out: PathBuf,
+    /// Continue the run that writes to --out from its last finished epoch (parameters,
+    /// optimizer state, step and data order as they were; give the other flags as before).
+    #[arg(long, conflicts_with = "checkpoint")]
+    resume: bool,
+}
+
+/// What `--resume` reads: the last finished epoch and where its state is.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct State {
+    epoch: usize,
+    step: usize,
+    steps_per_epoch: usize,
+    seed: u64,
+    params: PathBuf,
+    optimizer: PathBuf,
+}
+
+impl State {
+    fn path(out: &Path) -> PathBuf {
+        suffixed(out, ".state.json")
+    }
+
+    fn read(out: &Path) -> Result<Self> {
+        let path = Self::path(out);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("--resume: cannot read {} (no finished epoch to resume from?)", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("--resume: {} is malformed", path.display()))
+    }
+
+    /// Writes the state file atomically, after the files it names.
+    fn write(&self, out: &Path) -> Result<()> {
+        let path = Self::path(out);
+        let partial = suffixed(&path, ".partial");
+        std::fs::write(&partial, serde_json::to_string(self)?)
+            .and_then(|()| std::fs::rename(&partial, &path))
+            .with_context(|| format!("cannot write {}", path.display()))
+    }
+}
+
+/// `path` with `suffix` appended to its file name.
+fn suffixed(path: &Path, suffix: &str) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(suffix);
+    PathBuf::from(name)
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
@@ -139,14 +184,17 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         bail!("--batch-size, --epochs and --val-interval must be at least 1");
     }
     let device = Device::default().autodiff();
-    let network = match &args.checkpoint {
-        Some(path) => Network::from_checkpoint(path, &device, LoadOptions { fold_batchnorm: false })?,
-        None => {
+    let resumed = args.resume.then(|| State::read(&args.out)).transpose()?;
+    let unfolded = LoadOptions { fold_batchnorm: false };
+    let network = match (&resumed, &args.checkpoint) {
+        (Some(state), _) => Network::from_checkpoint(&state.params, &device, unfolded)?,
+        (None, Some(path)) => Network::from_checkpoint(path, &device, unfolded)?,
+        (None, None) => {
             let heads = PoseHeads::new(dataset, Strides::new(16, args.cocokp_upsample)?, args.cocokp_with_dense)?;
             let mut metas = vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
             metas.extend(heads.dense.map(HeadMeta::Caf));
             let saved = factory::from_scratch(&args.basenet, &metas, args.seed, &args.out)?;
-            Network::from_saved(saved, &device, LoadOptions { fold_batchnorm: false })?
+            Network::from_saved(saved, &device, unfolded)?
         }
     };
     let heads = network.heads.clone();
@@ -196,14 +244,31 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         ema_decay: args.ema,
     };
     let mut trainer = Trainer::new(network, loss, config, steps_per_epoch)?;
-    let mut log = Log::create(&args.out)?;
-    log.write(&json!({"type": "config", "field_names": trainer.loss().names(), "args": format!("{args:?}")}))?;
+    let mut first_epoch = 0;
+    if let Some(state) = &resumed {
+        if state.steps_per_epoch != steps_per_epoch || state.seed != args.seed {
+            bail!(
+                "--resume: the run had {} steps an epoch and seed {}, these flags give {steps_per_epoch} and {}",
+                state.steps_per_epoch,
+                state.seed,
+                args.seed
+            );
+        }
+        if state.epoch >= args.epochs {
+            bail!("--resume: {} epochs are done already; ask for more with --epochs", state.epoch);
+        }
+        trainer.restore(&state.optimizer, state.step)?;
+        first_epoch = state.epoch;
+    }
+    let mut log = Log::open(&args.out, resumed.is_some())?;
+    log.write(&json!({"type": "config", "field_names": trainer.loss().names(), "resumed_at_epoch": first_epoch, "args": format!("{args:?}")}))?;
 
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((steps_per_epoch * args.epochs) as u64) };
+    bar.set_position((steps_per_epoch * first_epoch) as u64);
     let style = ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg} {elapsed} ({eta} left)");
     bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
     let device = trainer.network().device().inner();
-    for epoch in 0..args.epochs {
+    for epoch in first_epoch..args.epochs {
         bar.set_prefix(format!("epoch {}/{}", epoch + 1, args.epochs));
         trainer.start_epoch();
         let started = Instant::now();
@@ -226,6 +291,21 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         }
         let checkpoint = epoch_path(&args.out, epoch + 1);
         trainer.save(&checkpoint)?;
+        let state = State {
+            epoch: epoch + 1,
+            step: trainer.step(),
+            steps_per_epoch,
+            seed: args.seed,
+            params: suffixed(&checkpoint, ".state"),
+            optimizer: suffixed(&checkpoint, ".optim"),
+        };
+        trainer.save_state(&state.params, &state.optimizer)?;
+        state.write(&args.out)?;
+        if epoch > 0 {
+            let previous = epoch_path(&args.out, epoch);
+            let _ = std::fs::remove_file(suffixed(&previous, ".state"));
+            let _ = std::fs::remove_file(suffixed(&previous, ".optim"));
+        }
         log.write(&json!({
             "type": "train-epoch", "epoch": epoch + 1, "loss": round(epoch_loss / steps_per_epoch as f64),
             "time": round(started.elapsed().as_secs_f64()), "checkpoint": checkpoint.display().to_string(),
@@ -259,9 +339,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
 
 /// openpifpaf's checkpoint name for an epoch: `OUT.epochNNN`.
 fn epoch_path(out: &Path, epoch: usize) -> PathBuf {
-    let mut name = out.as_os_str().to_owned();
-    name.push(format!(".epoch{epoch:03}"));
-    PathBuf::from(name)
+    suffixed(out, &format!(".epoch{epoch:03}"))
 }
 
 fn round(v: f64) -> f64 {
@@ -286,11 +364,16 @@ struct Log {
 }
 
 impl Log {
-    fn create(out: &Path) -> Result<Self> {
-        let mut path = out.as_os_str().to_owned();
-        path.push(".log");
-        let path = PathBuf::from(path);
-        let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+    /// `OUT.log`, continued when `append`.
+    fn open(out: &Path, append: bool) -> Result<Self> {
+        let path = suffixed(out, ".log");
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(&path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
         Ok(Self { file: std::io::BufWriter::new(file), path })
     }
 

@@ -8,6 +8,7 @@ use common::{pifpaf, shared, temp_dir};
 
 use std::path::{Path, PathBuf};
 
+use pifpaf::checkpoint::saved::SavedModel;
 use serde_json::Value;
 
 /// A COCO file with the first `n` images of coco-mini train that show people with keypoints.
@@ -160,4 +161,52 @@ fn bad_training_inputs_fail_with_one_line() {
         assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
         assert!(stderr.contains(needle), "{needle}: {stderr}");
     }
+}
+
+#[test]
+fn a_run_killed_mid_epoch_resumes_to_the_same_network() {
+    let dir = temp_dir("train-resume");
+    let annotations = subset(&dir, 8);
+    let extra = ["--epochs", "3", "--lr", "0.001", "--momentum", "0.95", "--clip-grad-value", "10", "--seed", "5"];
+    let (whole, killed) = (dir.join("whole.pt"), dir.join("killed.pt"));
+    let args = train_args(&annotations, &whole, &extra);
+    let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+
+    // kill the second run once its second epoch has begun
+    let args = train_args(&annotations, &killed, &extra);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_pifpaf")).args(&args).spawn().unwrap();
+    let log_path = PathBuf::from(format!("{}.log", killed.display()));
+    let started = std::time::Instant::now();
+    loop {
+        let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+        if text.lines().any(|l| l.contains(r#""type":"train""#) && l.contains(r#""epoch":1,"#)) {
+            break;
+        }
+        assert!(started.elapsed().as_secs() < 120, "the second epoch never started");
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!Path::new(&format!("{}.epoch003", killed.display())).exists(), "killed too late");
+    let state: Value =
+        serde_json::from_slice(&std::fs::read(format!("{}.state.json", killed.display())).unwrap()).unwrap();
+    assert_eq!(state["epoch"], 1);
+
+    let mut args = train_args(&annotations, &killed, &extra);
+    args.push("--resume".into());
+    let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (mut a, mut b) = (SavedModel::open(&whole).unwrap(), SavedModel::open(&killed).unwrap());
+    assert_eq!(a.tree(), b.tree());
+    let names: Vec<String> = a.tensors().iter().map(|(n, _)| n.to_string()).collect();
+    assert_eq!(names.len(), b.tensors().len());
+    for name in names {
+        assert!(a.read_f32(&name).unwrap() == b.read_f32(&name).unwrap(), "{name} differs after resuming");
+    }
+
+    // resuming a finished run says so
+    let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("epochs are done"));
 }

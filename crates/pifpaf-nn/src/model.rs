@@ -157,7 +157,9 @@ impl Network {
             return Err(Error::Training("a network loaded with folded BatchNorm cannot be saved".into()));
         }
         let mut collector = Collector { names: &self.names, tensors: Vec::new(), unnamed: 0, non_finite: None };
-        shell.visit(&mut collector);
+        // `valid` folds the BatchNorm statistics' pending updates in (burn's `RunningState`
+        // keeps the last update per thread until synced)
+        shell.valid().visit(&mut collector);
         if collector.unnamed > 0 {
             return Err(Error::Training(format!("{} parameters have no saved name", collector.unnamed)));
         }

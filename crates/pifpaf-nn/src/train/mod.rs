@@ -202,4 +202,44 @@ impl Trainer {
     pub fn save(&self, path: &Path) -> Result<()> {
         Ok(self.network.to_saved(&self.averaged(), path)?.save_safetensors(path)?)
     }
+
+    /// Writes what a resumed run needs, between epochs (when the average restarts anyway):
+    /// the current parameters and BatchNorm statistics to `path` (pifpaf's format, from which
+    /// [`Network::from_checkpoint`] rebuilds the network with the same parameter ids) and the
+    /// optimizer state to `optimizer` (burn's burnpack record), each atomically.
+    pub fn save_state(&self, path: &Path, optimizer: &Path) -> Result<()> {
+        self.network.to_saved(&self.network.shell, path)?.save_safetensors(path)?;
+        let bytes = self.optimizer.into_bytes().map_err(|e| {
+            Error::Training(format!("{}: cannot encode the optimizer state: {e:?}", optimizer.display()))
+        })?;
+        write_atomically(optimizer, &bytes)
+    }
+
+    /// Continues from a state [`save_state`](Self::save_state) wrote after `step` steps; the
+    /// trainer's network must have been loaded from its `path`.
+    pub fn restore(&mut self, optimizer: &Path, step: usize) -> Result<()> {
+        let fail = |reason: String| Error::Training(format!("{}: {reason}", optimizer.display()));
+        let bytes = std::fs::read(optimizer).map_err(|e| fail(e.to_string()))?;
+        let state = self
+            .optimizer
+            .clone()
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+            .map_err(|e| fail(format!("{e:?}")))?;
+        self.optimizer = state;
+        self.step = step;
+        self.ema = None;
+        Ok(())
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file beside it.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = std::path::PathBuf::from(partial);
+    let written = std::fs::write(&partial, bytes).and_then(|()| std::fs::rename(&partial, path));
+    written.map_err(|e| {
+        let _ = std::fs::remove_file(&partial);
+        Error::Training(format!("{}: {e}", path.display()))
+    })
 }

@@ -167,7 +167,7 @@ fn fill(targets: &mut PaddedTargets, field: usize, a: &[f32; 3], b: &[f32; 3], s
                 }
                 filled.push((i, j));
                 // the cell's perpendicular distance to the line through a and b
-                let (fx, fy) = ((i - PADDING) as f64, (j - PADDING) as f64);
+                let (fx, fy) = (i as f64 - PADDING as f64, j as f64 - PADDING as f64);
                 let (ox, oy) = (fx - f64::from(a[0]), fy - f64::from(a[1]));
                 let d = (f64::from(offset[1]) * ox - f64::from(offset[0]) * oy).abs() / (f64::from(offset_d) + 0.01);
                 let cell_values = [
