@@ -94,6 +94,7 @@ fn losses_and_gradients_equal_openpifpafs() {
         let total = f64::from(out.total.clone().into_scalar::<f32>());
         let theirs = fixture["total"].as_f64().unwrap();
         assert!(close(total, theirs, theirs, 1e-4), "{}: total {total} vs {theirs}", case.display());
+        assert!(close(out.total_value, theirs, theirs, 1e-4), "{}: {} vs {theirs}", case.display(), out.total_value);
 
         let grads = out.total.backward();
         for (x, name) in inputs.iter().zip(["cif", "caf"]) {

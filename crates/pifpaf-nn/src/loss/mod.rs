@@ -179,6 +179,8 @@ pub struct MultiHeadLoss {
 pub struct Losses {
     /// The weighted total, to back-propagate.
     pub total: Tensor<1>,
+    /// Its value.
+    pub total_value: f64,
     /// Every head's losses by name, as [`MultiHeadLoss::names`] lists them.
     pub values: Vec<f64>,
 }
@@ -194,11 +196,6 @@ impl MultiHeadLoss {
             return Err(Error::Training(format!("need {n} non-negative lambdas, one per head loss, got {lambdas:?}")));
         }
         Ok(Self { config, heads, lambdas })
-    }
-
-    /// The weight of every loss in the total, in [`names`](Self::names) order.
-    pub fn lambdas(&self) -> &[f64] {
-        &self.lambdas
     }
 
     /// The names of the losses, e.g. `cocokp.cif.c`.
@@ -231,12 +228,13 @@ impl MultiHeadLoss {
         if let Some((name, value)) = names.iter().zip(&values).find(|(_, v)| !v.is_finite()) {
             return Err(Error::Training(format!("loss {name} is not finite ({value})")));
         }
+        let total_value = values.iter().zip(&self.lambdas).map(|(v, l)| v * l).sum();
         let total = parts
             .into_iter()
             .zip(&self.lambdas)
             .map(|(l, &lambda)| l * lambda)
             .reduce(|a, b| a + b)
             .ok_or_else(|| Error::Training("no heads to train".into()))?;
-        Ok(Losses { total, values })
+        Ok(Losses { total, total_value, values })
     }
 }

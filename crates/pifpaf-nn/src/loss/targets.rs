@@ -64,6 +64,9 @@ impl HeadTargets {
     ///   (see [`FieldLayout::target_components`])
     pub fn new(layout: FieldLayout, targets: ArrayView5<f32>, device: &Device) -> Result<Self> {
         let (b, f, c, h, w) = targets.dim();
+        if layout.n_confidences != 1 || layout.n_vectors > layout.n_scales {
+            return Err(Error::Training(format!("no targets for a head of layout {layout:?}")));
+        }
         if f != layout.n_fields || c != layout.target_components() {
             return Err(Error::Training(format!(
                 "targets of shape {:?} do not fit a head of {} fields with {} target components",
@@ -91,8 +94,8 @@ impl HeadTargets {
                 let (x, y) = (layout.target_vector_x(i), layout.target_vector_x(i) + 1);
                 let known =
                     component(x).iter().zip(component(y)).map(|(a, b)| a.is_finite() && b.is_finite()).collect();
-                // CIF and CAF have as many scales as vectors; the vector's own scale follows
-                let scale = layout.target_scale(i.min(layout.n_scales.saturating_sub(1)));
+                // every vector has its scale (CIF: one of each, CAF: two)
+                let scale = layout.target_scale(i);
                 VectorTargets {
                     known: mask(known),
                     dx: floats(map(x, &finite_or(0.0))),

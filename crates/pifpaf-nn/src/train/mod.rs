@@ -167,7 +167,7 @@ impl Trainer {
         let images = images.to_device(&self.network.device());
         let outputs = self.network.shell.forward_raw(images);
         let losses = self.loss.forward(outputs, targets)?;
-        let loss = losses.values.iter().zip(self.loss.lambdas()).map(|(v, l)| v * l).sum();
+        let loss = losses.total_value;
         let grads = GradientsParams::from_grads(losses.total.backward(), &self.network.shell);
         self.network.shell = self.optimizer.step(lr, self.network.shell.clone(), grads);
         self.step += 1;
@@ -185,8 +185,7 @@ impl Trainer {
         let shell = self.averaged();
         let images = images.to_device(&self.network.device());
         let losses = self.loss.forward(shell.forward_raw(images), targets)?;
-        let loss = losses.values.iter().zip(self.loss.lambdas()).map(|(v, l)| v * l).sum();
-        Ok(StepReport { loss, head_losses: losses.values, lr: 0.0 })
+        Ok(StepReport { loss: losses.total_value, head_losses: losses.values, lr: 0.0 })
     }
 
     /// The modules with the averaged parameters (the current ones without an average).
