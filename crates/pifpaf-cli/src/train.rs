@@ -160,11 +160,7 @@ impl State {
 
     /// Writes the state file atomically, after the files it names.
     fn write(&self, out: &Path) -> Result<()> {
-        let path = Self::path(out);
-        let partial = suffixed(&path, ".partial");
-        std::fs::write(&partial, serde_json::to_string(self)?)
-            .and_then(|()| std::fs::rename(&partial, &path))
-            .with_context(|| format!("cannot write {}", path.display()))
+        Ok(pifpaf::atomic::write(&Self::path(out), serde_json::to_string(self)?.as_bytes())?)
     }
 }
 

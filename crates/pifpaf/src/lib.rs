@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod annotation;
+pub mod atomic;
 pub mod augment;
 pub mod checkpoint;
 pub mod dataset;

@@ -211,7 +211,7 @@ impl Trainer {
         let bytes = self.optimizer.into_bytes().map_err(|e| {
             Error::Training(format!("{}: cannot encode the optimizer state: {e:?}", optimizer.display()))
         })?;
-        write_atomically(optimizer, &bytes)
+        Ok(pifpaf::atomic::write(optimizer, &bytes)?)
     }
 
     /// Continues from a state [`save_state`](Self::save_state) wrote after `step` steps; the
@@ -229,16 +229,4 @@ impl Trainer {
         self.ema = None;
         Ok(())
     }
-}
-
-/// Writes `bytes` to `path` through a temporary file beside it.
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut partial = path.as_os_str().to_owned();
-    partial.push(".partial");
-    let partial = std::path::PathBuf::from(partial);
-    let written = std::fs::write(&partial, bytes).and_then(|()| std::fs::rename(&partial, path));
-    written.map_err(|e| {
-        let _ = std::fs::remove_file(&partial);
-        Error::Training(format!("{}: {e}", path.display()))
-    })
 }

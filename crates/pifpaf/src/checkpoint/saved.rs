@@ -228,16 +228,8 @@ impl SavedModel {
             ("heads".to_owned(), heads),
             ("source".to_owned(), self.source.clone()),
         ]);
-        let mut partial = out.as_os_str().to_owned();
-        partial.push(".partial");
-        let partial = PathBuf::from(partial);
-        let written = safetensors::serialize_to_file(views, Some(metadata), &partial)
-            .map_err(|e| fail(e.to_string()))
-            .and_then(|()| std::fs::rename(&partial, out).map_err(|e| Error::io(out, e)));
-        if written.is_err() {
-            let _ = std::fs::remove_file(&partial);
-        }
-        written
+        let bytes = safetensors::serialize(views, Some(metadata)).map_err(|e| fail(e.to_string()))?;
+        crate::atomic::write(out, &bytes)
     }
 }
 
