@@ -234,6 +234,49 @@ impl CafMeta {
     }
 }
 
+/// A Temporal Composite Association Field head (openpifpaf `headmeta.Tcaf`, paper Sec. IV-B):
+/// per keypoint type one association from a person's keypoint in this frame to the same
+/// keypoint in the previous frame, in the CAF layout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TcafMeta {
+    /// Head name, e.g. `tcaf`.
+    pub name: String,
+    /// Dataset name.
+    pub dataset: String,
+    /// The keypoint names of one frame (openpifpaf `keypoints_single_frame`).
+    pub keypoints: Vec<String>,
+    /// OKS sigmas of one frame.
+    pub sigmas: Vec<f32>,
+    /// Strides.
+    pub strides: Strides,
+}
+
+impl TcafMeta {
+    /// The TCAF head of `pose`.
+    pub fn new(name: &str, dataset: &str, pose: &PoseMeta, strides: Strides) -> Self {
+        Self {
+            name: name.to_owned(),
+            dataset: dataset.to_owned(),
+            keypoints: pose.keypoints.iter().map(|s| (*s).to_owned()).collect(),
+            sigmas: pose.sigmas.to_vec(),
+            strides,
+        }
+    }
+
+    /// The field layout of this head: one CAF field per keypoint type.
+    pub fn layout(&self) -> FieldLayout {
+        FieldLayout::caf(self.keypoints.len())
+    }
+
+    /// The connections in the joints of a spatio-temporal pose, whose first `K` joints are this
+    /// frame's and the next `K` the previous frame's: `(k, K + k)` in field order
+    /// (openpifpaf `Tcaf.skeleton`, 0-based).
+    pub fn skeleton(&self) -> Vec<Connection> {
+        let n = self.keypoints.len();
+        (0..n).map(|k| (k, n + k)).collect()
+    }
+}
+
 /// One head of a network, as a checkpoint describes it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum HeadMeta {
@@ -341,5 +384,31 @@ mod tests {
         assert_eq!(both.skeleton.len(), 19 + 25);
         assert_eq!(both.skeleton[..19], heads.caf.skeleton[..]);
         assert_eq!(both.name, "caf_caf25");
+    }
+}
+
+/// The heads of a tracking network (openpifpaf's `posetrack2018` data module with a tracking
+/// base network): single-image `cif` and `caf` applied to each frame, and `tcaf` between a
+/// frame and the previous one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackingHeads {
+    /// The CIF head (openpifpaf `TSingleImageCif`).
+    pub cif: CifMeta,
+    /// The CAF head (openpifpaf `TSingleImageCaf`).
+    pub caf: CafMeta,
+    /// The temporal association head.
+    pub tcaf: TcafMeta,
+}
+
+impl TrackingHeads {
+    /// The tracking heads of `dataset` at `strides`.
+    pub fn new(dataset: Dataset, strides: Strides) -> Self {
+        let pose = dataset.pose();
+        let name = dataset.name();
+        Self {
+            cif: CifMeta::new("cif", name, pose, strides),
+            caf: CafMeta::new("caf", name, pose, pose.skeleton, strides),
+            tcaf: TcafMeta::new("tcaf", name, pose, strides),
+        }
     }
 }

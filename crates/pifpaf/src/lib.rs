@@ -21,6 +21,7 @@ pub mod fields;
 pub mod headmeta;
 pub mod metadata;
 pub mod preprocess;
+pub mod tracking;
 
 pub use error::{Error, Result};
 /// The image crate, whose `RgbImage` the preprocessing and drawing take.

@@ -2,9 +2,11 @@
 //! `shared/reference/fixtures/decoder` (made by `shared/reference/decoder_fixture.py`) and, for
 //! the dense-connection decoder, `reference/fixtures/decoder-dense` (`reference/dense_fixture.py`).
 //!
-//! Per case: at least 95% of the reference poses have a pose of ours whose keypoints visible in
+//! Per case: every reference pose has a pose of ours whose keypoints visible in
 //! both lie within 0.5 px and whose score is within 0.01; pose counts differ by at most 5%; the
-//! COCO AP of our poses is within 0.005 of the reference's. Decoding in parallel gives the same
+//! COCO AP of our poses is within 0.005 of the reference's. (Before the seeds and the NMS
+//! were sorted in the order of the reference's unstable sort, 96% matched on clean fields,
+//! where many seeds tie.) Decoding in parallel gives the same
 //! poses as decoding sequentially.
 
 use std::path::{Path, PathBuf};
@@ -106,7 +108,7 @@ fn check_case(dir: &Path) {
         stats.stats[0],
         summary.coco_stats[0]
     );
-    assert!(share >= 0.95, "{case}: only {:.1}% of the reference poses matched", 100.0 * share);
+    assert!(n_matched == n_ref, "{case}: only {:.1}% of the reference poses matched", 100.0 * share);
     assert!((n_ours as f64 - n_ref as f64).abs() <= 0.05 * n_ref as f64, "{case}: {n_ours} poses, reference {n_ref}");
     assert!(
         (stats.stats[0] - summary.coco_stats[0]).abs() <= 0.005,

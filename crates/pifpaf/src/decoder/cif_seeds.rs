@@ -85,7 +85,9 @@ pub fn field_seeds(
     seeds
 }
 
-/// All seeds, highest score first; equal scores keep the type, row, column order.
+/// All seeds, highest score first, equal scores in the order the reference's unstable sort
+/// leaves them ([`introsort`](super::introsort)) when `seeds` holds them in type, row, column
+/// order.
 pub fn sort(seeds: &mut [Seed]) {
-    seeds.sort_by(|a, b| b.v.total_cmp(&a.v));
+    super::introsort::sort_by(seeds, |a, b| a.v > b.v);
 }

@@ -11,6 +11,7 @@ pub mod cif_hr;
 pub mod cif_seeds;
 pub mod connection;
 pub mod frontier;
+mod introsort;
 pub mod nms;
 pub mod occupancy;
 
@@ -19,7 +20,7 @@ use rayon::prelude::*;
 
 use crate::annotation::{Annotation, InstanceScore, Keypoint};
 use crate::fields::FieldView;
-use crate::headmeta::{CafMeta, CifMeta};
+use crate::headmeta::{CafMeta, CifMeta, FieldLayout, TcafMeta};
 use crate::metadata::Connection;
 use crate::{Error, Result};
 use caf_scored::{CafScoreConfig, CafScored};
@@ -125,28 +126,78 @@ impl CifCafConfig {
 pub struct CifCaf {
     config: CifCafConfig,
     cif: CifMeta,
-    cafs: Vec<CafMeta>,
+    /// Name and layout of each association head, in the order their fields join the skeleton.
+    caf_heads: Vec<(String, FieldLayout)>,
+    caf_stride: usize,
     skeleton: Vec<Connection>,
+    /// Joints per pose: the CIF's keypoint types, or twice as many for spatio-temporal poses.
+    n_joints: usize,
     score: InstanceScore,
 }
+
+/// A pose the decoder completes before it grows any seed (openpifpaf's `initial_annotations`):
+/// its known joints, `confidence == 0` where unknown.
+pub type InitialPose = Vec<Keypoint>;
 
 impl CifCaf {
     /// A decoder reading the fields of `cif` and `cafs`.
     pub fn new(cif: &CifMeta, cafs: &[&CafMeta], config: CifCafConfig) -> Result<Self> {
         let caf = CafMeta::concatenate(cafs)?;
-        let n = cif.keypoints.len();
-        if let Some(&(a, b)) = caf.skeleton.iter().find(|&&(a, b)| a >= n || b >= n) {
-            return Err(Error::invalid("skeleton", format!("connection ({a}, {b}) beyond {n} keypoints")));
+        let heads = cafs.iter().map(|m| (m.name.clone(), m.layout())).collect();
+        Self::with_skeleton(cif, heads, caf.strides.stride(), caf.skeleton, &cif.score_weights, config)
+    }
+
+    /// The decoder of spatio-temporal poses (paper Sec. IV-B "Spatio-Temporal Poses"; the pose
+    /// generator of openpifpaf's `TrackingPose`): `2 K` joints, the first `K` in the current
+    /// frame and the next `K` in the previous one, connected by the single-frame skeleton of
+    /// `caf` and the `K` temporal connections of `tcaf`, whose fields follow the CAF's. The CIF
+    /// map, the seeds, the occupancy and the reverse match cover the current frame only; every
+    /// joint weighs alike in the instance score.
+    pub fn spatio_temporal(cif: &CifMeta, caf: &CafMeta, tcaf: &TcafMeta, config: CifCafConfig) -> Result<Self> {
+        let k = cif.keypoints.len();
+        if caf.keypoints != cif.keypoints || tcaf.keypoints != cif.keypoints {
+            return Err(Error::invalid(
+                "tracking heads",
+                format!("`{}`, `{}` and `{}` differ in keypoints", cif.name, caf.name, tcaf.name),
+            ));
         }
-        if cif.score_weights.len() != n {
-            return Err(Error::invalid("score weights", format!("{} for {n} keypoints", cif.score_weights.len())));
+        if caf.strides != tcaf.strides {
+            return Err(Error::invalid(
+                "tracking heads",
+                format!("`{}` and `{}` differ in strides", caf.name, tcaf.name),
+            ));
+        }
+        let skeleton = caf.skeleton.iter().copied().chain(tcaf.skeleton()).collect();
+        let heads = vec![(caf.name.clone(), caf.layout()), (tcaf.name.clone(), tcaf.layout())];
+        Self::with_skeleton(cif, heads, caf.strides.stride(), skeleton, &vec![1.0; 2 * k], config)
+    }
+
+    fn with_skeleton(
+        cif: &CifMeta,
+        caf_heads: Vec<(String, FieldLayout)>,
+        caf_stride: usize,
+        skeleton: Vec<Connection>,
+        score_weights: &[f32],
+        config: CifCafConfig,
+    ) -> Result<Self> {
+        let n_joints = score_weights.len();
+        if let Some(&(a, b)) = skeleton.iter().find(|&&(a, b)| a >= n_joints || b >= n_joints) {
+            return Err(Error::invalid("skeleton", format!("connection ({a}, {b}) beyond {n_joints} keypoints")));
+        }
+        if cif.score_weights.len() != cif.keypoints.len() {
+            return Err(Error::invalid(
+                "score weights",
+                format!("{} for {} keypoints", cif.score_weights.len(), cif.keypoints.len()),
+            ));
         }
         Ok(Self {
             config: config.validated()?,
-            score: InstanceScore::new(&cif.score_weights),
-            skeleton: caf.skeleton,
+            score: InstanceScore::new(score_weights),
+            caf_heads,
+            caf_stride,
+            skeleton,
+            n_joints,
             cif: cif.clone(),
-            cafs: cafs.iter().map(|&m| m.clone()).collect(),
         })
     }
 
@@ -162,10 +213,28 @@ impl CifCaf {
     /// - `cif`: `(n_keypoints, 5, H, W)`
     /// - `cafs[k]`: `(n_connections_k, 8, H', W')`
     pub fn decode(&self, cif: ArrayView4<'_, f32>, cafs: &[ArrayView4<'_, f32>]) -> Result<Vec<Annotation>> {
-        if cafs.len() != self.cafs.len() {
+        Ok(self.decode_from(cif, cafs, &[])?.into_iter().map(|(annotation, _)| annotation).collect())
+    }
+
+    /// [`CifCaf::decode`] that first completes the `initial` poses, in order, before any seed
+    /// (openpifpaf `call_with_initial_annotations`). Each pose comes with the index of the
+    /// initial pose it completes, `None` for poses grown from seeds.
+    pub fn decode_from(
+        &self,
+        cif: ArrayView4<'_, f32>,
+        cafs: &[ArrayView4<'_, f32>],
+        initial: &[InitialPose],
+    ) -> Result<Vec<(Annotation, Option<usize>)>> {
+        if cafs.len() != self.caf_heads.len() {
             return Err(Error::invalid(
                 "CAF heads",
-                format!("{} given, the decoder reads {}", cafs.len(), self.cafs.len()),
+                format!("{} given, the decoder reads {}", cafs.len(), self.caf_heads.len()),
+            ));
+        }
+        if let Some(pose) = initial.iter().find(|pose| pose.len() != self.n_joints) {
+            return Err(Error::invalid(
+                "initial poses",
+                format!("one has {} keypoints, the decoder's poses {}", pose.len(), self.n_joints),
             ));
         }
         let cif = cif.as_standard_layout();
@@ -173,8 +242,8 @@ impl CifCaf {
         let cafs_standard: Vec<_> = cafs.iter().map(|caf| caf.as_standard_layout()).collect();
         let cafs = cafs_standard
             .iter()
-            .zip(&self.cafs)
-            .map(|(caf, meta)| FieldView::new(caf.view(), meta.layout(), &meta.name))
+            .zip(&self.caf_heads)
+            .map(|(caf, (name, layout))| FieldView::new(caf.view(), *layout, name))
             .collect::<Result<Vec<_>>>()?;
         let config = &self.config;
         let n_keypoints = self.cif.keypoints.len();
@@ -192,10 +261,9 @@ impl CifCaf {
         let hr = CifHr::new(hr);
         let mut seeds: Vec<_> = seeds.into_iter().flatten().collect();
         cif_seeds::sort(&mut seeds);
-        let caf_stride = self.cafs[0].strides.stride();
         let score_above = |threshold| {
             let caf_config = CafScoreConfig { threshold, ..config.caf };
-            CafScored::new(&cafs, caf_stride, &self.skeleton, &hr, &caf_config, config.parallel)
+            CafScored::new(&cafs, self.caf_stride, &self.skeleton, &hr, &caf_config, config.parallel)
         };
         // Force-complete reads associations down to its lower threshold: scoring once there
         // serves both passes.
@@ -210,47 +278,69 @@ impl CifCaf {
 
         let (height, width) = CifHrField::size(cif.dim(), stride);
         let mut occupancy = Occupancy::new((n_keypoints, height, width), config.occupancy.0, config.occupancy.1);
-        let mut grower = Grower::new(&self.skeleton, n_keypoints);
-        let mut poses = self.grow_seeds(&seeds, &caf, &mut occupancy, &mut grower);
+        let mut grower = Grower::new(&self.skeleton, self.n_joints);
+        let mut poses = Vec::with_capacity(initial.len());
+        for (i, pose) in initial.iter().enumerate() {
+            let joints = pose
+                .iter()
+                .map(|k| Joint {
+                    v: f64::from(k.confidence),
+                    x: f64::from(k.x),
+                    y: f64::from(k.y),
+                    s: f64::from(k.scale),
+                })
+                .collect();
+            poses.push(self.grow_and_occupy(Pose { joints, origin: Some(i) }, &caf, &mut occupancy, &mut grower));
+        }
+        self.grow_seeds(&seeds, &caf, &mut occupancy, &mut grower, &mut poses);
         if let Some(complete_caf) = complete_caf {
             let grow_config = GrowConfig { reverse_match: false, filter_sigmas: 4.0, ..config.grow };
-            for joints in &mut poses {
-                grower.grow(joints, &complete_caf, &grow_config, occupancy.n_fields());
+            for pose in &mut poses {
+                grower.grow(&mut pose.joints, &complete_caf, &grow_config, occupancy.n_fields());
             }
-            for joints in &mut poses {
-                grower.flood_fill(joints);
+            for pose in &mut poses {
+                grower.flood_fill(&mut pose.joints);
             }
         }
         let poses = nms::suppress(&mut occupancy, poses, &config.nms);
-        Ok(poses.into_iter().map(|joints| self.annotation(&joints)).collect())
+        Ok(poses.into_iter().map(|pose| (self.annotation(&pose.joints), pose.origin)).collect())
     }
 
-    /// A pose grown from every seed, best first, that no earlier pose occupies; each pose
-    /// occupies its keypoints' surroundings.
+    /// A pose grown from every seed, best first, that no earlier pose occupies.
     fn grow_seeds(
         &self,
         seeds: &[Seed],
         caf: &CafScored,
         occupancy: &mut Occupancy,
         grower: &mut Grower<'_>,
-    ) -> Vec<Vec<Joint>> {
-        let mut poses = Vec::new();
+        poses: &mut Vec<Pose>,
+    ) {
         for seed in seeds {
             if occupancy.get(seed.field, f64::from(seed.x), f64::from(seed.y)) {
                 continue;
             }
-            let mut joints = vec![Joint::default(); self.cif.keypoints.len()];
+            let mut joints = vec![Joint::default(); self.n_joints];
             joints[seed.field] =
                 Joint { v: f64::from(seed.v), x: f64::from(seed.x), y: f64::from(seed.y), s: f64::from(seed.s) };
-            grower.grow(&mut joints, caf, &self.config.grow, occupancy.n_fields());
-            for (f, joint) in joints.iter().enumerate().take(occupancy.n_fields()) {
-                if joint.v != 0.0 {
-                    occupancy.set(f, joint.x, joint.y, joint.s);
-                }
-            }
-            poses.push(joints);
+            poses.push(self.grow_and_occupy(Pose { joints, origin: None }, caf, occupancy, grower));
         }
-        poses
+    }
+
+    /// `pose` completed along the frontier; it then occupies its keypoints' surroundings.
+    fn grow_and_occupy(
+        &self,
+        mut pose: Pose,
+        caf: &CafScored,
+        occupancy: &mut Occupancy,
+        grower: &mut Grower<'_>,
+    ) -> Pose {
+        grower.grow(&mut pose.joints, caf, &self.config.grow, occupancy.n_fields());
+        for (f, joint) in pose.joints.iter().enumerate().take(occupancy.n_fields()) {
+            if joint.v != 0.0 {
+                occupancy.set(f, joint.x, joint.y, joint.s);
+            }
+        }
+        pose
     }
 
     fn annotation(&self, joints: &[Joint]) -> Annotation {
@@ -260,6 +350,13 @@ impl CifCaf {
             .collect();
         Annotation { score: self.score.score(&keypoints), keypoints, category_id: 1 }
     }
+}
+
+/// A pose while it is decoded: its joints and the initial pose it started from, if any.
+#[derive(Debug, Clone)]
+struct Pose {
+    joints: Vec<Joint>,
+    origin: Option<usize>,
 }
 
 /// `work(f)` for every field `f` in order, on rayon's threads when `parallel`.

@@ -1,6 +1,7 @@
 //! Keypoint non-maximum suppression across poses (paper Sec. IV-A "Instance Score and NMS";
 //! openpifpaf `utils::NMSKeypoints`).
 
+use super::Pose;
 use super::connection::Joint;
 use super::occupancy::Occupancy;
 
@@ -26,12 +27,12 @@ pub fn uniform_score(joints: &[Joint]) -> f64 {
 
 /// Suppresses keypoints covered by a higher-scoring pose, drops weak keypoints and poses, and
 /// orders the poses by [`uniform_score`], best first.
-pub fn suppress(occupancy: &mut Occupancy, mut poses: Vec<Vec<Joint>>, config: &NmsConfig) -> Vec<Vec<Joint>> {
+pub(super) fn suppress(occupancy: &mut Occupancy, mut poses: Vec<Pose>, config: &NmsConfig) -> Vec<Pose> {
     occupancy.clear();
     sort_by_score(&mut poses);
     let n_occupancy = occupancy.n_fields();
-    for joints in &mut poses {
-        for (f, joint) in joints.iter_mut().enumerate().take(n_occupancy) {
+    for pose in &mut poses {
+        for (f, joint) in pose.joints.iter_mut().enumerate().take(n_occupancy) {
             if joint.v == 0.0 {
                 continue;
             }
@@ -42,16 +43,17 @@ pub fn suppress(occupancy: &mut Occupancy, mut poses: Vec<Vec<Joint>>, config: &
             }
         }
     }
-    for joint in poses.iter_mut().flatten() {
+    for joint in poses.iter_mut().flat_map(|pose| pose.joints.iter_mut()) {
         if joint.v <= config.keypoint_threshold {
             joint.v = 0.0;
         }
     }
-    poses.retain(|joints| uniform_score(joints) >= config.instance_threshold);
+    poses.retain(|pose| uniform_score(&pose.joints) >= config.instance_threshold);
     sort_by_score(&mut poses);
     poses
 }
 
-fn sort_by_score(poses: &mut [Vec<Joint>]) {
-    poses.sort_by(|a, b| uniform_score(b).total_cmp(&uniform_score(a)));
+/// Best first; equal scores in the order of the reference's unstable sort.
+fn sort_by_score(poses: &mut [Pose]) {
+    super::introsort::sort_by(poses, |a, b| uniform_score(&a.joints) > uniform_score(&b.joints));
 }
