@@ -2,6 +2,10 @@
 //! `shared/reference/fixtures/tracking` (made by `shared/reference/tracking_fixture.py`: a
 //! camera pan over a coco-mini image, one clean sequence and one with noisy fields).
 //!
+//! The pose-similarity baselines against openpifpaf's `PoseSimilarity` on the same fields
+//! (`reference/fixtures/tracking-baselines`, made by `reference/tracking_baseline_fixture.py`),
+//! with every distance, on every frame and with one frame's fields zeroed.
+//!
 //! Per frame: the same tracked poses in the same order under the same track ids, keypoints
 //! within 0.01 px (the fixture stores 4 decimals) and confidences and scores within 1e-4.
 
@@ -9,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use pifpaf::headmeta::{Strides, TrackingHeads};
 use pifpaf::metadata::Dataset;
-use pifpaf::tracking::{TrackedPose, TrackingConfig, TrackingPose};
+use pifpaf::tracking::{PoseDistance, PoseSimilarity, PoseSimilarityConfig, TrackedPose, TrackingConfig, TrackingPose};
 use serde::Deserialize;
 
 fn fixtures() -> PathBuf {
@@ -49,6 +53,21 @@ fn difference(ours: &TrackedPose, reference: &Tracked) -> Option<String> {
     None
 }
 
+/// Compares one frame's poses; `what` names the sequence and frame.
+fn check_frame(what: &str, ours: &[TrackedPose], reference: &[Tracked]) {
+    let ids = |ids: Vec<u64>| format!("{ids:?}");
+    assert_eq!(
+        ids(ours.iter().map(|p| p.track_id).collect()),
+        ids(reference.iter().map(|p| p.track_id).collect()),
+        "{what}: track ids"
+    );
+    for (o, r) in ours.iter().zip(reference) {
+        if let Some(why) = difference(o, r) {
+            panic!("{what}, track {}: {why}", r.track_id);
+        }
+    }
+}
+
 fn check_sequence(name: &str) {
     let dir = fixtures().join(name);
     let meta: Meta = read(&dir.join("meta.json"));
@@ -60,17 +79,7 @@ fn check_sequence(name: &str) {
         let fields = pifpaf::fields::read_npz(&frame_dir.join("fields.npz"), &["cif", "caf", "tcaf"]).unwrap();
         let ours = tracker.decode_frame(fields[0].view(), fields[1].view(), fields[2].view()).unwrap();
         let reference: Vec<Tracked> = read(&frame_dir.join("tracked.json"));
-        let ids = |ids: Vec<u64>| format!("{ids:?}");
-        assert_eq!(
-            ids(ours.iter().map(|p| p.track_id).collect()),
-            ids(reference.iter().map(|p| p.track_id).collect()),
-            "{name} frame {frame}: track ids"
-        );
-        for (o, r) in ours.iter().zip(&reference) {
-            if let Some(why) = difference(o, r) {
-                panic!("{name} frame {frame}, track {}: {why}", r.track_id);
-            }
-        }
+        check_frame(&format!("{name} frame {frame}"), &ours, &reference);
         n_poses += reference.len();
     }
     assert!(n_poses > 0, "{name}: the fixture tracks nobody");
@@ -105,4 +114,45 @@ fn a_reset_starts_the_ids_again() {
     let first = run(&mut tracker);
     tracker.reset();
     assert_eq!(run(&mut tracker), first);
+}
+
+fn check_baseline(name: &str, distance: &str, gap: Option<usize>) {
+    let dir = fixtures().join(name);
+    let meta: Meta = read(&dir.join("meta.json"));
+    let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(meta.stride * 2, 2).unwrap());
+    let config = PoseSimilarityConfig {
+        distance: match distance {
+            "euclidean" => PoseDistance::euclidean(),
+            "euclidean4" => PoseDistance::euclidean4(),
+            _ => PoseDistance::oks(),
+        },
+        ..PoseSimilarityConfig::default()
+    };
+    let mut tracker = PoseSimilarity::new(&heads.cif, &heads.caf, config).unwrap();
+    let suffix = gap.map_or(String::new(), |g| format!("-gap{g}"));
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../reference/fixtures/tracking-baselines")
+        .join(name)
+        .join(format!("{distance}{suffix}.json"));
+    let reference: Vec<Vec<Tracked>> = read(&path);
+    assert_eq!(reference.len(), meta.frames);
+    for (frame, reference) in reference.iter().enumerate() {
+        let path = dir.join(format!("frame{frame}/fields.npz"));
+        let mut fields = pifpaf::fields::read_npz(&path, &["cif", "caf"]).unwrap();
+        if gap == Some(frame) {
+            fields.iter_mut().for_each(|f| f.fill(0.0));
+        }
+        let ours = tracker.decode_frame(fields[0].view(), fields[1].view()).unwrap();
+        check_frame(&format!("{name} {distance}{suffix} frame {frame}"), &ours, reference);
+    }
+}
+
+#[test]
+fn pose_similarity_tracks_as_openpifpaf() {
+    for name in ["seq-val217285", "seq-val350679-noise02"] {
+        for distance in ["euclidean", "euclidean4", "oks"] {
+            check_baseline(name, distance, None);
+            check_baseline(name, distance, Some(3));
+        }
+    }
 }

@@ -1,6 +1,8 @@
 //! A track: one person's poses over frames, and the scores that decide whether it is shown and
 //! kept (paper Sec. IV-B "From Spatio-Temporal Poses to Tracks"; openpifpaf `TrackAnnotation`).
 
+use std::ops::Add;
+
 use crate::annotation::Annotation;
 
 /// Frames a track's score looks back over ([`Track::score`]).
@@ -24,7 +26,7 @@ fn pose_score_weights(n: usize) -> Vec<f64> {
     for w in weights.iter_mut().rev().take(2) {
         *w = 0.0;
     }
-    let sum = numpy_sum(weights.iter().copied());
+    let sum = numpy_sum(&weights);
     weights.iter().map(|w| w / sum).collect()
 }
 
@@ -37,28 +39,28 @@ pub fn pose_score(pose: &Annotation) -> f64 {
     if confidences.get(1).is_none_or(|&c| c < 0.05) {
         return 0.0;
     }
-    numpy_sum(confidences.iter().zip(pose_score_weights(confidences.len())).map(|(&c, w)| f64::from(c) * w))
+    let weighted: Vec<f64> =
+        confidences.iter().zip(pose_score_weights(confidences.len())).map(|(&c, w)| f64::from(c) * w).collect();
+    numpy_sum(&weighted)
 }
 
 /// The sum `numpy.sum` computes for fewer than 128 values: eight interleaved partial sums
 /// combined pairwise, then the rest added in order — so scores compare with openpifpaf's to the
 /// bit where thresholds decide.
-fn numpy_sum(values: impl Iterator<Item = f64>) -> f64 {
-    let values: Vec<f64> = values.collect();
+pub(super) fn numpy_sum<T: Copy + Default + Add<Output = T>>(values: &[T]) -> T {
     if values.len() < 8 {
-        return values.iter().fold(0.0, |acc, v| acc + v);
+        return values.iter().fold(T::default(), |acc, &v| acc + v);
     }
     let blocks = values.len() - values.len() % 8;
-    let mut partial = [0.0; 8];
-    partial.copy_from_slice(&values[..8]);
+    let mut p = [T::default(); 8];
+    p.copy_from_slice(&values[..8]);
     for chunk in values[8..blocks].chunks_exact(8) {
-        for (p, v) in partial.iter_mut().zip(chunk) {
-            *p += v;
+        for (p, &v) in p.iter_mut().zip(chunk) {
+            *p = *p + v;
         }
     }
-    let p = partial;
     let sum = ((p[0] + p[1]) + (p[2] + p[3])) + ((p[4] + p[5]) + (p[6] + p[7]));
-    values[blocks..].iter().fold(sum, |acc, v| acc + v)
+    values[blocks..].iter().fold(sum, |acc, &v| acc + v)
 }
 
 /// One person's poses, in increasing frame order, under a track id.
@@ -100,6 +102,12 @@ impl Track {
     /// The latest pose.
     pub fn last_pose(&self) -> Option<&Annotation> {
         self.frame_poses.last().map(|(_, pose)| pose)
+    }
+
+    /// The `n`-th pose from the end, `1` the latest.
+    pub fn nth_last_pose(&self, n: usize) -> Option<&Annotation> {
+        let i = self.frame_poses.len().checked_sub(n)?;
+        self.frame_poses.get(i).filter(|_| n > 0).map(|(_, pose)| pose)
     }
 
     /// The pose in `frame`, if the track has one there.
@@ -166,8 +174,8 @@ mod tests {
     #[test]
     fn numpy_sum_matches_plain_sums_closely() {
         let values: Vec<f64> = (0..17).map(|i| 0.1 * f64::from(i)).collect();
-        assert!((numpy_sum(values.iter().copied()) - values.iter().sum::<f64>()).abs() < 1e-12);
-        assert_eq!(numpy_sum([1.0, 2.0].into_iter()), 3.0);
+        assert!((numpy_sum(&values) - values.iter().sum::<f64>()).abs() < 1e-12);
+        assert_eq!(numpy_sum(&[1.0f32, 2.0]), 3.0);
     }
 
     #[test]
@@ -175,6 +183,9 @@ mod tests {
         let mut track = Track::new(7, 3, pose(&[1.0; 17]));
         track.push(5, pose(&[0.5; 17]));
         assert!(track.pose(4).is_none());
+        assert_eq!(track.nth_last_pose(1), track.pose(5));
+        assert_eq!(track.nth_last_pose(2), track.pose(3));
+        assert!(track.nth_last_pose(0).is_none() && track.nth_last_pose(3).is_none());
         assert_eq!(track.last_frame(), 5);
         assert!((track.pose_score(5, 2) - 1.0).abs() < 1e-12);
         assert_eq!(track.pose_score(1, 2), 0.0);
