@@ -67,7 +67,7 @@ impl Network {
             .enumerate()
             .find_map(|(i, h)| match h {
                 HeadMeta::Cif(m) => Some((i, m)),
-                HeadMeta::Caf(_) => None,
+                _ => None,
             })
             .ok_or_else(|| missing("no CIF head"))?;
         let caf = |i: usize| match self.heads.get(i) {

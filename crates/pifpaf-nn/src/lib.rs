@@ -16,6 +16,7 @@ pub mod loss;
 pub mod model;
 pub mod resnet;
 pub mod shufflenetv2k;
+pub mod tracking;
 pub mod train;
 pub mod zoo;
 

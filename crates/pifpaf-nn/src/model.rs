@@ -14,6 +14,7 @@ use crate::head::CompositeField4;
 use crate::loader::{Loader, ParamNames};
 use crate::resnet::Resnet;
 use crate::shufflenetv2k::ShuffleNetV2K;
+use crate::tracking::{FeatureCache, Tcaf};
 use crate::{Error, Result};
 
 /// The base networks.
@@ -40,21 +41,36 @@ impl BaseNetwork {
 /// openpifpaf's `Shell`: base network and heads.
 #[derive(Module, Debug)]
 pub struct Shell {
-    /// The base network.
+    /// The base network (of a tracking network: its single-image backbone).
     pub base_net: BaseNetwork,
-    /// One head per head meta.
+    /// The single-image heads, one per head meta, in head order.
     pub head_nets: Vec<CompositeField4>,
+    /// A tracking network's TCAF head, the last head.
+    pub tcaf: Option<Tcaf>,
 }
 
 impl Shell {
-    /// Every head's fields in eval layout (`[batch, fields, components, h, w]`).
+    /// Every head's fields in eval layout (`[batch, fields, components, h, w]`); a TCAF head
+    /// pairs the image with itself, as on the first frame of a sequence.
     pub fn forward(&self, x: Tensor<4>) -> Vec<Tensor<5>> {
-        let features = self.base_net.forward(x);
-        self.head_nets.iter().map(|head| head.forward(features.clone())).collect()
+        self.forward_frame(x, &mut FeatureCache::new())
     }
 
-    /// Every head's raw output as in training (`[batch, fields, components, h, w]`, see
-    /// [`CompositeField4::forward_raw`]).
+    /// [`Shell::forward`] for the next frame of a sequence: the TCAF head pairs this frame's
+    /// features with the previous frame's from `cache`, which then keeps this frame's
+    /// (openpifpaf `TrackingBase` in evaluation).
+    pub fn forward_frame(&self, x: Tensor<4>, cache: &mut FeatureCache) -> Vec<Tensor<5>> {
+        let features = self.base_net.forward(x);
+        let mut fields: Vec<_> = self.head_nets.iter().map(|head| head.forward(features.clone())).collect();
+        if let Some(tcaf) = &self.tcaf {
+            let previous = cache.exchange(&features);
+            fields.push(tcaf.forward(features, previous));
+        }
+        fields
+    }
+
+    /// Every single-image head's raw output as in training (`[batch, fields, components, h,
+    /// w]`, see [`CompositeField4::forward_raw`]).
     pub fn forward_raw(&self, x: Tensor<4>) -> Vec<Tensor<5>> {
         let features = self.base_net.forward(x);
         self.head_nets.iter().map(|head| head.forward_raw(features.clone())).collect()
@@ -117,24 +133,37 @@ impl Network {
                 return Err(loader.fail(unsupported, "input and head post-processing modules are not supported"));
             }
         }
-        let base_class = loader.class("base_net")?;
-        let base_net = match base_class.as_str() {
-            "ShuffleNetV2K" => BaseNetwork::ShuffleNetV2K(ShuffleNetV2K::load(&mut loader, "base_net")?),
-            "Resnet" => BaseNetwork::Resnet(Resnet::load(&mut loader, "base_net")?),
-            other => return Err(loader.fail("base_net", format!("base network {other} is not supported"))),
+        // A tracking network (openpifpaf `TrackingBase`) wraps a single-image backbone.
+        let tracking = loader.class("base_net")? == "TrackingBase";
+        let backbone = if tracking { "base_net.single_image_backbone" } else { "base_net" };
+        let base_net = match loader.class(backbone)?.as_str() {
+            "ShuffleNetV2K" => BaseNetwork::ShuffleNetV2K(ShuffleNetV2K::load(&mut loader, backbone)?),
+            "Resnet" => BaseNetwork::Resnet(Resnet::load(&mut loader, backbone)?),
+            other => return Err(loader.fail(backbone, format!("base network {other} is not supported"))),
         };
         let head_paths = loader.children("head_nets")?;
         if head_paths.len() != heads.len() {
             return Err(loader.fail("head_nets", format!("{} heads for {} head metas", head_paths.len(), heads.len())));
         }
-        let head_nets = head_paths
-            .iter()
-            .zip(&heads)
-            .map(|(path, meta)| CompositeField4::load(&mut loader, path, meta))
-            .collect::<Result<Vec<_>>>()?;
+        let (mut head_nets, mut tcaf) = (Vec::new(), None);
+        for (i, (path, meta)) in head_paths.iter().zip(&heads).enumerate() {
+            match (loader.class(path)?.as_str(), meta) {
+                ("Tcaf", HeadMeta::Tcaf(_)) if tracking && i + 1 == heads.len() => {
+                    tcaf = Some(Tcaf::load(&mut loader, path, meta)?);
+                }
+                ("Tcaf", _) | (_, HeadMeta::Tcaf(_)) => {
+                    return Err(loader.fail(path, "a TCAF head must be the last head of a tracking network"));
+                }
+                // The single-image heads of a tracking network wrap a CompositeField4.
+                ("TBaseSingleImage", _) => {
+                    head_nets.push(CompositeField4::load(&mut loader, &format!("{path}.head"), meta)?)
+                }
+                _ => head_nets.push(CompositeField4::load(&mut loader, path, meta)?),
+            }
+        }
         let names = loader.finish()?;
         Ok(Self {
-            shell: Shell { base_net, head_nets },
+            shell: Shell { base_net, head_nets, tcaf },
             heads,
             device: device.clone(),
             tree,

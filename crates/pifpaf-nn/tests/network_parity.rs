@@ -107,3 +107,44 @@ fn shufflenetv2k30_matches_openpifpaf() {
         assert_parity(&dir, "shufflenetv2k30.pkl");
     }
 }
+
+/// The tracking network: two frames through one feature cache, every head of each frame
+/// within 1e-3 absolute and 1e-4 of its range of openpifpaf's `TrackingBase` output; frame 2's
+/// TCAF head without the cache (paired with itself) is not.
+#[test]
+fn tshufflenetv2k16_tracks_two_frames_as_openpifpaf() {
+    use pifpaf_nn::tracking::FeatureCache;
+    let dir = fixtures().join("tshufflenetv2k16");
+    let device = Device::default();
+    let input = |k: usize| {
+        let input = read(&dir.join(format!("input_frame{k}.npy")));
+        let shape: [usize; 4] = input.shape().try_into().unwrap();
+        Tensor::<4>::from_data(TensorData::new(input.iter().copied().collect(), shape), &device)
+    };
+    let within = |out: Tensor<5>, expected: &ArrayD<f32>| -> (bool, f32) {
+        assert_eq!(out.dims().as_slice(), expected.shape());
+        let ours = out.into_data().try_into_vec::<f32>().unwrap();
+        let diff = max_diff(ours.iter().map(|&v| f64::from(v)), expected.iter().map(|&v| f64::from(v))) as f32;
+        let range = expected.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v))
+            - expected.iter().fold(f32::INFINITY, |m, &v| m.min(v));
+        (diff <= 1e-3 && diff <= 1e-4 * range, diff)
+    };
+    for fold_batchnorm in [false, true] {
+        let options = LoadOptions { fold_batchnorm };
+        let network = Network::from_checkpoint(&dir.join("tshufflenetv2k16.pkl"), &device, options).unwrap();
+        assert_eq!(network.heads.iter().map(|h| h.name()).collect::<Vec<_>>(), ["cif", "caf", "tcaf"]);
+        let mut cache = FeatureCache::new();
+        for k in [1, 2] {
+            let outputs = network.shell.forward_frame(input(k), &mut cache);
+            assert_eq!(outputs.len(), 3);
+            for (i, out) in outputs.into_iter().enumerate() {
+                let (ok, diff) = within(out, &read(&dir.join(format!("head{i}_frame{k}.npy"))));
+                println!("tshufflenetv2k16 frame {k} head {i}: max |diff| {diff:.3e} ({options:?})");
+                assert!(ok, "frame {k} head {i}: max |diff| {diff}");
+            }
+        }
+        let alone = network.shell.forward(input(2)).pop().unwrap();
+        let (ok, diff) = within(alone, &read(&dir.join("head2_frame2.npy")));
+        assert!(!ok, "frame 2's TCAF without the previous frame is as close ({diff})");
+    }
+}

@@ -284,6 +284,8 @@ pub enum HeadMeta {
     Cif(CifMeta),
     /// A Composite Association Field head.
     Caf(CafMeta),
+    /// A Temporal Composite Association Field head.
+    Tcaf(TcafMeta),
 }
 
 impl HeadMeta {
@@ -292,6 +294,16 @@ impl HeadMeta {
         match self {
             Self::Cif(m) => &m.name,
             Self::Caf(m) => &m.name,
+            Self::Tcaf(m) => &m.name,
+        }
+    }
+
+    /// The dataset the head was made for.
+    pub fn dataset(&self) -> &str {
+        match self {
+            Self::Cif(m) => &m.dataset,
+            Self::Caf(m) => &m.dataset,
+            Self::Tcaf(m) => &m.dataset,
         }
     }
 
@@ -300,6 +312,7 @@ impl HeadMeta {
         match self {
             Self::Cif(m) => m.strides,
             Self::Caf(m) => m.strides,
+            Self::Tcaf(m) => m.strides,
         }
     }
 
@@ -308,6 +321,7 @@ impl HeadMeta {
         match self {
             Self::Cif(m) => m.layout(),
             Self::Caf(m) => m.layout(),
+            Self::Tcaf(m) => m.layout(),
         }
     }
 }

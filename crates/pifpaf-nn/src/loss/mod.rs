@@ -105,10 +105,7 @@ impl CompositeLoss {
         if layout.n_confidences != 1 || layout.n_vectors > layout.n_scales {
             return Err(Error::Training(format!("{}: no loss for this head's layout {layout:?}", meta.name())));
         }
-        let prefix = match meta {
-            HeadMeta::Cif(m) => format!("{}.{}", m.dataset, m.name),
-            HeadMeta::Caf(m) => format!("{}.{}", m.dataset, m.name),
-        };
+        let prefix = format!("{}.{}", meta.dataset(), meta.name());
         Ok(Self { prefix, layout, weights })
     }
 

@@ -131,6 +131,9 @@ impl Trainer {
         if !network.device().is_autodiff() {
             return Err(Error::Training("the network is not on an autodiff device".into()));
         }
+        if network.shell.tcaf.is_some() {
+            return Err(Error::Training("training tracking networks (image pairs, TCAF) is not supported yet".into()));
+        }
         if !(0.0..=1.0).contains(&config.ema_decay) || steps_per_epoch == 0 {
             return Err(Error::Training(format!("EMA decay {} or {steps_per_epoch} steps an epoch", config.ema_decay)));
         }

@@ -1,5 +1,7 @@
 //! The head metas of a checkpoint as typed [`HeadMeta`]s, converted at the boundary:
-//! openpifpaf's 1-based skeletons become 0-based, and its load-time defaults are applied.
+//! openpifpaf's 1-based skeletons become 0-based, and its load-time defaults are applied. The
+//! single-image heads of tracking networks (`TSingleImageCif`, `TSingleImageCaf`) read as
+//! [`HeadMeta::Cif`] and [`HeadMeta::Caf`]; a `Tcaf` keeps its single-frame keypoints.
 
 use std::path::Path;
 
@@ -7,7 +9,7 @@ use serde_json::Value as Json;
 
 #[cfg(doc)]
 use super::Checkpoint;
-use crate::headmeta::{CafMeta, CifMeta, HeadMeta, Strides};
+use crate::headmeta::{CafMeta, CifMeta, HeadMeta, Strides, TcafMeta};
 use crate::metadata::Connection;
 use crate::{Error, Result};
 
@@ -56,6 +58,15 @@ pub fn untyped(meta: &HeadMeta) -> Json {
             "base_stride": strides.base(),
             "upsample_stride": strides.upsample(),
         }),
+        HeadMeta::Tcaf(m) => serde_json::json!({
+            "class": "Tcaf",
+            "name": m.name,
+            "dataset": m.dataset,
+            "keypoints_single_frame": m.keypoints,
+            "sigmas_single_frame": m.sigmas,
+            "base_stride": strides.base(),
+            "upsample_stride": strides.upsample(),
+        }),
     }
 }
 
@@ -63,7 +74,9 @@ fn head_meta(json: &Json, net_stride: Option<u64>) -> std::result::Result<HeadMe
     let class = json["class"].as_str().ok_or("no class")?;
     let name = string(json, "name")?;
     let dataset = string(json, "dataset")?;
-    let keypoints: Vec<String> = list(json, "keypoints")?
+    // A Tcaf's keypoints and sigmas are those of both frames; it is built from one frame's.
+    let single_frame = |key: &str| if class == "Tcaf" { format!("{key}_single_frame") } else { key.to_owned() };
+    let keypoints: Vec<String> = list(json, &single_frame("keypoints"))?
         .iter()
         .map(|k| k.as_str().map(str::to_owned).ok_or("a keypoint name is not a string"))
         .collect::<std::result::Result<_, _>>()?;
@@ -71,7 +84,7 @@ fn head_meta(json: &Json, net_stride: Option<u64>) -> std::result::Result<HeadMe
     if n == 0 {
         return Err("no keypoints".into());
     }
-    let sigmas = floats(json, "sigmas", n)?;
+    let sigmas = floats(json, &single_frame("sigmas"), n)?;
     let stride = |key: &str, fallback: Option<u64>| -> std::result::Result<usize, String> {
         let value = json[key].as_u64().filter(|&s| s > 0).or(fallback);
         value.and_then(|s| usize::try_from(s).ok()).ok_or(format!("{key} is not a positive integer"))
@@ -84,7 +97,7 @@ fn head_meta(json: &Json, net_stride: Option<u64>) -> std::result::Result<HeadMe
         return Err(format!("{class} {name}: vectors without an index offset are not supported"));
     }
     match class {
-        "Cif" => {
+        "Cif" | "TSingleImageCif" => {
             let pose = list(json, "pose")?
                 .iter()
                 .map(|p| match p.as_array().map(|a| a.iter().map(Json::as_f64).collect::<Vec<_>>()).as_deref() {
@@ -105,10 +118,11 @@ fn head_meta(json: &Json, net_stride: Option<u64>) -> std::result::Result<HeadMe
             };
             Ok(HeadMeta::Cif(CifMeta { name, dataset, keypoints, sigmas, pose, draw_skeleton, score_weights, strides }))
         }
-        "Caf" => {
+        "Caf" | "TSingleImageCaf" => {
             let skeleton = skeleton(json, "skeleton", n)?;
             Ok(HeadMeta::Caf(CafMeta { name, dataset, keypoints, sigmas, skeleton, strides }))
         }
+        "Tcaf" => Ok(HeadMeta::Tcaf(TcafMeta { name, dataset, keypoints, sigmas, strides })),
         other => Err(format!("head class {other} is not supported")),
     }
 }
@@ -154,7 +168,7 @@ fn skeleton(json: &Json, key: &str, n: usize) -> std::result::Result<Vec<Connect
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::headmeta::PoseHeads;
+    use crate::headmeta::{PoseHeads, TrackingHeads};
     use crate::metadata::Dataset;
 
     #[test]
@@ -165,5 +179,9 @@ mod tests {
             let json: Vec<Json> = metas.iter().map(untyped).collect();
             assert_eq!(typed(&json, None, Path::new("x")).unwrap(), metas);
         }
+        let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(16, 2).unwrap());
+        let metas = [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf), HeadMeta::Tcaf(heads.tcaf)];
+        let json: Vec<Json> = metas.iter().map(untyped).collect();
+        assert_eq!(typed(&json, None, Path::new("x")).unwrap(), metas);
     }
 }
