@@ -8,6 +8,7 @@ mod decode;
 mod decoder_args;
 mod encode;
 mod eval;
+mod eval_posetrack;
 mod fields;
 mod network;
 mod predict;
@@ -46,6 +47,8 @@ enum Command {
     Train(Box<train::Args>),
     /// COCO keypoint AP/AR of a results file against a ground truth.
     EvalCoco(eval::Args),
+    /// PoseTrack tracking MOTA/MOTP/precision/recall (poseval) of prediction annolist files.
+    EvalPosetrack(eval_posetrack::Args),
     /// List the tensors and head metas of an openpifpaf checkpoint.
     CheckpointInfo(checkpoint::Args),
     /// Convert a checkpoint to pifpaf's safetensors format (no pickle; standard tooling).
@@ -99,6 +102,7 @@ fn main() -> ExitCode {
         Command::Encode(args) => encode::run(&args),
         Command::Train(args) => train::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
+        Command::EvalPosetrack(args) => eval_posetrack::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),
         Command::Convert(args) => convert::run(&args, cli.quiet),
         Command::Bench(command) => bench::run(&command),

@@ -5,6 +5,7 @@
 //! This module validates the inputs pycocotools would crash on or silently mis-score (unknown
 //! image ids, keypoint arrays of the wrong length, non-finite values), builds the hotcoco
 //! datasets, and reads back the summary. The OKS matching itself is hotcoco's.
+//! [`crowdpose`] scores CrowdPose's way (xtcocotools' `keypoints_crowd`) on the same evaluator.
 //!
 //! ```no_run
 //! use pifpaf::eval::{evaluate_keypoints_file, KeypointEvalParams};
@@ -18,6 +19,9 @@
 //! # Ok(())
 //! # }
 //! ```
+
+pub mod crowdpose;
+pub mod posetrack;
 
 use std::collections::HashSet;
 use std::fmt;
@@ -105,7 +109,7 @@ const SUMMARY_ROWS: [(bool, &str, &str); 10] = [
 ];
 
 /// pycocotools' `maxDets` for keypoints.
-const MAX_DETS: usize = 20;
+pub(crate) const MAX_DETS: usize = 20;
 
 impl KeypointStats {
     /// The names of [`Self::stats`], as openpifpaf's `coco_stats_names`.
@@ -156,9 +160,12 @@ impl KeypointEvaluator {
     /// them), the sigmas are positive, every selected image exists, and every annotation of
     /// the category on those images has `3 * sigmas.len()` keypoint values.
     pub fn new(ground_truth: &Path, params: &KeypointEvalParams) -> Result<Self> {
-        let bytes = std::fs::read(ground_truth).map_err(|e| Error::io(ground_truth, e))?;
-        let dataset: Dataset = serde_json::from_slice(&bytes).map_err(|e| Error::json(ground_truth, e))?;
-        drop(bytes);
+        Self::from_dataset(ground_truth, read_dataset(ground_truth)?, params)
+    }
+
+    /// [`Self::new`] on a ground truth already read from `ground_truth` (and perhaps
+    /// adjusted, as the CrowdPose evaluation does with the areas).
+    pub(crate) fn from_dataset(ground_truth: &Path, dataset: Dataset, params: &KeypointEvalParams) -> Result<Self> {
         let gt = COCO::from_dataset(dataset);
         let name = ground_truth.display();
 
@@ -239,22 +246,42 @@ impl KeypointEvaluator {
         if results.is_empty() {
             return Ok(KeypointStats::ZERO);
         }
+        let dt = self.load_detections(self.detections(results)?)?;
+        self.stats(&dt)
+    }
+
+    /// The checked `results` of the evaluated category as hotcoco detections, in order.
+    pub(crate) fn detections(&self, results: &[CocoKeypointResult]) -> Result<Vec<Annotation>> {
         let mut anns = Vec::with_capacity(results.len());
         for (i, r) in results.iter().enumerate() {
             if let Some(ann) = self.checked_annotation(i, r)? {
                 anns.push(ann);
             }
         }
+        Ok(anns)
+    }
 
-        let hotcoco_error = |e: hotcoco::Error| Error::Eval(format!("{}: {e}", self.path.display()));
-        let dt = self.gt.load_res_anns(anns).map_err(hotcoco_error)?;
-        let mut ev = COCOeval::new(Arc::clone(&self.gt), dt, IouType::Keypoints);
+    /// pycocotools' `loadRes` of `detections` (from [`Self::detections`]).
+    pub(crate) fn load_detections(&self, detections: Vec<Annotation>) -> Result<Arc<COCO>> {
+        Ok(Arc::new(self.gt.load_res_anns(detections).map_err(|e| self.hotcoco_error(e))?))
+    }
+
+    /// pycocotools' `evaluate()` and `accumulate()` of `dt` on `image_ids` (sorted, all in
+    /// the ground truth).
+    pub(crate) fn accumulate(&self, dt: &Arc<COCO>, image_ids: &[u64]) -> Result<COCOeval> {
+        let mut ev = COCOeval::new(Arc::clone(&self.gt), Arc::clone(dt), IouType::Keypoints);
         ev.params.cat_ids = vec![self.category_id];
-        ev.params.img_ids = self.image_ids.clone();
+        ev.params.img_ids = image_ids.to_vec();
         ev.params.kpt_oks_sigmas = self.sigmas.clone();
         ev.params.max_dets = vec![MAX_DETS];
-        ev.evaluate().map_err(hotcoco_error)?;
+        ev.evaluate().map_err(|e| self.hotcoco_error(e))?;
         ev.accumulate();
+        Ok(ev)
+    }
+
+    /// The ten stats of `dt` on the selected images.
+    pub(crate) fn stats(&self, dt: &Arc<COCO>) -> Result<KeypointStats> {
+        let mut ev = self.accumulate(dt, &self.image_ids)?;
         // Computes the stats without printing them, unlike `summarize()`.
         let _lines = ev.summarize_lines();
         let stats = ev.stats().unwrap_or_default();
@@ -266,6 +293,10 @@ impl KeypointEvaluator {
             ))
         })?;
         Ok(KeypointStats { stats })
+    }
+
+    fn hotcoco_error(&self, e: hotcoco::Error) -> Error {
+        Error::Eval(format!("{}: {e}", self.path.display()))
     }
 
     /// Result `i` as a hotcoco detection, `None` when it is of another category.
@@ -334,6 +365,12 @@ pub fn evaluate_keypoints_file(
     params: &KeypointEvalParams,
 ) -> Result<KeypointStats> {
     evaluate_keypoints(ground_truth, &read_results(results)?, params)
+}
+
+/// Reads a COCO annotation file into hotcoco's dataset.
+pub(crate) fn read_dataset(path: &Path) -> Result<Dataset> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
 }
 
 /// Reads a COCO results file: a JSON array of [`CocoKeypointResult`].
