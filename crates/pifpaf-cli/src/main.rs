@@ -13,6 +13,7 @@ mod fields;
 mod network;
 mod predict;
 mod train;
+mod video;
 
 use std::process::ExitCode;
 
@@ -43,6 +44,8 @@ enum Command {
     Decode(decode::Args),
     /// Training targets (CIF, CAF) of one annotated image, as openpifpaf's encoders make them.
     Encode(encode::Args),
+    /// Track the poses in a video or image sequence, online (openpifpaf.video with tracking).
+    Video(Box<video::Args>),
     /// Train a network on a keypoint dataset (openpifpaf's recipe and flags).
     Train(Box<train::Args>),
     /// COCO keypoint AP/AR of a results file against a ground truth.
@@ -101,6 +104,7 @@ fn main() -> ExitCode {
         Command::Decode(args) => decode::run(&args, cli.quiet),
         Command::Encode(args) => encode::run(&args),
         Command::Train(args) => train::run(&args, cli.quiet),
+        Command::Video(args) => video::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
         Command::EvalPosetrack(args) => eval_posetrack::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),

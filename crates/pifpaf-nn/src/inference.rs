@@ -3,9 +3,11 @@
 use burn::tensor::{Tensor, TensorData};
 use ndarray::Array4;
 use pifpaf::decoder::{CifCaf, CifCafConfig};
-use pifpaf::headmeta::{CafMeta, HeadMeta};
+use pifpaf::headmeta::{CafMeta, CifMeta, HeadMeta};
 use pifpaf::preprocess::Prepared;
+use pifpaf::tracking::{PoseSimilarity, PoseSimilarityConfig, TrackingConfig, TrackingPose};
 
+use crate::tracking::FeatureCache;
 use crate::{Error, Network, Result};
 
 impl Network {
@@ -38,30 +40,25 @@ impl Network {
         }
         let device = self.device();
         let x = Tensor::<4>::from_data(TensorData::new(values, shape), &device);
-        let outputs = self.shell.forward(x);
-        let mut per_image: Vec<Vec<Array4<f32>>> = (0..n).map(|_| Vec::with_capacity(outputs.len())).collect();
-        for output in outputs {
-            let [_, fields, components, fh, fw] = output.dims();
-            let data = output
-                .into_data()
-                .try_into_vec::<f32>()
-                .map_err(|e| Error::Input { what: "head output".into(), reason: format!("{e:?}") })?;
-            let size = fields * components * fh * fw;
-            for (image, chunk) in per_image.iter_mut().zip(data.chunks_exact(size)) {
-                let array = Array4::from_shape_vec((fields, components, fh, fw), chunk.to_vec())
-                    .map_err(|e| Error::Input { what: "head output".into(), reason: e.to_string() })?;
-                image.push(array);
-            }
-        }
-        Ok(per_image)
+        arrays(self.shell.forward(x), n)
     }
 
-    /// The decoder of the first CIF head and the CAF head after it (as openpifpaf's
-    /// `CifCaf.factory` pairs them), with the dense head `caf25` when `dense` is set.
-    /// Returns the decoder and the indices of the heads it reads, CIF first.
-    pub fn decoder(&self, config: CifCafConfig, dense: bool) -> Result<(CifCaf, Vec<usize>)> {
-        let missing = |reason: &str| Error::Input { what: "checkpoint heads".into(), reason: reason.into() };
-        let (cif_index, cif) = self
+    /// The fields of the next frame of a sequence (batch of one): a tracking network's TCAF
+    /// head pairs it with the previous frame held in `cache` ([`Shell::forward_frame`]).
+    ///
+    /// [`Shell::forward_frame`]: crate::Shell::forward_frame
+    pub fn frame_fields(&self, frame: &Prepared, cache: &mut FeatureCache) -> Result<Vec<Array4<f32>>> {
+        let shape = [1, 3, frame.height, frame.width];
+        let x = Tensor::<4>::from_data(TensorData::new(frame.values.clone(), shape), &self.device());
+        arrays(self.shell.forward_frame(x, cache), 1)?
+            .pop()
+            .ok_or_else(|| Error::Input { what: "frame".into(), reason: "the network returned no fields".into() })
+    }
+
+    /// The first CIF head and the CAF head after it (as openpifpaf's `CifCaf.factory` pairs
+    /// them), with the CIF head's index.
+    fn cif_caf(&self) -> Result<(usize, &CifMeta, &CafMeta)> {
+        let (i, cif) = self
             .heads
             .iter()
             .enumerate()
@@ -69,22 +66,73 @@ impl Network {
                 HeadMeta::Cif(m) => Some((i, m)),
                 _ => None,
             })
-            .ok_or_else(|| missing("no CIF head"))?;
-        let caf = |i: usize| match self.heads.get(i) {
-            Some(HeadMeta::Caf(m)) => Some(m),
-            _ => None,
-        };
-        let caf_meta = caf(cif_index + 1).ok_or_else(|| missing("no CAF head after the CIF head"))?;
-        let mut cafs: Vec<&CafMeta> = vec![caf_meta];
+            .ok_or_else(|| missing_head("no CIF head"))?;
+        match self.heads.get(i + 1) {
+            Some(HeadMeta::Caf(caf)) => Ok((i, cif, caf)),
+            _ => Err(missing_head("no CAF head after the CIF head")),
+        }
+    }
+
+    /// The decoder of the first CIF head and the CAF head after it, with the dense head
+    /// `caf25` when `dense` is set. Returns the decoder and the indices of the heads it reads,
+    /// CIF first.
+    pub fn decoder(&self, config: CifCafConfig, dense: bool) -> Result<(CifCaf, Vec<usize>)> {
+        let (cif_index, cif, caf) = self.cif_caf()?;
+        let mut cafs: Vec<&CafMeta> = vec![caf];
         let mut indices = vec![cif_index, cif_index + 1];
         if dense {
-            let (i, meta) = (0..self.heads.len())
-                .filter_map(|i| caf(i).map(|m| (i, m)))
-                .find(|(_, m)| m.name == "caf25")
-                .ok_or_else(|| missing("--dense-connections needs a caf25 head, and the checkpoint has none"))?;
+            let (i, meta) = self
+                .heads
+                .iter()
+                .enumerate()
+                .find_map(|(i, h)| match h {
+                    HeadMeta::Caf(m) if m.name == "caf25" => Some((i, m)),
+                    _ => None,
+                })
+                .ok_or_else(|| missing_head("--dense-connections needs a caf25 head, and the checkpoint has none"))?;
             cafs.push(meta);
             indices.push(i);
         }
         Ok((CifCaf::new(cif, &cafs, config)?, indices))
     }
+
+    /// The TCAF tracking decoder of a tracking network's CIF, CAF and TCAF heads (openpifpaf's
+    /// `TrackingPose.factory`: three heads in a row), with their indices.
+    pub fn tracker(&self, config: TrackingConfig) -> Result<(TrackingPose, [usize; 3])> {
+        let (i, cif, caf) = self.cif_caf()?;
+        let Some(HeadMeta::Tcaf(tcaf)) = self.heads.get(i + 2) else {
+            return Err(missing_head("no TCAF head after the CAF head: this is not a tracking network"));
+        };
+        Ok((TrackingPose::new(cif, caf, tcaf, config)?, [i, i + 1, i + 2]))
+    }
+
+    /// The pose-similarity tracker over the first CIF head and the CAF head after it, with
+    /// their indices.
+    pub fn pose_similarity(&self, config: PoseSimilarityConfig) -> Result<(PoseSimilarity, [usize; 2])> {
+        let (i, cif, caf) = self.cif_caf()?;
+        Ok((PoseSimilarity::new(cif, caf, config)?, [i, i + 1]))
+    }
+}
+
+fn missing_head(reason: &str) -> Error {
+    Error::Input { what: "checkpoint heads".into(), reason: reason.into() }
+}
+
+/// Head outputs `[batch, fields, components, h, w]` as arrays per image: `result[image][head]`.
+fn arrays(outputs: Vec<Tensor<5>>, n: usize) -> Result<Vec<Vec<Array4<f32>>>> {
+    let mut per_image: Vec<Vec<Array4<f32>>> = (0..n).map(|_| Vec::with_capacity(outputs.len())).collect();
+    for output in outputs {
+        let [_, fields, components, fh, fw] = output.dims();
+        let data = output
+            .into_data()
+            .try_into_vec::<f32>()
+            .map_err(|e| Error::Input { what: "head output".into(), reason: format!("{e:?}") })?;
+        let size = fields * components * fh * fw;
+        for (image, chunk) in per_image.iter_mut().zip(data.chunks_exact(size)) {
+            let array = Array4::from_shape_vec((fields, components, fh, fw), chunk.to_vec())
+                .map_err(|e| Error::Input { what: "head output".into(), reason: e.to_string() })?;
+            image.push(array);
+        }
+    }
+    Ok(per_image)
 }

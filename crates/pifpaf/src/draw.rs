@@ -1,7 +1,9 @@
 //! Poses drawn on their image as openpifpaf's `KeypointPainter` draws them by default: each
 //! connection in matplotlib's `tab20` colour of its index (`tab20((i % 20 + 0.05) / 20)`),
 //! 6 px wide with round caps, solid where both keypoints score above 0.5 and dashed otherwise,
-//! and the visible keypoints as small white dots.
+//! and the visible keypoints as small white dots. Tracked poses ([`draw_tracks`]) are drawn as
+//! its painter draws annotations with an `id_`: the whole skeleton in the track's `tab20`
+//! colour, with the id written beside the pose.
 
 use std::path::Path;
 
@@ -9,6 +11,7 @@ use image::RgbImage;
 
 use crate::annotation::Annotation;
 use crate::metadata::Connection;
+use crate::tracking::TrackedPose;
 use crate::{Error, Result};
 
 /// matplotlib's `tab20` colour map at openpifpaf's sample points, as 8-bit RGB.
@@ -47,19 +50,81 @@ const DASH: (f32, f32) = (3.7 * LINE_WIDTH, 1.6 * LINE_WIDTH);
 /// Draws `poses` (in `image`'s pixels) with their `skeleton` (0-based connections).
 pub fn draw_poses(image: &mut RgbImage, poses: &[Annotation], skeleton: &[Connection]) {
     for pose in poses {
-        let k = &pose.keypoints;
-        for (i, &(a, b)) in skeleton.iter().enumerate() {
-            let (Some(p), Some(q)) = (k.get(a), k.get(b)) else { continue };
-            if p.confidence <= 0.0 || q.confidence <= 0.0 {
-                continue;
+        draw_pose(image, pose, skeleton, |connection| TAB20[connection % 20]);
+    }
+}
+
+/// Draws tracked poses (in `image`'s pixels), each in its track's colour, with its track id.
+pub fn draw_tracks(image: &mut RgbImage, poses: &[TrackedPose], skeleton: &[Connection]) {
+    for pose in poses {
+        let color = TAB20[(pose.track_id % 20) as usize];
+        draw_pose(image, &pose.annotation, skeleton, |_| color);
+        // the id to the upper right of the topmost visible keypoint
+        let visible = pose.annotation.keypoints.iter().filter(|k| k.confidence > 0.0);
+        if let Some(top) = visible.min_by(|a, b| a.y.total_cmp(&b.y)) {
+            draw_number(image, pose.track_id, (top.x + LINE_WIDTH, top.y - 6.0 * DIGIT_SCALE), color);
+        }
+    }
+}
+
+/// One pose's connections in `color(connection index)` and its keypoints.
+fn draw_pose(image: &mut RgbImage, pose: &Annotation, skeleton: &[Connection], color: impl Fn(usize) -> [u8; 3]) {
+    let k = &pose.keypoints;
+    for (i, &(a, b)) in skeleton.iter().enumerate() {
+        let (Some(p), Some(q)) = (k.get(a), k.get(b)) else { continue };
+        if p.confidence <= 0.0 || q.confidence <= 0.0 {
+            continue;
+        }
+        let solid = p.confidence > SOLID_THRESHOLD && q.confidence > SOLID_THRESHOLD;
+        segment(image, (p.x, p.y), (q.x, q.y), LINE_WIDTH, color(i), solid);
+    }
+    for keypoint in k.iter().filter(|k| k.confidence > 0.0) {
+        let at = (keypoint.x, keypoint.y);
+        segment(image, at, at, MARKER_SIZE, [255, 255, 255], true);
+    }
+}
+
+/// Pixels per cell of the digit font.
+const DIGIT_SCALE: f32 = 3.0;
+
+/// The digits 0-9 as 3x5 bitmaps, one row per entry, the high bit of three the left column.
+const DIGITS: [[u8; 5]; 10] = [
+    [0b111, 0b101, 0b101, 0b101, 0b111],
+    [0b010, 0b110, 0b010, 0b010, 0b111],
+    [0b111, 0b001, 0b111, 0b100, 0b111],
+    [0b111, 0b001, 0b111, 0b001, 0b111],
+    [0b101, 0b101, 0b111, 0b001, 0b001],
+    [0b111, 0b100, 0b111, 0b001, 0b111],
+    [0b111, 0b100, 0b111, 0b101, 0b111],
+    [0b111, 0b001, 0b001, 0b001, 0b001],
+    [0b111, 0b101, 0b111, 0b101, 0b111],
+    [0b111, 0b101, 0b111, 0b001, 0b111],
+];
+
+/// Writes `number` with its top left corner at `at`, in `color`, clipped to the image.
+fn draw_number(image: &mut RgbImage, number: u64, at: (f32, f32), color: [u8; 3]) {
+    let (w, h) = (image.width() as i64, image.height() as i64);
+    if !(at.0.is_finite() && at.1.is_finite()) {
+        return;
+    }
+    let cell = DIGIT_SCALE as i64;
+    let (mut x0, y0) = (at.0 as i64, at.1 as i64);
+    for digit in number.to_string().bytes().map(|b| usize::from(b - b'0')) {
+        for (row, bits) in DIGITS[digit].iter().enumerate() {
+            for column in 0..3 {
+                if bits & (0b100 >> column) == 0 {
+                    continue;
+                }
+                for y in y0 + row as i64 * cell..y0 + (row as i64 + 1) * cell {
+                    for x in x0 + column * cell..x0 + (column + 1) * cell {
+                        if (0..w).contains(&x) && (0..h).contains(&y) {
+                            image.put_pixel(x as u32, y as u32, image::Rgb(color));
+                        }
+                    }
+                }
             }
-            let solid = p.confidence > SOLID_THRESHOLD && q.confidence > SOLID_THRESHOLD;
-            segment(image, (p.x, p.y), (q.x, q.y), LINE_WIDTH, TAB20[i % 20], solid);
         }
-        for keypoint in k.iter().filter(|k| k.confidence > 0.0) {
-            let at = (keypoint.x, keypoint.y);
-            segment(image, at, at, MARKER_SIZE, [255, 255, 255], true);
-        }
+        x0 += 4 * cell;
     }
 }
 
@@ -131,6 +196,20 @@ mod tests {
         assert_eq!(image.get_pixel(50, 34).0, [0, 0, 0], "and no wider");
         assert_eq!(image.get_pixel(10, 30).0, [255, 255, 255], "a keypoint");
         assert_eq!(image.get_pixel(50, 10).0, [0, 0, 0], "nothing to an invisible keypoint");
+    }
+
+    #[test]
+    fn tracks_take_their_colour_and_show_their_id() {
+        let mut image = RgbImage::new(80, 80);
+        let keypoints = vec![keypoint(20.0, 40.0, 0.9), keypoint(60.0, 40.0, 0.9)];
+        let pose = Annotation { keypoints, score: 0.9, category_id: 1 };
+        draw_tracks(&mut image, &[TrackedPose { track_id: 7, annotation: pose }], &[(0, 1)]);
+        assert_eq!(image.get_pixel(40, 40).0, TAB20[7]);
+        // the "7": its top row is lit, starting right of the topmost keypoint
+        let top = 40 - 18;
+        assert_eq!(image.get_pixel(27, top).0, TAB20[7]);
+        assert_eq!(image.get_pixel(27, top + 14).0, [0, 0, 0]);
+        assert_eq!(image.get_pixel(33, top + 14).0, TAB20[7]);
     }
 
     #[test]

@@ -73,6 +73,15 @@ pub enum Error {
         /// What the decoder said.
         reason: String,
     },
+    /// A video could not be read or written: the `ffmpeg` program is missing or failed on it,
+    /// or its stream ended inside a frame.
+    #[error("{path}: {reason}")]
+    Video {
+        /// The video file or image directory (`<stdin>` for standard input).
+        path: PathBuf,
+        /// What went wrong, with ffmpeg's own message where it gave one.
+        reason: String,
+    },
     /// The COCO evaluation could not run.
     #[error("COCO evaluation: {0}")]
     Eval(String),
@@ -90,6 +99,11 @@ impl Error {
     /// A JSON error on `path`.
     pub fn json(path: impl Into<PathBuf>, error: serde_json::Error) -> Self {
         Self::Json { path: path.into(), error }
+    }
+
+    /// A video error on `path`.
+    pub fn video(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
+        Self::Video { path: path.into(), reason: reason.into() }
     }
 
     /// An invalid value.

@@ -22,6 +22,7 @@ pub mod headmeta;
 pub mod metadata;
 pub mod preprocess;
 pub mod tracking;
+pub mod video;
 
 pub use error::{Error, Result};
 /// The image crate, whose `RgbImage` the preprocessing and drawing take.

@@ -1,0 +1,347 @@
+//! `pifpaf video`: tracked poses of a video, online, as `python -m openpifpaf.video` with a
+//! tracking decoder (`--decoder trackingpose` or `posesimilarity`).
+//!
+//! Three stages overlap: a thread decodes and preprocesses the frames; the calling thread runs
+//! the network frame after frame (a tracking network's feature cache links each frame to the
+//! previous one); a thread tracks the poses and writes them.
+
+use std::path::PathBuf;
+use std::sync::mpsc::sync_channel;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::ValueEnum;
+use indicatif::{ProgressBar, ProgressStyle};
+use ndarray::Array4;
+use pifpaf::annotation::InverseTransform;
+use pifpaf::image::RgbImage;
+use pifpaf::preprocess::{Prepared, Preprocess};
+use pifpaf::tracking::{
+    PoseDistance, PoseSimilarity, PoseSimilarityConfig, TrackConfig, TrackedPose, TrackingConfig, TrackingPose,
+};
+use pifpaf::video::{
+    Frame, FramePredictions, FrameSource, JsonLinesWriter, PoseTrackImage, PoseTrackWriter, SourceOptions, VideoWriter,
+};
+use pifpaf_nn::Network;
+use pifpaf_nn::tracking::FeatureCache;
+
+use crate::decoder_args::DecoderArgs;
+use crate::network::NetworkArgs;
+
+/// The tracking decoders (`--decoder`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Decoder {
+    /// The paper's: spatio-temporal poses through the TCAF (a tracking network, e.g.
+    /// `--checkpoint tshufflenetv2k30`).
+    Trackingpose,
+    /// Single-image poses assigned to tracks by a pose distance (paper Table V's baselines).
+    Posesimilarity,
+}
+
+/// `--posesimilarity-distance`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Distance {
+    /// Mean keypoint distance to the track's last pose.
+    Euclidean,
+    /// ... to the best of its 1st, 4th, 8th and 12th last poses.
+    Euclidean4,
+    /// Object keypoint similarity.
+    Oks,
+}
+
+/// Track the poses in a video (or an image sequence), online.
+///
+/// Writes openpifpaf's JSON lines (`{"frame": N, "predictions": [...]}` with each pose's track
+/// id as `id_`) to --json-output, or to standard output without it.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A video file or stream URL (decoded by the `ffmpeg` program), a directory of images
+    /// (in file-name order), or `-` for a video on standard input.
+    #[arg(long)]
+    source: PathBuf,
+    #[command(flatten)]
+    network: NetworkArgs,
+    /// The tracking decoder; by default `trackingpose` for a tracking network and
+    /// `posesimilarity` for others.
+    #[arg(long = "decoder", value_enum)]
+    tracker: Option<Decoder>,
+    /// The pose distance of `posesimilarity`.
+    #[arg(long, value_enum, default_value_t = Distance::Euclidean)]
+    posesimilarity_distance: Distance,
+    /// Factor on the OKS sigmas of `--posesimilarity-distance oks`.
+    #[arg(long, default_value_t = 1.0)]
+    posesimilarity_oks_inflate: f64,
+    /// New one-frame tracks take over the ids of the most recently lost ones (`trackingpose`).
+    #[arg(long)]
+    trackingpose_track_recovery: bool,
+    /// Start each spatio-temporal pose from its best previous keypoint only (`trackingpose`).
+    #[arg(long)]
+    trackingpose_single_seed: bool,
+    /// A track is shown when one of its last 6 poses scores at least this ...
+    #[arg(long, default_value_t = 0.3)]
+    tr_single_pose_threshold: f64,
+    /// ... or enough of them score above this (a track without such a pose in 33 frames ends).
+    #[arg(long, default_value_t = 0.2)]
+    tr_multi_pose_threshold: f64,
+    /// How many poses above --tr-multi-pose-threshold are enough.
+    #[arg(long, default_value_t = 3)]
+    tr_multi_pose_n: usize,
+    /// A shown track's current pose scores above this.
+    #[arg(long, default_value_t = 0.1)]
+    tr_minimum_threshold: f64,
+    /// Rescale every frame's long edge to this many pixels.
+    #[arg(long)]
+    long_edge: Option<u32>,
+    /// The first frame (0-based).
+    #[arg(long, default_value_t = 0)]
+    start_frame: u64,
+    /// At most this many frames.
+    #[arg(long)]
+    max_frames: Option<u64>,
+    /// Drop this many frames after each frame processed.
+    #[arg(long, default_value_t = 0)]
+    skip_frames: u64,
+    /// Frame rate of an image directory (and of its --video-output).
+    #[arg(long, default_value_t = pifpaf::video::DEFAULT_FPS)]
+    fps: f64,
+    /// Write openpifpaf's JSON lines here.
+    #[arg(long)]
+    json_output: Option<PathBuf>,
+    /// Also write the tracks as a PoseTrack 2018 file (as openpifpaf's tracking evaluation).
+    #[arg(long)]
+    posetrack_output: Option<PathBuf>,
+    /// Also write the video with each track's skeleton in its colour and its id (needs ffmpeg).
+    #[arg(long)]
+    video_output: Option<PathBuf>,
+    #[command(flatten)]
+    decoder: DecoderArgs,
+}
+
+/// A tracker and the heads it reads.
+enum Tracker {
+    Tcaf(Box<TrackingPose>, [usize; 3]),
+    Similarity(Box<PoseSimilarity>, [usize; 2]),
+}
+
+impl Tracker {
+    fn new(network: &Network, args: &Args) -> Result<Self> {
+        let tracks = TrackConfig {
+            single_pose_threshold: args.tr_single_pose_threshold,
+            multi_pose_threshold: args.tr_multi_pose_threshold,
+            multi_pose_n: args.tr_multi_pose_n,
+            minimum_threshold: args.tr_minimum_threshold,
+        };
+        let kind = args.tracker.unwrap_or(match network.shell.tcaf {
+            Some(_) => Decoder::Trackingpose,
+            None => Decoder::Posesimilarity,
+        });
+        Ok(match kind {
+            Decoder::Trackingpose => {
+                let config = TrackingConfig {
+                    decoder: args.decoder.config(),
+                    tracks,
+                    track_recovery: args.trackingpose_track_recovery,
+                    single_seed: args.trackingpose_single_seed,
+                };
+                let (tracker, heads) = network
+                    .tracker(config)
+                    .context("--decoder trackingpose needs a tracking network, e.g. --checkpoint tshufflenetv2k30")?;
+                Self::Tcaf(Box::new(tracker), heads)
+            }
+            Decoder::Posesimilarity => {
+                let distance = match args.posesimilarity_distance {
+                    Distance::Euclidean => PoseDistance::euclidean(),
+                    Distance::Euclidean4 => PoseDistance::euclidean4(),
+                    Distance::Oks => {
+                        PoseDistance::Oks { track_poses: vec![1], inflate: args.posesimilarity_oks_inflate }
+                    }
+                };
+                let config = PoseSimilarityConfig { decoder: args.decoder.config(), tracks, distance };
+                let (tracker, heads) = network.pose_similarity(config)?;
+                Self::Similarity(Box::new(tracker), heads)
+            }
+        })
+    }
+
+    /// The tracked poses of the next frame, in the fields' input pixels.
+    fn next(&mut self, fields: &[Array4<f32>]) -> pifpaf::Result<Vec<TrackedPose>> {
+        match self {
+            Self::Tcaf(tracker, [cif, caf, tcaf]) => {
+                tracker.decode_frame(fields[*cif].view(), fields[*caf].view(), fields[*tcaf].view())
+            }
+            Self::Similarity(tracker, [cif, caf]) => tracker.decode_frame(fields[*cif].view(), fields[*caf].view()),
+        }
+    }
+}
+
+struct Loaded {
+    frame: Frame,
+    prepared: Prepared,
+}
+
+struct Computed {
+    frame: Frame,
+    transform: InverseTransform,
+    fields: Vec<Array4<f32>>,
+}
+
+/// The outputs, opened as the frames come.
+struct Outputs {
+    json: Option<JsonLinesWriter>,
+    posetrack: Option<PoseTrackWriter>,
+    video: Option<VideoWriter>,
+}
+
+pub fn run(args: &Args, quiet: bool) -> Result<()> {
+    if !(args.fps.is_finite() && args.fps > 0.0) {
+        bail!("--fps {}: not a positive frame rate", args.fps);
+    }
+    let options = SourceOptions {
+        start_frame: args.start_frame,
+        max_frames: args.max_frames,
+        skip_frames: args.skip_frames,
+        fps: args.fps,
+        ..SourceOptions::default()
+    };
+    let source = FrameSource::open(&args.source, &options)?;
+    let info = source.info().clone();
+    let preprocess = Preprocess::predictor(args.long_edge, 1)?;
+    let network = args.network.load(quiet)?;
+    let mut tracker = Tracker::new(&network, args)?;
+    let skeleton = match &network.heads[match &tracker {
+        Tracker::Tcaf(_, heads) => heads[1],
+        Tracker::Similarity(_, heads) => heads[1],
+    }] {
+        pifpaf::headmeta::HeadMeta::Caf(caf) => caf.skeleton.clone(),
+        _ => Vec::new(),
+    };
+
+    let expected = info.frame_count.map(|n| {
+        let remaining = n.saturating_sub(args.start_frame).div_ceil(args.skip_frames + 1);
+        args.max_frames.map_or(remaining, |max| remaining.min(max))
+    });
+    let progress = match (quiet, expected) {
+        (true, _) => ProgressBar::hidden(),
+        (false, Some(n)) => ProgressBar::new(n)
+            .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {per_sec}, {eta} left")?),
+        (false, None) => {
+            ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} {pos} frames, {per_sec}")?)
+        }
+    };
+    let mut outputs = Outputs {
+        json: args.json_output.as_deref().map(JsonLinesWriter::create).transpose()?,
+        posetrack: args.posetrack_output.as_ref().map(|_| PoseTrackWriter::default()),
+        video: None,
+    };
+
+    let started = Instant::now();
+    let (mut network_time, mut tracking_time) = (Duration::ZERO, Duration::ZERO);
+    let (loaded_tx, loaded_rx) = sync_channel::<Result<Loaded>>(2);
+    let (computed_tx, computed_rx) = sync_channel::<Computed>(2);
+    let n_frames = std::thread::scope(|scope| -> Result<u64> {
+        scope.spawn(move || {
+            for frame in source {
+                let loaded = frame.map_err(anyhow::Error::from).and_then(|frame| {
+                    let prepared = preprocess.apply(&frame.image).with_context(|| format!("frame {}", frame.index))?;
+                    Ok(Loaded { frame, prepared })
+                });
+                let failed = loaded.is_err();
+                if loaded_tx.send(loaded).is_err() || failed {
+                    return;
+                }
+            }
+        });
+        let writer = scope.spawn(|| -> Result<u64> {
+            let mut n = 0;
+            for computed in computed_rx {
+                let start = Instant::now();
+                let index = computed.frame.index;
+                let poses = tracker.next(&computed.fields).with_context(|| format!("frame {index}"))?;
+                tracking_time += start.elapsed();
+                let poses: Vec<TrackedPose> = poses
+                    .into_iter()
+                    .map(|p| TrackedPose { annotation: computed.transform.apply(&p.annotation), ..p })
+                    .collect();
+                write_frame(args, &mut outputs, &info, &skeleton, computed.frame, &poses)?;
+                n += 1;
+                progress.inc(1);
+            }
+            Ok(n)
+        });
+        let mut cache = FeatureCache::new();
+        for loaded in loaded_rx {
+            let Loaded { frame, prepared } = loaded?;
+            let start = Instant::now();
+            let fields =
+                network.frame_fields(&prepared, &mut cache).with_context(|| format!("frame {}", frame.index))?;
+            network_time += start.elapsed();
+            if computed_tx.send(Computed { frame, transform: prepared.transform, fields }).is_err() {
+                break;
+            }
+        }
+        drop(computed_tx);
+        writer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))?
+    });
+    progress.finish_and_clear();
+    let n_frames = n_frames.with_context(|| info.name.display().to_string())?;
+    finish(args, outputs)?;
+
+    let per_frame = |d: Duration| d.as_secs_f64() * 1000.0 / n_frames.max(1) as f64;
+    let elapsed = started.elapsed().as_secs_f64();
+    if !quiet {
+        eprintln!(
+            "pifpaf: {n_frames} frames in {elapsed:.1} s ({:.2} fps); network {:.0} ms, tracking {:.1} ms per frame",
+            n_frames as f64 / elapsed.max(1e-9),
+            per_frame(network_time),
+            per_frame(tracking_time),
+        );
+    }
+    Ok(())
+}
+
+/// Writes one frame's tracked poses (original-image pixels) to every output.
+fn write_frame(
+    args: &Args,
+    outputs: &mut Outputs,
+    info: &pifpaf::video::SourceInfo,
+    skeleton: &[pifpaf::metadata::Connection],
+    frame: Frame,
+    poses: &[TrackedPose],
+) -> Result<()> {
+    match &mut outputs.json {
+        Some(json) => json.write_frame(frame.index, poses)?,
+        None => println!("{}", serde_json::to_string(&FramePredictions::new(frame.index, poses))?),
+    }
+    let (width, height) = frame.image.dimensions();
+    if let Some(posetrack) = &mut outputs.posetrack {
+        let file_name = match &frame.path {
+            Some(path) => path.display().to_string(),
+            None => format!("{}/{:06}.jpg", info.name.display(), frame.index),
+        };
+        posetrack.add_frame(PoseTrackImage::new(file_name, frame.index), width, height, poses);
+    }
+    if let Some(path) = &args.video_output {
+        let mut image: RgbImage = frame.image;
+        pifpaf::draw::draw_tracks(&mut image, poses, skeleton);
+        let video = match &mut outputs.video {
+            Some(video) => video,
+            None => outputs.video.insert(VideoWriter::create(path, width, height, info.fps, &Default::default())?),
+        };
+        video.write_frame(&image)?;
+    }
+    Ok(())
+}
+
+/// Completes the files.
+fn finish(args: &Args, outputs: Outputs) -> Result<()> {
+    if let Some(json) = outputs.json {
+        json.finish()?;
+    }
+    if let (Some(posetrack), Some(path)) = (outputs.posetrack, &args.posetrack_output) {
+        posetrack.write(path)?;
+    }
+    if let Some(video) = outputs.video {
+        video.finish()?;
+    }
+    Ok(())
+}
