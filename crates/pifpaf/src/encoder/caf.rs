@@ -4,7 +4,7 @@
 //! a cell near two segments of the same connection belongs to the closer one (perpendicular
 //! distance). NaN marks what the loss ignores.
 
-use ndarray::Array4;
+use ndarray::{Array2, Array4};
 
 use super::rescaler::{AnnRescaler, GroundTruth, Suppression};
 use super::{PADDING, PaddedTargets};
@@ -37,21 +37,42 @@ pub struct CafEncoder {
     pub sparse: Option<SparseSkeleton>,
     /// Skip connections with a keypoint outside the image (`only_in_field_of_view`).
     pub only_in_field_of_view: bool,
+    /// Only the neighbourhood of the segment's midpoint rather than of points all along it
+    /// (openpifpaf `fixed_size`: false for the CAF, true for the TCAF).
+    pub fixed_size: bool,
 }
 
 impl CafEncoder {
     /// The encoder of the head `meta` of a dataset whose upright pose is `pose` (the instance
     /// scale is corrected with it, as for the CIF), with openpifpaf's defaults.
     pub fn new(meta: &CafMeta, pose: &[[f32; 3]]) -> Self {
+        let rescaler = AnnRescaler::new(meta.strides.stride(), pose, Suppression::default());
+        Self::with_rescaler(meta.clone(), rescaler)
+    }
+
+    /// The encoder of `meta` reading annotations through `rescaler`, with openpifpaf's defaults.
+    pub(super) fn with_rescaler(meta: CafMeta, rescaler: AnnRescaler) -> Self {
         Self {
-            meta: meta.clone(),
-            rescaler: AnnRescaler::new(meta.strides.stride(), pose, Suppression::default()),
+            meta,
+            rescaler,
             v_threshold: 0.0,
             bmin: 0.1,
             min_size: 3,
             sparse: None,
             only_in_field_of_view: false,
+            fixed_size: false,
         }
+    }
+
+    /// How annotations become field coordinates.
+    pub(super) fn rescaler(&self) -> &AnnRescaler {
+        &self.rescaler
+    }
+
+    /// How far (field cells) crowd boxes are widened in the background mask (openpifpaf
+    /// `(min_size - 1) / 2`).
+    pub(super) fn crowd_margin(&self) -> f32 {
+        (self.min_size as f32 - 1.0) / 2.0
     }
 
     /// The encoder of the dense-connection head `dense` (openpifpaf's `caf25`) beside the
@@ -78,15 +99,30 @@ impl CafEncoder {
         size: (usize, usize),
         valid_area: Option<[f64; 4]>,
     ) -> Array4<f32> {
+        let bg_mask = self.rescaler.bg_mask(annotations, size, self.crowd_margin());
+        self.paint(&self.rescaler.keypoint_sets(annotations), &bg_mask, valid_area)
+    }
+
+    /// The targets of `keypoint_sets` (field cells, one set per person; openpifpaf
+    /// `AssociationFiller.fill` and `CafGenerator`) over the background mask `bg_mask` (field
+    /// cells, `false` where the loss ignores the intensity), masked outside `valid_area`
+    /// (pixels).
+    pub(super) fn paint(
+        &self,
+        keypoint_sets: &[Vec<[f32; 3]>],
+        bg_mask: &Array2<bool>,
+        valid_area: Option<[f64; 4]>,
+    ) -> Array4<f32> {
         let n = self.meta.skeleton.len();
-        let bg_mask = self.rescaler.bg_mask(annotations, size, (self.min_size as f32 - 1.0) / 2.0);
         let (h, w) = bg_mask.dim();
-        let mut targets = PaddedTargets::new(n, self.meta.layout().target_components(), &bg_mask);
+        let mut targets = PaddedTargets::new(n, self.meta.layout().target_components(), bg_mask);
         let bmin = (self.bmin / self.rescaler.stride() as f64) as f32;
         let visible = |k: &[f32; 3]| k[2] > self.v_threshold;
         let outside = |k: &[f32; 3]| k[0] < 0.0 || k[1] < 0.0 || k[0] > (w - 1) as f32 || k[1] > (h - 1) as f32;
-        for keypoints in self.rescaler.keypoint_sets(annotations) {
-            let scale = self.rescaler.scale(&keypoints);
+        let shape = Shape { size: self.min_size, fixed: self.fixed_size };
+        for keypoints in keypoint_sets {
+            let keypoints = keypoints.as_slice();
+            let scale = self.rescaler.scale(keypoints);
             for (field, &(a, b)) in self.meta.skeleton.iter().enumerate() {
                 let (ka, kb) = (&keypoints[a], &keypoints[b]);
                 if !visible(ka) || !visible(kb) {
@@ -94,7 +130,7 @@ impl CafEncoder {
                 }
                 if let Some(sparse) = &self.sparse {
                     let d = f64::from(distance(ka, kb)) / sparse.radius;
-                    let shortest = |k: usize| self.shortest_sparse(sparse, k, &keypoints);
+                    let shortest = |k: usize| self.shortest_sparse(sparse, k, keypoints);
                     if shortest(a) < d && shortest(b) < d {
                         continue;
                     }
@@ -104,7 +140,7 @@ impl CafEncoder {
                     continue;
                 }
                 let scales = [a, b].map(|k| (scale * f64::from(self.meta.sigmas[k])) as f32);
-                fill(&mut targets, field, ka, kb, self.min_size, &Values { bmin, scales });
+                fill(&mut targets, field, ka, kb, shape, &Values { bmin, scales });
             }
         }
         targets.into_targets(valid_area.map(|va| self.rescaler.valid_area(va)))
@@ -128,6 +164,14 @@ fn distance(a: &[f32; 3], b: &[f32; 3]) -> f32 {
     (dx * dx + dy * dy).sqrt()
 }
 
+/// The cells an association covers: the `size` x `size` neighbourhoods of points of its
+/// segment, all along it or (`fixed`) only at its midpoint.
+#[derive(Clone, Copy)]
+struct Shape {
+    size: usize,
+    fixed: bool,
+}
+
 /// What a filled cell gets besides the regressions.
 struct Values {
     bmin: f32,
@@ -141,7 +185,8 @@ fn linspace(start: f64, stop: f64, num: usize) -> impl Iterator<Item = f64> {
 }
 
 /// The association of connection `field` from `a` to `b` (field cells).
-fn fill(targets: &mut PaddedTargets, field: usize, a: &[f32; 3], b: &[f32; 3], size: usize, values: &Values) {
+fn fill(targets: &mut PaddedTargets, field: usize, a: &[f32; 3], b: &[f32; 3], shape: Shape, values: &Values) {
+    let size = shape.size;
     let (h, w) = targets.padded_dim();
     let offset = [b[0] - a[0], b[1] - a[1]];
     let offset_d = distance(a, b);
@@ -151,7 +196,8 @@ fn fill(targets: &mut PaddedTargets, field: usize, a: &[f32; 3], b: &[f32; 3], s
     let num = 2.max(offset_d.ceil() as usize);
     let margin = ((size as f64 / 2.0) / (f64::from(offset_d) + f64::EPSILON)).clamp(0.25, 0.4);
     let mut filled: Vec<(usize, usize)> = Vec::with_capacity(num * size * size);
-    for f in linspace(margin, 1.0 - margin, num) {
+    let fractions: Vec<f64> = if shape.fixed { vec![0.5] } else { linspace(margin, 1.0 - margin, num).collect() };
+    for f in fractions {
         // numpy multiplies the float32 offset by the scalar in single precision
         let point = [0, 1].map(|d| a[d] + f as f32 * offset[d]);
         for &gy in &grid {

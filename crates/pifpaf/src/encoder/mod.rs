@@ -1,14 +1,16 @@
 //! Training targets from ground-truth annotations, as openpifpaf 0.13.11's encoders make them:
-//! the annotations in field coordinates ([`rescaler`]), the CIF targets ([`cif`]) and the CAF
-//! targets ([`caf`]).
+//! the annotations in field coordinates ([`rescaler`]), the CIF targets ([`cif`]), the CAF
+//! targets ([`caf`]) and the TCAF targets between two frames ([`tcaf`]).
 
 pub mod caf;
 pub mod cif;
 pub mod rescaler;
+pub mod tcaf;
 
 pub use caf::{CafEncoder, SparseSkeleton};
 pub use cif::CifEncoder;
 pub use rescaler::{AnnRescaler, GroundTruth, Suppression};
+pub use tcaf::{TcafEncoder, TrackedGroundTruth};
 
 use ndarray::{Array2, Array3, Array4, ArrayViewMut3, s};
 

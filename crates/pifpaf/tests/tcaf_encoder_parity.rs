@@ -1,0 +1,77 @@
+//! The TCAF encoder against openpifpaf 0.13.11's `encoder.Tcaf` on frame pairs made from
+//! coco-mini val images (`reference/fixtures/tcaf-encoder`, made by
+//! `reference/tcaf_encoder_fixture.py`): a frame and a shifted crop of the same image with
+//! hidden keypoints, a rescaled pair, people missing from one frame, keypoint-less people, and a
+//! crowd with a wide pad; the same targets, NaN where openpifpaf has NaN.
+
+use std::path::{Path, PathBuf};
+
+use ndarray::Array4;
+use pifpaf::encoder::{GroundTruth, TcafEncoder, TrackedGroundTruth};
+use pifpaf::headmeta::{Strides, TrackingHeads};
+use pifpaf::metadata::Dataset;
+use serde_json::Value;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/tcaf-encoder")
+}
+
+fn frame(annotations: &Value) -> Vec<TrackedGroundTruth> {
+    let floats = |v: &Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect::<Vec<_>>();
+    annotations
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| TrackedGroundTruth {
+            track_id: a["track_id"].as_i64().unwrap(),
+            truth: GroundTruth {
+                keypoints: a["keypoints"].as_array().unwrap().iter().map(|k| floats(k).try_into().unwrap()).collect(),
+                bbox: floats(&a["bbox"]).try_into().unwrap(),
+                iscrowd: a["iscrowd"].as_u64().unwrap() != 0,
+            },
+        })
+        .collect()
+}
+
+/// NaN where `expected` is NaN, within 1e-5 elsewhere, and at least one cell of intensity 1;
+/// the number of cells of intensity 1.
+fn assert_targets(ours: &Array4<f32>, expected: &Array4<f32>, what: &str) -> usize {
+    assert_eq!(ours.dim(), expected.dim(), "{what}");
+    let mut encoded = 0;
+    for ((index, a), b) in ours.indexed_iter().zip(expected.iter()) {
+        assert!((a.is_nan() && b.is_nan()) || (a - b).abs() <= 1e-5, "{what} at {index:?}: ours {a}, openpifpaf {b}");
+        encoded += usize::from(index.1 == 0 && *b == 1.0);
+    }
+    assert!(encoded > 0, "{what}: nothing encoded");
+    encoded
+}
+
+#[test]
+fn tcaf_targets_equal_openpifpafs() {
+    let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(16, 2).unwrap());
+    let encoder = TcafEncoder::new(&heads.tcaf, &heads.cif.pose);
+    let mut cases: Vec<PathBuf> = std::fs::read_dir(fixtures())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    cases.sort();
+    let mut kinds = std::collections::BTreeSet::new();
+    let mut masked_by_valid_area = false;
+    for case in &cases {
+        let json: Value = serde_json::from_str(&std::fs::read_to_string(case).unwrap()).unwrap();
+        kinds.insert(json["kind"].as_str().unwrap().to_owned());
+        masked_by_valid_area |= json["valid_area_would_mask"].as_bool().unwrap();
+        assert_eq!(json["meta"]["stride"].as_u64(), Some(8));
+        assert_eq!(json["meta"]["n_fields"].as_u64(), Some(heads.tcaf.keypoints.len() as u64));
+        let size = json["size"].as_array().unwrap();
+        let size = (size[0].as_u64().unwrap() as usize, size[1].as_u64().unwrap() as usize);
+        let expected = pifpaf::fields::read_npz(&case.with_extension("npz"), &["tcaf"]).unwrap();
+        let ours = encoder.encode(&frame(&json["current"]), &frame(&json["previous"]), size);
+        let name = case.display().to_string();
+        let encoded = assert_targets(&ours, &expected[0], &name);
+        println!("{name}: {encoded} cells encoded, equal to openpifpaf's");
+    }
+    assert_eq!(kinds.into_iter().collect::<Vec<_>>(), ["crowd", "missing", "nokps", "rescaled", "shifted"]);
+    assert!(masked_by_valid_area, "a case must tell valid-area masking apart");
+}
