@@ -8,9 +8,12 @@ mod decode;
 mod decoder_args;
 mod encode;
 mod eval;
+mod eval_apollo;
 mod eval_posetrack;
+mod evaluate;
 mod fields;
 mod network;
+mod pipeline;
 mod predict;
 mod train;
 mod video;
@@ -48,10 +51,14 @@ enum Command {
     Video(Box<video::Args>),
     /// Train a network on a keypoint dataset (openpifpaf's recipe and flags).
     Train(Box<train::Args>),
+    /// Evaluate a checkpoint on a dataset's validation images (openpifpaf.eval).
+    Eval(Box<evaluate::Args>),
     /// COCO keypoint AP/AR of a results file against a ground truth.
     EvalCoco(eval::Args),
     /// PoseTrack tracking MOTA/MOTP/precision/recall (poseval) of prediction annolist files.
     EvalPosetrack(eval_posetrack::Args),
+    /// ApolloCar3D detection rate and mean pixel error (openpifpaf's MeanPixelError).
+    EvalApollo(eval_apollo::Args),
     /// List the tensors and head metas of an openpifpaf checkpoint.
     CheckpointInfo(checkpoint::Args),
     /// Convert a checkpoint to pifpaf's safetensors format (no pickle; standard tooling).
@@ -105,8 +112,10 @@ fn main() -> ExitCode {
         Command::Encode(args) => encode::run(&args),
         Command::Train(args) => train::run(&args, cli.quiet),
         Command::Video(args) => video::run(&args, cli.quiet),
+        Command::Eval(args) => evaluate::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
         Command::EvalPosetrack(args) => eval_posetrack::run(&args),
+        Command::EvalApollo(args) => eval_apollo::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),
         Command::Convert(args) => convert::run(&args, cli.quiet),
         Command::Bench(command) => bench::run(&command),

@@ -1,20 +1,18 @@
 //! `pifpaf predict`: images to poses, as `python -m openpifpaf.predict`.
 //!
-//! Three stages overlap: a thread reads, decodes and preprocesses images; the calling thread
-//! runs the network on batches; a thread decodes the fields into poses and writes them.
+//! The images run through the [`pipeline`](crate::pipeline); its writer thread decodes the
+//! fields into poses and writes them.
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::sync_channel;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use ndarray::Array4;
 use pifpaf::annotation::AnnotationJson;
-use pifpaf::image::RgbImage;
-use pifpaf::preprocess::{Prepared, Preprocess, read_image};
+use pifpaf::preprocess::Preprocess;
 
 use crate::decoder_args::DecoderArgs;
 use crate::network::NetworkArgs;
+use crate::pipeline;
 
 /// Predict poses on images.
 ///
@@ -71,20 +69,6 @@ fn output_path(
 const JSON: &str = ".predictions.json";
 const JPEG: &str = ".predictions.jpeg";
 
-struct Loaded {
-    index: usize,
-    prepared: Prepared,
-    /// The decoded image, kept for --image-output.
-    image: Option<RgbImage>,
-}
-
-struct Computed {
-    index: usize,
-    transform: pifpaf::annotation::InverseTransform,
-    fields: Vec<Array4<f32>>,
-    image: Option<RgbImage>,
-}
-
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let preprocess = Preprocess::predictor(args.long_edge, args.batch_size)?;
     let network = args.network.load(quiet)?;
@@ -107,74 +91,22 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     // Errors name their image, and the other images go on; a single image's error is the
     // command's.
     let single_error = std::sync::Mutex::new(None);
-    let report = |error: anyhow::Error| {
+    let failed = |_: usize, error: anyhow::Error| {
         failures.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         match args.images.len() {
             1 => *single_error.lock().unwrap_or_else(|e| e.into_inner()) = Some(error),
             _ => progress.suspend(|| eprintln!("pifpaf: error: {error:#}")),
         }
     };
-    let (loaded_tx, loaded_rx) = sync_channel::<Loaded>(2 * args.batch_size);
-    let (computed_tx, computed_rx) = sync_channel::<Computed>(2 * args.batch_size);
-    std::thread::scope(|scope| -> Result<()> {
-        scope.spawn(|| {
-            for (index, path) in args.images.iter().enumerate() {
-                let loaded = read_image(path).and_then(|image| {
-                    let prepared = preprocess.apply(&image)?;
-                    Ok((prepared, args.image_output.is_some().then_some(image)))
-                });
-                match loaded {
-                    Ok((prepared, image)) => {
-                        if loaded_tx.send(Loaded { index, prepared, image }).is_err() {
-                            return;
-                        }
-                    }
-                    Err(error) => {
-                        report(error.into());
-                        progress.inc(1);
-                    }
-                }
-            }
-            drop(loaded_tx);
-        });
-        let writer = scope.spawn(|| {
-            for computed in computed_rx {
-                let path = &args.images[computed.index];
-                if let Err(error) = write_poses(args, &decoder, &heads, &skeleton, &computed, path) {
-                    report(error.context(path.display().to_string()));
-                }
-                progress.inc(1);
-            }
-        });
-        let mut batch: Vec<Loaded> = Vec::with_capacity(args.batch_size);
-        let mut received = loaded_rx.iter();
-        loop {
-            batch.clear();
-            batch.extend(received.by_ref().take(args.batch_size));
-            if batch.is_empty() {
-                break;
-            }
-            let prepared: Vec<&Prepared> = batch.iter().map(|l| &l.prepared).collect();
-            match network.fields(&prepared) {
-                Ok(per_image) => {
-                    for (loaded, fields) in batch.iter_mut().zip(per_image) {
-                        let (index, transform, image) = (loaded.index, loaded.prepared.transform, loaded.image.take());
-                        let computed = Computed { index, transform, fields, image };
-                        computed_tx.send(computed).context("the writer stopped")?;
-                    }
-                }
-                Err(error) => {
-                    let error = anyhow::Error::from(error);
-                    for loaded in &batch {
-                        report(anyhow::anyhow!("{}: {error:#}", args.images[loaded.index].display()));
-                        progress.inc(1);
-                    }
-                }
-            }
-        }
-        drop(computed_tx);
-        writer.join().map_err(|_| anyhow::anyhow!("the writer thread panicked"))?;
-        Ok(())
+    let images = pipeline::Images {
+        paths: &args.images,
+        preprocess: &preprocess,
+        batch_size: args.batch_size,
+        keep_images: args.image_output.is_some(),
+        progress: &progress,
+    };
+    pipeline::run(&images, &network, failed, |computed| {
+        write_poses(args, &decoder, &heads, &skeleton, &computed, &args.images[computed.index])
     })?;
     progress.finish_and_clear();
     if let Some(error) = single_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
@@ -192,7 +124,7 @@ fn write_poses(
     decoder: &pifpaf::decoder::CifCaf,
     heads: &[usize],
     skeleton: &[pifpaf::metadata::Connection],
-    computed: &Computed,
+    computed: &pipeline::Computed,
     path: &Path,
 ) -> Result<()> {
     let cif = computed.fields[heads[0]].view();

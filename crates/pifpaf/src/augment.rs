@@ -77,7 +77,7 @@ impl Sample {
         self
     }
 
-    /// `_scale`: resizes to `(tw, th)` ([`zoom`]); annotations and valid area scale by
+    /// `_scale`: resizes to `(tw, th)` ([`zoom`](crate::preprocess::zoom)); annotations and valid area scale by
     /// `(tw - 1) / (w - 1)` per axis.
     fn rescale(mut self, tw: u32, th: u32) -> Result<Self> {
         let (w, h) = self.image.dimensions();
@@ -86,7 +86,7 @@ impl Sample {
         }
         let scale = [f64::from(tw - 1) / f64::from(w - 1), f64::from(th - 1) / f64::from(h - 1)];
         let geometry = Geometry { rescaled: (tw, th), padded: (tw, th), scale, shift: [0, 0] };
-        self.image = zoom(&self.image, tw, th);
+        self.image = crate::preprocess::zoom(&self.image, tw, th);
         self.annotations = self.annotations.iter().map(|a| a.transformed(&geometry)).collect();
         for (i, v) in self.valid_area.iter_mut().enumerate() {
             *v *= scale[i % 2];
@@ -192,40 +192,10 @@ pub fn train(sample: Sample, pose: &PoseMeta, config: &AugmentConfig, rng: &mut 
 /// `CenterPad(edge)` (with the predictor's padding colour where openpifpaf draws a random
 /// grey, so that validation is reproducible).
 pub fn eval(sample: Sample, edge: u32) -> Result<Sample> {
-    let preprocess = Preprocess { long_edge: Some(edge), padding: Padding::Square { size: edge } };
+    let preprocess = Preprocess::eval(Some(edge), Padding::Square { size: edge })?;
     let (tw, th) = preprocess.geometry(sample.image.dimensions())?.rescaled;
     let sample = if (tw, th) == sample.image.dimensions() { sample } else { sample.rescale(tw, th)? };
     Ok(sample.center_pad(edge, crate::preprocess::PAD_FILL))
-}
-
-/// `scipy.ndimage.zoom(order=1)`, which openpifpaf's training transforms rescale with: linear
-/// interpolation with the corner pixels' centres kept in place (output `x` samples input
-/// `x (w - 1) / (tw - 1)`), no antialiasing, rounded to 8 bits. The annotations' scaling by
-/// `(tw - 1) / (w - 1)` is the same map, so keypoints stay on their pixels.
-fn zoom(image: &RgbImage, tw: u32, th: u32) -> RgbImage {
-    let (w, h) = image.dimensions();
-    let taps = |out: u32, n_in: u32, n_out: u32| {
-        let x = if n_out > 1 { f64::from(out) * f64::from(n_in - 1) / f64::from(n_out - 1) } else { 0.0 };
-        let first = (x.floor() as u32).min(n_in - 1);
-        let second = (first + 1).min(n_in - 1);
-        (first, second, (x - f64::from(first)) as f32)
-    };
-    let columns: Vec<_> = (0..tw).map(|x| taps(x, w, tw)).collect();
-    let mut out = RgbImage::new(tw, th);
-    for y in 0..th {
-        let (y0, y1, fy) = taps(y, h, th);
-        for (x, &(x0, x1, fx)) in columns.iter().enumerate() {
-            let p = |xx, yy| image.get_pixel(xx, yy).0.map(f32::from);
-            let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
-            let value = std::array::from_fn(|k| {
-                let top = a[k] + (b[k] - a[k]) * fx;
-                let bottom = c[k] + (d[k] - c[k]) * fx;
-                (top + (bottom - top) * fy).round().clamp(0.0, 255.0) as u8
-            });
-            out.put_pixel(x as u32, y, image::Rgb(value));
-        }
-    }
-    out
 }
 
 /// The box around the non-crowd annotations, 50 px larger a side, inside the valid area

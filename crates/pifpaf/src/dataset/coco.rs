@@ -98,6 +98,18 @@ impl CocoKeypoints {
         self.images.iter().find(|i| i.id == id)
     }
 
+    /// The images, in file order, with a person that is not a crowd and at least
+    /// `min_kp_anns` such people with a labelled keypoint (openpifpaf `CocoDataset`'s
+    /// `annotation_filter` with `min_kp_anns`).
+    pub fn images_with_people(&self, min_kp_anns: usize) -> Vec<&ImageEntry> {
+        let keep = |id: u64| {
+            let people: Vec<_> = self.ground_truth(id).iter().filter(|a| !a.iscrowd).collect();
+            let labelled = people.iter().filter(|a| a.keypoints.iter().any(|k| k[2] > 0.0)).count();
+            !people.is_empty() && labelled >= min_kp_anns
+        };
+        self.images.iter().filter(|image| keep(image.id)).collect()
+    }
+
     /// The annotations of image `id`, in file order (none for an image without any).
     pub fn ground_truth(&self, id: u64) -> &[GroundTruth] {
         self.by_image.get(&id).map_or(&[], Vec::as_slice)

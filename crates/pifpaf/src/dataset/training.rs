@@ -108,15 +108,7 @@ impl TrainingData {
             }
             _ => return Err(Error::invalid("heads", "expected CIF, CAF and at most a dense CAF")),
         };
-        let ids = coco
-            .images()
-            .iter()
-            .map(|image| image.id)
-            .filter(|&id| {
-                let people = coco.ground_truth(id).iter().filter(|a| !a.iscrowd);
-                people.filter(|a| a.keypoints.iter().any(|k| k[2] > 0.0)).count() >= min_kp_anns.max(1)
-            })
-            .collect::<Vec<_>>();
+        let ids: Vec<u64> = coco.images_with_people(min_kp_anns.max(1)).iter().map(|image| image.id).collect();
         if ids.is_empty() {
             return Err(Error::invalid(
                 coco.path().display().to_string(),

@@ -20,6 +20,7 @@
 //! # }
 //! ```
 
+pub mod apollo;
 pub mod crowdpose;
 pub mod posetrack;
 
@@ -165,15 +166,28 @@ impl KeypointEvaluator {
 
     /// [`Self::new`] on a ground truth already read from `ground_truth` (and perhaps
     /// adjusted, as the CrowdPose evaluation does with the areas).
-    pub(crate) fn from_dataset(ground_truth: &Path, dataset: Dataset, params: &KeypointEvalParams) -> Result<Self> {
-        let gt = COCO::from_dataset(dataset);
+    pub(crate) fn from_dataset(ground_truth: &Path, mut dataset: Dataset, params: &KeypointEvalParams) -> Result<Self> {
         let name = ground_truth.display();
-
         let sigmas = params.sigmas.clone().unwrap_or_else(|| Params::new(IouType::Keypoints).kpt_oks_sigmas);
         if sigmas.is_empty() || sigmas.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(Error::invalid("OKS sigmas", format!("need positive values, got {sigmas:?}")));
         }
         let n_values = 3 * sigmas.len();
+        // Converted datasets (openpifpaf's ApolloCar3D and Animal-Pose converters) write crowd
+        // regions with `keypoints: []` and categories without keypoint names as `[]`:
+        // pycocotools scores an empty keypoint list as it scores unlabelled keypoints (against
+        // the box), so it becomes zeros; an empty name list names nothing.
+        for annotation in &mut dataset.annotations {
+            if annotation.keypoints.as_ref().is_some_and(Vec::is_empty) {
+                annotation.keypoints = Some(vec![0.0; n_values]);
+            }
+        }
+        for category in &mut dataset.categories {
+            if category.keypoints.as_ref().is_some_and(Vec::is_empty) {
+                category.keypoints = None;
+            }
+        }
+        let gt = COCO::from_dataset(dataset);
 
         let category = gt.get_cat(params.category_id).ok_or_else(|| {
             Error::invalid("category_id", format!("{} is not a category of {name}", params.category_id))

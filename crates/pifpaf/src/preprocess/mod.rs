@@ -37,6 +37,15 @@ pub enum Padding {
     },
 }
 
+/// How images are resized.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resample {
+    /// Pillow's bilinear resize, as openpifpaf's `Predictor` (`fast_rescaling`, its default).
+    Pillow,
+    /// `scipy.ndimage.zoom` ([`zoom`]), as openpifpaf's evaluation and training datasets.
+    Zoom,
+}
+
 /// The predictor's preprocessing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Preprocess {
@@ -44,6 +53,8 @@ pub struct Preprocess {
     pub long_edge: Option<u32>,
     /// The padding.
     pub padding: Padding,
+    /// The resize.
+    pub resample: Resample,
 }
 
 /// Where a preprocessing puts an image of a given size: openpifpaf's `meta` after
@@ -99,18 +110,35 @@ impl Preprocess {
     /// openpifpaf's `Predictor` preprocessing for `--long-edge` and `--batch-size`: batches need
     /// a long edge, to which they are padded square.
     pub fn predictor(long_edge: Option<u32>, batch_size: usize) -> Result<Self> {
-        let padding = match (batch_size, long_edge) {
+        let padding = Self::padding(long_edge, batch_size)?;
+        Self::checked(Self { long_edge, padding, resample: Resample::Pillow })
+    }
+
+    /// openpifpaf's evaluation preprocessing (`common_eval_preprocess` of its data modules):
+    /// `RescaleAbsolute(long_edge)` with [`zoom`], then `CenterPadTight(16)` for single images
+    /// or `CenterPad(long_edge)` for batches.
+    pub fn eval(long_edge: Option<u32>, padding: Padding) -> Result<Self> {
+        Self::checked(Self { long_edge, padding, resample: Resample::Zoom })
+    }
+
+    /// The padding of `--long-edge` and `--batch-size`: batches need a long edge, to which
+    /// they are padded square.
+    pub fn padding(long_edge: Option<u32>, batch_size: usize) -> Result<Padding> {
+        Ok(match (batch_size, long_edge) {
             (0, _) => return Err(Error::invalid("batch size", "must be at least 1")),
             (1, _) => Padding::Tight { multiple: 16 },
             (_, Some(size)) => Padding::Square { size },
             (_, None) => {
                 return Err(Error::invalid("batch size", "--long-edge must be given for a batch size above 1"));
             }
-        };
-        if long_edge.is_some_and(|e| !(2..=MAX_SIDE).contains(&e)) {
+        })
+    }
+
+    fn checked(self) -> Result<Self> {
+        if self.long_edge.is_some_and(|e| !(2..=MAX_SIDE).contains(&e)) {
             return Err(Error::invalid("long edge", format!("must be between 2 and {MAX_SIDE}")));
         }
-        Ok(Self { long_edge, padding })
+        Ok(self)
     }
 
     /// Where this preprocessing puts an image of `(w, h)` pixels.
@@ -146,7 +174,11 @@ impl Preprocess {
         let image = if geometry.rescaled == image.dimensions() {
             image
         } else {
-            rescaled = bilinear::resize(image, geometry.rescaled.0, geometry.rescaled.1);
+            let (tw, th) = geometry.rescaled;
+            rescaled = match self.resample {
+                Resample::Pillow => bilinear::resize(image, tw, th),
+                Resample::Zoom => zoom(image, tw, th),
+            };
             &rescaled
         };
         let transform =
@@ -158,6 +190,36 @@ impl Preprocess {
         let (tw, th) = (tw as usize, th as usize);
         Ok(Prepared { values, height: th, width: tw, transform })
     }
+}
+
+/// `scipy.ndimage.zoom(order=1)`, which openpifpaf's training and evaluation transforms rescale with (`RescaleAbsolute` / `RescaleRelative` without `fast`): linear
+/// interpolation with the corner pixels' centres kept in place (output `x` samples input
+/// `x (w - 1) / (tw - 1)`), no antialiasing, rounded to 8 bits. The annotations' scaling by
+/// `(tw - 1) / (w - 1)` is the same map, so keypoints stay on their pixels.
+pub fn zoom(image: &RgbImage, tw: u32, th: u32) -> RgbImage {
+    let (w, h) = image.dimensions();
+    let taps = |out: u32, n_in: u32, n_out: u32| {
+        let x = if n_out > 1 { f64::from(out) * f64::from(n_in - 1) / f64::from(n_out - 1) } else { 0.0 };
+        let first = (x.floor() as u32).min(n_in - 1);
+        let second = (first + 1).min(n_in - 1);
+        (first, second, (x - f64::from(first)) as f32)
+    };
+    let columns: Vec<_> = (0..tw).map(|x| taps(x, w, tw)).collect();
+    let mut out = RgbImage::new(tw, th);
+    for y in 0..th {
+        let (y0, y1, fy) = taps(y, h, th);
+        for (x, &(x0, x1, fx)) in columns.iter().enumerate() {
+            let p = |xx, yy| image.get_pixel(xx, yy).0.map(f32::from);
+            let (a, b, c, d) = (p(x0, y0), p(x1, y0), p(x0, y1), p(x1, y1));
+            let value = std::array::from_fn(|k| {
+                let top = a[k] + (b[k] - a[k]) * fx;
+                let bottom = c[k] + (d[k] - c[k]) * fx;
+                (top + (bottom - top) * fy).round().clamp(0.0, 255.0) as u8
+            });
+            out.put_pixel(x as u32, y, image::Rgb(value));
+        }
+    }
+    out
 }
 
 /// `ToTensor` and ImageNet normalization: `(v / 255 - mean) / std` per channel, as

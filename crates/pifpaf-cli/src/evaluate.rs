@@ -1,0 +1,232 @@
+//! `pifpaf eval`: a checkpoint over a dataset's validation images and the dataset's metric, as
+//! `python -m openpifpaf.eval` (its image selection, eval preprocessing, 20 poses per image,
+//! its placeholder pose for images without any, `OUT.stats.json` and `--write-predictions`).
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use pifpaf::dataset::coco::CocoKeypoints;
+use pifpaf::eval::crowdpose::CrowdPoseEvaluator;
+use pifpaf::eval::{CocoKeypointResult, KeypointEvalParams, KeypointEvaluator};
+use pifpaf::metadata::Dataset;
+use pifpaf::preprocess::Preprocess;
+
+use crate::decoder_args::DecoderArgs;
+use crate::network::NetworkArgs;
+use crate::pipeline;
+
+/// Poses scored per image (openpifpaf's `max_per_image`).
+const MAX_PER_IMAGE: usize = 20;
+
+/// Evaluate a checkpoint on a dataset's validation images.
+///
+/// Prints the metric table and the time per image, and writes `OUT.stats.json` (openpifpaf's
+/// keys: `stats`, `text_labels`, `dataset`, `checkpoint`, `n_images`, `decoder_time`,
+/// `nn_time`, `total_time`, `version`).
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dataset: `cocokp`, `crowdpose` (CrowdPose's own metric), `apollo-24`, `apollo-66`
+    /// or `animal`.
+    #[arg(long, default_value = "cocokp")]
+    dataset: Dataset,
+    #[command(flatten)]
+    network: NetworkArgs,
+    /// The annotations (default: openpifpaf's path for the dataset).
+    #[arg(long, visible_aliases = ["cocokp-val-annotations", "crowdpose-val-annotations", "apollo-val-annotations", "animal-val-annotations"])]
+    val_annotations: Option<PathBuf>,
+    /// The image directory (default: openpifpaf's path for the dataset).
+    #[arg(long, visible_aliases = ["cocokp-val-image-dir", "crowdpose-image-dir", "apollo-val-image-dir", "animal-val-image-dir"])]
+    val_image_dir: Option<PathBuf>,
+    /// Rescale the long edge to this many pixels; 0 keeps the images as they are (default:
+    /// openpifpaf's for the dataset, 641 for people and 0 for cars and animals).
+    #[arg(long, visible_aliases = ["coco-eval-long-edge", "crowdpose-eval-long-edge", "apollo-eval-long-edge", "animal-eval-long-edge"])]
+    eval_long_edge: Option<u32>,
+    /// Images per network batch (above 1 pads to a square of the long edge).
+    #[arg(long, default_value_t = 1)]
+    batch_size: usize,
+    /// Only the first N images.
+    #[arg(long)]
+    eval_n_images: Option<usize>,
+    /// An image needs this many annotated people to be evaluated.
+    #[arg(long, default_value_t = 1)]
+    min_kp_anns: usize,
+    /// Output prefix (default: `<checkpoint>.eval-<dataset>`).
+    #[arg(long, short)]
+    output: Option<PathBuf>,
+    /// Also write the predictions as `OUT.pred.json` (COCO results).
+    #[arg(long)]
+    write_predictions: bool,
+    /// Evaluate even when `OUT.stats.json` exists (openpifpaf skips it).
+    #[arg(long)]
+    eval_no_skip_existing: bool,
+    /// Also read the dense-connection CAF head `caf25`.
+    #[arg(long)]
+    dense_connections: bool,
+    #[command(flatten)]
+    decoder: DecoderArgs,
+}
+
+/// openpifpaf's defaults per dataset: annotations, image directory, eval long edge.
+fn defaults(dataset: Dataset) -> Result<(&'static str, &'static str, u32)> {
+    Ok(match dataset {
+        Dataset::CocoKp => {
+            ("data-mscoco/annotations/person_keypoints_val2017.json", "data-mscoco/images/val2017/", 641)
+        }
+        Dataset::CrowdPose => ("data-crowdpose/json/crowdpose_val.json", "data-crowdpose/images/", 641),
+        Dataset::ApolloCar24 => {
+            ("data-apollocar3d/annotations/apollo_keypoints_24_val.json", "data-apollocar3d/images/val/", 0)
+        }
+        Dataset::ApolloCar66 => {
+            ("data-apollocar3d/annotations/apollo_keypoints_66_val.json", "data-apollocar3d/images/val/", 0)
+        }
+        Dataset::AnimalPose => {
+            ("data-animalpose/annotations/animal_keypoints_20_val.json", "data-animalpose/images/val/", 0)
+        }
+        Dataset::PoseTrack => bail!("PoseTrack is a tracking dataset: run `pifpaf video` and `pifpaf eval-posetrack`"),
+    })
+}
+
+/// The metric of a dataset.
+enum Metric {
+    Coco(KeypointEvaluator),
+    CrowdPose(CrowdPoseEvaluator),
+}
+
+impl Metric {
+    /// The stats, their names and the printed table.
+    fn evaluate(&self, results: &[CocoKeypointResult]) -> Result<(Vec<f64>, Vec<&'static str>, String)> {
+        Ok(match self {
+            Self::Coco(metric) => {
+                let stats = metric.evaluate(results)?;
+                (stats.stats.to_vec(), pifpaf::eval::KeypointStats::NAMES.to_vec(), stats.to_string())
+            }
+            Self::CrowdPose(metric) => {
+                let stats = metric.evaluate(results)?;
+                let names = pifpaf::eval::crowdpose::CrowdPoseStats::NAMES.to_vec();
+                (stats.stats.to_vec(), names, stats.to_string())
+            }
+        })
+    }
+}
+
+pub fn run(args: &Args, quiet: bool) -> Result<()> {
+    let (annotations, image_dir, long_edge) = defaults(args.dataset)?;
+    let annotations = args.val_annotations.clone().unwrap_or_else(|| annotations.into());
+    let image_dir = args.val_image_dir.clone().unwrap_or_else(|| image_dir.into());
+    let long_edge = args.eval_long_edge.unwrap_or(long_edge);
+    let output = args
+        .output
+        .clone()
+        .unwrap_or_else(|| format!("{}.eval-{}", args.network.checkpoint, args.dataset.name()).into());
+    let stats_path = PathBuf::from(format!("{}.stats.json", output.display()));
+    if stats_path.exists() && !args.eval_no_skip_existing {
+        println!("Output file {} exists already. Exiting.", stats_path.display());
+        return Ok(());
+    }
+
+    // openpifpaf's `CocoDataset` with `annotation_filter`: images with at least `min_kp_anns`
+    // people (not crowds) with a labelled keypoint
+    let pose = args.dataset.pose();
+    let coco = CocoKeypoints::open(&annotations, 1, pose.keypoints.len())?;
+    let mut images = coco.images_with_people(args.min_kp_anns);
+    if let Some(n) = args.eval_n_images {
+        images.truncate(n);
+    }
+    if images.is_empty() {
+        bail!("{}: no image has {} annotated people", annotations.display(), args.min_kp_anns.max(1));
+    }
+    let image_ids: Vec<u64> = images.iter().map(|image| image.id).collect();
+    let paths: Vec<PathBuf> = images.iter().map(|image| image_dir.join(&image.file_name)).collect();
+    let params = KeypointEvalParams { image_ids: Some(image_ids.clone()), ..KeypointEvalParams::default() }
+        .with_f32_sigmas(pose.sigmas);
+    let metric = match args.dataset {
+        Dataset::CrowdPose => Metric::CrowdPose(CrowdPoseEvaluator::new(&annotations, &params)?),
+        _ => Metric::Coco(KeypointEvaluator::new(&annotations, &params)?),
+    };
+
+    let network = args.network.load(quiet)?;
+    let (decoder, heads) = network.decoder(args.decoder.config(), args.dense_connections)?;
+    let long_edge = (long_edge > 0).then_some(long_edge);
+    let preprocess = Preprocess::eval(long_edge, Preprocess::padding(long_edge, args.batch_size)?)?;
+    let progress = match quiet {
+        true => ProgressBar::hidden(),
+        false => ProgressBar::new(paths.len() as u64)
+            .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} images, {per_sec}, {eta} left")?),
+    };
+    let first_error = Mutex::new(None);
+    let failed = |_: usize, error: anyhow::Error| {
+        first_error.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(error);
+    };
+    let mut results: Vec<CocoKeypointResult> = Vec::new();
+    let mut decoder_time = Duration::ZERO;
+    let started = Instant::now();
+    let batch = pipeline::Images {
+        paths: &paths,
+        preprocess: &preprocess,
+        batch_size: args.batch_size,
+        keep_images: false,
+        progress: &progress,
+    };
+    let nn_time = pipeline::run(&batch, &network, failed, |computed| {
+        let decode_start = Instant::now();
+        let cif = computed.fields[heads[0]].view();
+        let cafs: Vec<_> = heads[1..].iter().map(|&i| computed.fields[i].view()).collect();
+        let poses = decoder.decode(cif, &cafs)?;
+        decoder_time += decode_start.elapsed();
+        let image_id = image_ids[computed.index];
+        let before = results.len();
+        results.extend(poses.iter().take(MAX_PER_IMAGE).map(|p| computed.transform.apply(p).to_coco_result(image_id)));
+        if results.len() == before {
+            // openpifpaf's placeholder, so that pycocotools scores the image
+            results.push(CocoKeypointResult {
+                image_id,
+                category_id: 1,
+                keypoints: vec![0.0; 3 * pose.keypoints.len()],
+                score: 0.001,
+                bbox: Some([0.0, 0.0, 1.0, 1.0]),
+            });
+        }
+        Ok(())
+    })?;
+    let total_time = started.elapsed();
+    progress.finish_and_clear();
+    if let Some(error) = first_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        return Err(error);
+    }
+
+    let (stats, names, table) = metric.evaluate(&results)?;
+    println!("{table}");
+    let n = paths.len() as f64;
+    println!(
+        "time per image: decoder = {:.0}ms, nn = {:.0}ms, total = {:.0}ms",
+        1000.0 * decoder_time.as_secs_f64() / n,
+        1000.0 * nn_time.as_secs_f64() / n,
+        1000.0 * total_time.as_secs_f64() / n,
+    );
+    if args.write_predictions {
+        let path = PathBuf::from(format!("{}.pred.json", output.display()));
+        let predictions: Vec<_> = results
+            .iter()
+            .map(|r| serde_json::json!({"image_id": r.image_id, "category_id": r.category_id, "keypoints": r.keypoints, "score": r.score}))
+            .collect();
+        pifpaf::atomic::write(&path, serde_json::to_string(&predictions)?.as_bytes())?;
+    }
+    let summary = serde_json::json!({
+        "stats": stats,
+        "text_labels": names,
+        "args": std::env::args().collect::<Vec<_>>(),
+        "version": env!("CARGO_PKG_VERSION"),
+        "dataset": args.dataset.name(),
+        "checkpoint": args.network.checkpoint,
+        "n_images": paths.len(),
+        "decoder_time": decoder_time.as_secs_f64(),
+        "nn_time": nn_time.as_secs_f64(),
+        "total_time": total_time.as_secs_f64(),
+    });
+    pifpaf::atomic::write(&stats_path, summary.to_string().as_bytes())
+        .with_context(|| format!("cannot write {}", stats_path.display()))?;
+    Ok(())
+}

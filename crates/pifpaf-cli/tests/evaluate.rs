@@ -1,0 +1,96 @@
+//! `pifpaf eval` against `python -m openpifpaf.eval` on `reference/fixtures/eval` (made by
+//! `reference/eval_fixture.py`: twelve coco-mini train images at long edge 321 and the detector
+//! fixture's checkpoint): the same images, the same number of predictions, and all ten COCO
+//! stats within 0.005.
+
+mod common;
+
+use common::{pifpaf, shared, temp_dir};
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/eval")
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+fn eval(out: &Path, extra: &[&str]) -> std::process::Output {
+    let checkpoint = shared().join("reference/fixtures/detector/shufflenetv2k16-detector.pkl");
+    let (annotations, images) = (fixture().join("annotations.json"), fixture().join("images"));
+    let mut args = vec![
+        "eval",
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+        "--cocokp-val-annotations",
+        annotations.to_str().unwrap(),
+        "--cocokp-val-image-dir",
+        images.to_str().unwrap(),
+        "--coco-eval-long-edge",
+        "0",
+        "--output",
+        out.to_str().unwrap(),
+        "-q",
+    ];
+    args.extend_from_slice(extra);
+    pifpaf(&args)
+}
+
+#[test]
+fn eval_matches_openpifpaf_eval() {
+    let dir = temp_dir("eval");
+    let out = dir.join("detector");
+    let output = eval(&out, &["--write-predictions"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("Average Precision  (AP) @[ IoU=0.50:0.95 | area=   all | maxDets= 20 ]"), "{stdout}");
+    assert!(stdout.contains("time per image: decoder ="), "{stdout}");
+
+    let reference = read_json(&fixture().join("openpifpaf.stats.json"));
+    let ours = read_json(&PathBuf::from(format!("{}.stats.json", out.display())));
+    assert_eq!(ours["n_images"], reference["n_images"]);
+    assert_eq!(ours["text_labels"].as_array().unwrap().len(), 10);
+    let stats = |v: &Value| v["stats"].as_array().unwrap().iter().map(|s| s.as_f64().unwrap()).collect::<Vec<_>>();
+    let (ours_stats, reference_stats) = (stats(&ours), stats(&reference));
+    assert!(reference_stats[0] > 0.05, "the fixture should find people: {reference_stats:?}");
+    for (i, (a, b)) in ours_stats.iter().zip(&reference_stats).enumerate() {
+        assert!((a - b).abs() <= 0.005, "stat {i}: ours {a}, openpifpaf {b}");
+    }
+    let predictions = |path: &Path| read_json(path).as_array().unwrap().len();
+    assert_eq!(
+        predictions(&PathBuf::from(format!("{}.pred.json", out.display()))),
+        predictions(&fixture().join("openpifpaf.pred.json"))
+    );
+
+    // as openpifpaf, an existing result is not recomputed
+    let again = eval(&out, &[]);
+    assert!(again.status.success());
+    assert!(String::from_utf8_lossy(&again.stdout).contains("exists already"));
+}
+
+#[test]
+fn eval_n_images_and_bad_inputs() {
+    let dir = temp_dir("eval-inputs");
+    let out = dir.join("three");
+    let output = eval(&out, &["--eval-n-images", "3"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert_eq!(read_json(&PathBuf::from(format!("{}.stats.json", out.display())))["n_images"], 3);
+
+    let missing = dir.join("missing.json");
+    let checkpoint = shared().join("reference/fixtures/detector/shufflenetv2k16-detector.pkl");
+    let output = pifpaf(&[
+        "eval",
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+        "--val-annotations",
+        missing.to_str().unwrap(),
+        "--output",
+        dir.join("x").to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success() && stderr.contains("missing.json") && !stderr.contains("panicked"), "{stderr}");
+}
