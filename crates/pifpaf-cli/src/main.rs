@@ -81,6 +81,13 @@ fn write_output(path: Option<&std::path::Path>, text: &str) -> anyhow::Result<()
 }
 
 fn main() -> ExitCode {
+    // Output piped into a program that stops reading (`pifpaf video ... | head`) ends the
+    // process quietly, as for other Unix tools, instead of a "broken pipe" panic of `println!`.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(err) if !err.use_stderr() => {

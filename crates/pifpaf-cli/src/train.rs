@@ -9,9 +9,10 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use pifpaf::augment::AugmentConfig;
+use pifpaf::augment::pair::PairConfig;
 use pifpaf::dataset::coco::CocoKeypoints;
 use pifpaf::dataset::training::{Batch, TrainingData, Transforms};
-use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides};
+use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides, TrackingHeads};
 use pifpaf::metadata::Dataset;
 use pifpaf_nn::loss::{CompositeLoss, HeadTargets, LossConfig, MultiHeadLoss};
 use pifpaf_nn::train::{LrSchedule, OptimizerConfig, TrainConfig, Trainer};
@@ -21,9 +22,13 @@ use serde_json::json;
 /// Train a network on COCO keypoints (openpifpaf's `python -m openpifpaf.train` flags).
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The dataset (only cocokp so far).
+    /// The dataset: `cocokp`, or `cocokpst` (COCO's single images as frame pairs with
+    /// synthetic camera shifts, for tracking networks: `--basenet tshufflenetv2k16`).
     #[arg(long, default_value = "cocokp")]
     dataset: String,
+    /// The largest synthetic camera shift between the frames of a `cocokpst` pair, in pixels.
+    #[arg(long, default_value_t = 30.0)]
+    cocokpst_max_shift: f64,
     /// Training annotations (COCO keypoint JSON).
     #[arg(long)]
     cocokp_train_annotations: PathBuf,
@@ -172,9 +177,11 @@ fn suffixed(path: &Path, suffix: &str) -> PathBuf {
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
-    let dataset: Dataset = args.dataset.parse()?;
+    // cocokpst: openpifpaf's COCO keypoints as tracking pairs (plugins.posetrack.CocoKpSt)
+    let tracking = args.dataset == "cocokpst";
+    let dataset: Dataset = if tracking { Dataset::CocoKp } else { args.dataset.parse()? };
     if dataset != Dataset::CocoKp {
-        bail!("--dataset {}: only cocokp can be trained so far", args.dataset);
+        bail!("--dataset {}: only cocokp and cocokpst can be trained so far", args.dataset);
     }
     if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 {
         bail!("--batch-size, --epochs and --val-interval must be at least 1");
@@ -186,9 +193,20 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         (Some(state), _) => Network::from_checkpoint(&state.params, &device, unfolded)?,
         (None, Some(path)) => Network::from_checkpoint(path, &device, unfolded)?,
         (None, None) => {
-            let heads = PoseHeads::new(dataset, Strides::new(16, args.cocokp_upsample)?, args.cocokp_with_dense)?;
-            let mut metas = vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
-            metas.extend(heads.dense.map(HeadMeta::Caf));
+            let strides = Strides::new(16, args.cocokp_upsample)?;
+            let metas = match tracking {
+                true if args.cocokp_with_dense => bail!("--cocokp-with-dense: not with cocokpst yet"),
+                true => {
+                    let heads = TrackingHeads::for_pose(&args.dataset, dataset.pose(), strides);
+                    vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf), HeadMeta::Tcaf(heads.tcaf)]
+                }
+                false => {
+                    let heads = PoseHeads::new(dataset, strides, args.cocokp_with_dense)?;
+                    let mut metas = vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
+                    metas.extend(heads.dense.map(HeadMeta::Caf));
+                    metas
+                }
+            };
             let saved = factory::from_scratch(&args.basenet, &metas, args.seed, &args.out)?;
             Network::from_saved(saved, &device, unfolded)?
         }
@@ -199,13 +217,22 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         let coco = CocoKeypoints::open(annotations, 1, pose.n_keypoints())?;
         Ok(Arc::new(TrainingData::new(coco, images, pose, &heads, transforms, args.cocokp_min_kp_anns)?))
     };
-    let transforms = match args.cocokp_no_augmentation {
-        true => Transforms::Eval(args.cocokp_square_edge),
-        false => Transforms::Train(AugmentConfig { square_edge: args.cocokp_square_edge, ..Default::default() }),
+    let augment = AugmentConfig { square_edge: args.cocokp_square_edge, ..Default::default() };
+    // a tracking network trains on pairs, and openpifpaf validates it on augmented pairs too
+    let pairs = heads.iter().any(|h| matches!(h, HeadMeta::Tcaf(_)));
+    let (transforms, val_transforms) = match (pairs, args.cocokp_no_augmentation) {
+        (true, true) => bail!("--cocokp-no-augmentation: not for frame pairs yet"),
+        (true, false) => {
+            let pairs =
+                Transforms::Pairs(PairConfig { augment, max_shift: args.cocokpst_max_shift, ..Default::default() });
+            (pairs.clone(), pairs)
+        }
+        (false, true) => (Transforms::Eval(args.cocokp_square_edge), Transforms::Eval(args.cocokp_square_edge)),
+        (false, false) => (Transforms::Train(augment), Transforms::Eval(args.cocokp_square_edge)),
     };
     let train_data = open(&args.cocokp_train_annotations, &args.cocokp_train_image_dir, transforms)?;
     let val_data = match (&args.cocokp_val_annotations, &args.cocokp_val_image_dir) {
-        (Some(a), Some(d)) => Some(open(a, d, Transforms::Eval(args.cocokp_square_edge))?),
+        (Some(a), Some(d)) => Some(open(a, d, val_transforms)?),
         (None, None) => None,
         _ => bail!("give both --cocokp-val-annotations and --cocokp-val-image-dir, or neither"),
     };

@@ -210,3 +210,38 @@ fn a_run_killed_mid_epoch_resumes_to_the_same_network() {
     assert!(!run.status.success());
     assert!(String::from_utf8_lossy(&run.stderr).contains("epochs are done"));
 }
+
+#[test]
+fn a_tracking_network_trains_on_frame_pairs_and_tracks_in_video() {
+    let dir = temp_dir("train-tracking");
+    let annotations = subset(&dir, 2);
+    let out = dir.join("tracking");
+    let args = train_args(
+        &annotations,
+        &out,
+        &["--dataset", "cocokpst", "--basenet", "tshufflenetv2k-mini", "--epochs", "2", "--adam", "--lr", "0.001"],
+    );
+    let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let steps: Vec<Value> = log(&out).into_iter().filter(|l| l["type"] == "train").collect();
+    assert_eq!(steps.len(), 2);
+    for step in &steps {
+        // confidence, vector and scale losses of the cif, caf and tcaf heads
+        let heads = step["head_losses"].as_array().unwrap();
+        assert_eq!(heads.len(), 9, "{step}");
+        assert!(heads.iter().all(|l| l.as_f64().is_some_and(f64::is_finite)), "{step}");
+    }
+
+    // the trained tracking network runs in `pifpaf video`, through its TCAF decoder
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    let image = shared().join("data/coco-mini/train2017/000000000790.jpg");
+    for k in 0..3 {
+        std::fs::copy(&image, frames.join(format!("{k}.jpg"))).unwrap();
+    }
+    let checkpoint = format!("{}.epoch002", out.display());
+    let frames = frames.display().to_string();
+    let run = pifpaf(&["video", "--source", &frames, "--checkpoint", &checkpoint, "--long-edge", "161", "--quiet"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert_eq!(String::from_utf8_lossy(&run.stdout).lines().count(), 3);
+}

@@ -61,10 +61,19 @@ const KERNEL: usize = 5;
 
 /// A new network: base network `basenet` and one `CompositeField4` per head of `heads` (whose
 /// base stride must be the network's, 16), weights drawn from `seed`; `path` is where it will
-/// be saved.
+/// be saved. A `t` before a base network's name (`tshufflenetv2k16`, `tshufflenetv2k-mini`)
+/// makes a tracking network (openpifpaf `TrackingBase`): its single-image heads wrapped as
+/// `TBaseSingleImage`, and a TCAF head, which must be the last head.
 pub fn from_scratch(basenet: &str, heads: &[HeadMeta], seed: u64, path: &Path) -> Result<SavedModel> {
-    let config = base_network(basenet).ok_or_else(|| {
-        Error::Training(format!("unknown base network {basenet}: choose one of {}", BASE_NETWORKS.join(", ")))
+    let (single, tracking) = match basenet.strip_prefix('t') {
+        Some(single) if base_network(single).is_some() => (single, true),
+        _ => (basenet, false),
+    };
+    let config = base_network(single).ok_or_else(|| {
+        Error::Training(format!(
+            "unknown base network {basenet}: choose one of {} (a t before the name for tracking)",
+            BASE_NETWORKS.join(", ")
+        ))
     })?;
     if let Some(head) = heads.iter().find(|h| h.strides().base() != SHUFFLENET_STRIDE) {
         return Err(Error::Training(format!(
@@ -73,17 +82,39 @@ pub fn from_scratch(basenet: &str, heads: &[HeadMeta], seed: u64, path: &Path) -
             head.strides().base()
         )));
     }
+    let tcaf_heads = heads.iter().filter(|h| matches!(h, HeadMeta::Tcaf(_))).count();
+    if tcaf_heads > usize::from(tracking) || (tcaf_heads == 1 && !matches!(heads.last(), Some(HeadMeta::Tcaf(_)))) {
+        return Err(Error::Training(format!("{basenet}: a TCAF head needs a tracking network, as its last head")));
+    }
     let mut b = Builder { tree: ModuleTree::default(), tensors: Vec::new(), rng: StdRng::seed_from_u64(seed) };
-    let features = b.shufflenetv2k("base_net", basenet, config);
+    let features = match tracking {
+        true => {
+            b.module("base_net", "TrackingBase", &["single_image_backbone".into()], json!({}));
+            b.shufflenetv2k("base_net.single_image_backbone", single, config)
+        }
+        false => b.shufflenetv2k("base_net", basenet, config),
+    };
     let head_names: Vec<String> = (0..heads.len()).map(|i| i.to_string()).collect();
     for (name, meta) in head_names.iter().zip(heads) {
-        b.head(&format!("head_nets.{name}"), meta, features);
+        let path = format!("head_nets.{name}");
+        match (meta, tracking) {
+            (HeadMeta::Tcaf(_), _) => b.tcaf(&path, meta, features),
+            (_, true) => {
+                b.head(&format!("{path}.head"), meta, features);
+                b.module(&path, "TBaseSingleImage", &["head".into()], json!({}));
+            }
+            (_, false) => b.head(&path, meta, features),
+        }
     }
     b.module("head_nets", "ModuleList", &head_names, json!({}));
     b.module("", "Shell", &["base_net".into(), "head_nets".into()], json!({}));
     let metas = heads.iter().map(untyped).collect();
     Ok(SavedModel::from_parts(path, format!("{basenet} from scratch (seed {seed})"), b.tree, metas, b.tensors)?)
 }
+
+/// Channels each frame's features are reduced to in the TCAF head (openpifpaf
+/// `Tcaf.reduced_features`).
+const TCAF_REDUCED: usize = 512;
 
 struct Builder {
     tree: ModuleTree,
@@ -206,6 +237,22 @@ impl Builder {
     }
 
     /// openpifpaf's `CompositeField4`: dropout (p 0), 1x1 convolution with bias, pixel shuffle.
+    /// openpifpaf's `Tcaf` head: `feature_reduction` and `feature_compute` (1x1 convolution
+    /// and ReLU each) and the composite field over both frames' reduced features.
+    fn tcaf(&mut self, path: &str, meta: &HeadMeta, features: usize) {
+        for (part, inp, out) in
+            [("feature_reduction", features, TCAF_REDUCED), ("feature_compute", 2 * TCAF_REDUCED, 2 * TCAF_REDUCED)]
+        {
+            let part = format!("{path}.{part}");
+            self.conv(&format!("{part}.0"), inp, out, 1, 1, 1, true);
+            self.relu(&format!("{part}.1"));
+            self.sequential(&part, 2);
+        }
+        self.head(&format!("{path}.head"), meta, 2 * TCAF_REDUCED);
+        let children = ["feature_reduction", "feature_compute", "head"].map(String::from);
+        self.module(path, "Tcaf", &children, json!({}));
+    }
+
     fn head(&mut self, path: &str, meta: &HeadMeta, features: usize) {
         let layout = meta.layout();
         let upsample = meta.strides().upsample();

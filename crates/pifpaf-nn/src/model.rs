@@ -69,11 +69,22 @@ impl Shell {
         fields
     }
 
-    /// Every single-image head's raw output as in training (`[batch, fields, components, h,
-    /// w]`, see [`CompositeField4::forward_raw`]).
+    /// Every head's raw output as in training (`[batch, fields, components, h, w]`, see
+    /// [`CompositeField4::forward_raw`]). A tracking network takes frame pairs, each sample's
+    /// frames A and B in a row (`x` of `2 batch` images): its single-image heads read the A
+    /// frames (openpifpaf `TBaseSingleImage` in training), its TCAF head both.
     pub fn forward_raw(&self, x: Tensor<4>) -> Vec<Tensor<5>> {
         let features = self.base_net.forward(x);
-        self.head_nets.iter().map(|head| head.forward_raw(features.clone())).collect()
+        let Some(tcaf) = &self.tcaf else {
+            return self.head_nets.iter().map(|head| head.forward_raw(features.clone())).collect();
+        };
+        let [n, c, h, w] = features.dims();
+        let pairs = features.reshape([n / 2, 2, c, h, w]);
+        let frame = |k: usize| pairs.clone().narrow(1, k, 1).reshape([n / 2, c, h, w]);
+        let (current, previous) = (frame(0), frame(1));
+        let mut fields: Vec<_> = self.head_nets.iter().map(|head| head.forward_raw(current.clone())).collect();
+        fields.push(tcaf.forward_raw(current, previous));
+        fields
     }
 }
 

@@ -35,9 +35,23 @@ impl Tcaf {
     /// - `current`, `previous`: `[batch, features, height, width]`
     /// - output: `[batch, keypoints, 8, height', width']`
     pub fn forward(&self, current: Tensor<4>, previous: Tensor<4>) -> Tensor<5> {
+        self.head.forward(self.features(current, previous))
+    }
+
+    /// The raw TCAF output as in training ([`CompositeField4::forward_raw`]).
+    ///
+    /// # Shapes
+    /// - `current`, `previous`: `[batch, features, height, width]`
+    /// - output: `[batch, keypoints, 8, height', width']`
+    pub fn forward_raw(&self, current: Tensor<4>, previous: Tensor<4>) -> Tensor<5> {
+        self.head.forward_raw(self.features(current, previous))
+    }
+
+    /// Both frames reduced, concatenated (current first) and computed on.
+    fn features(&self, current: Tensor<4>, previous: Tensor<4>) -> Tensor<4> {
         let reduced =
             Tensor::cat(vec![self.feature_reduction.forward(current), self.feature_reduction.forward(previous)], 1);
-        self.head.forward(self.feature_compute.forward(reduced))
+        self.feature_compute.forward(reduced)
     }
 
     pub(crate) fn load(loader: &mut Loader, path: &str, meta: &HeadMeta) -> Result<Self> {

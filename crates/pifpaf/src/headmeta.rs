@@ -417,8 +417,12 @@ pub struct TrackingHeads {
 impl TrackingHeads {
     /// The tracking heads of `dataset` at `strides`.
     pub fn new(dataset: Dataset, strides: Strides) -> Self {
-        let pose = dataset.pose();
-        let name = dataset.name();
+        Self::for_pose(dataset.name(), dataset.pose(), strides)
+    }
+
+    /// The tracking heads of `pose` under the dataset name `name` (openpifpaf trains COCO's
+    /// pose as `cocokpst`, its single images turned into pairs).
+    pub fn for_pose(name: &str, pose: &PoseMeta, strides: Strides) -> Self {
         Self {
             cif: CifMeta::new("cif", name, pose, strides),
             caf: CafMeta::new("caf", name, pose, pose.skeleton, strides),

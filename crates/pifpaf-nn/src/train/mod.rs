@@ -131,9 +131,6 @@ impl Trainer {
         if !network.device().is_autodiff() {
             return Err(Error::Training("the network is not on an autodiff device".into()));
         }
-        if network.shell.tcaf.is_some() {
-            return Err(Error::Training("training tracking networks (image pairs, TCAF) is not supported yet".into()));
-        }
         if !(0.0..=1.0).contains(&config.ema_decay) || steps_per_epoch == 0 {
             return Err(Error::Training(format!("EMA decay {} or {steps_per_epoch} steps an epoch", config.ema_decay)));
         }
@@ -164,8 +161,10 @@ impl Trainer {
     /// One optimizer step on `images` and their `targets` (one per head).
     ///
     /// # Shapes
-    /// - `images`: `[batch, 3, height, width]`, normalized
+    /// - `images`: `[batch, 3, height, width]`, normalized; for a tracking network
+    ///   `[2 batch, ...]`, frame pairs ([`Shell::forward_raw`])
     pub fn train_step(&mut self, images: Tensor<4>, targets: &[HeadTargets]) -> Result<StepReport> {
+        self.check_batch(&images, targets)?;
         let lr = self.config.schedule.lr(self.step, self.steps_per_epoch);
         let images = images.to_device(&self.network.device());
         let outputs = self.network.shell.forward_raw(images);
@@ -185,10 +184,25 @@ impl Trainer {
 
     /// The losses of a batch without training (validation), with the averaged parameters.
     pub fn val_step(&self, images: Tensor<4>, targets: &[HeadTargets]) -> Result<StepReport> {
+        self.check_batch(&images, targets)?;
         let shell = self.averaged();
         let images = images.to_device(&self.network.device());
         let losses = self.loss.forward(shell.forward_raw(images), targets)?;
         Ok(StepReport { loss: losses.total_value, head_losses: losses.values, lr: 0.0 })
+    }
+
+    /// Images for the targets' batch: as many, or twice as many frames for a tracking network.
+    fn check_batch(&self, images: &Tensor<4>, targets: &[HeadTargets]) -> Result<()> {
+        let frames = if self.network.shell.tcaf.is_some() { 2 } else { 1 };
+        let [n, ..] = images.dims();
+        match targets.first() {
+            Some(t) if t.batch_size() * frames != n => Err(Error::Training(format!(
+                "{n} images for a batch of {} targets{}",
+                t.batch_size(),
+                if frames == 2 { " (a tracking network takes frame pairs)" } else { "" }
+            ))),
+            _ => Ok(()),
+        }
     }
 
     /// The modules with the averaged parameters (the current ones without an average).

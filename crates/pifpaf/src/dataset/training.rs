@@ -14,15 +14,17 @@ use std::sync::mpsc::{Receiver, sync_channel};
 use std::thread::JoinHandle;
 
 use ndarray::{Array4, Array5, Axis};
-use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
+use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
 
 use super::coco::CocoKeypoints;
+use crate::augment::pair::PairConfig;
 use crate::augment::{self, AugmentConfig, Sample};
 use crate::encoder::caf::CafEncoder;
 use crate::encoder::cif::CifEncoder;
+use crate::encoder::tcaf::{TcafEncoder, TrackedGroundTruth};
 use crate::headmeta::HeadMeta;
 use crate::metadata::PoseMeta;
 use crate::preprocess::{normalize, read_image};
@@ -33,6 +35,7 @@ use crate::{Error, Result};
 enum HeadEncoder {
     Cif(CifEncoder),
     Caf(CafEncoder),
+    Tcaf(TcafEncoder),
 }
 
 /// How samples are transformed.
@@ -42,6 +45,9 @@ pub enum Transforms {
     Train(AugmentConfig),
     /// No augmentation (validation): rescale and pad to this square edge.
     Eval(u32),
+    /// Frame pairs made from single images, for tracking networks ([`augment::pair`]; openpifpaf
+    /// validates with the same augmented pairs).
+    Pairs(PairConfig),
 }
 
 /// A dataset ready to be encoded for training.
@@ -58,8 +64,8 @@ pub struct TrainingData {
 /// One encoded sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Encoded {
-    /// The normalized image, `(3, height, width)` row-major.
-    pub image: Vec<f32>,
+    /// The normalized image, `(3, height, width)` row-major; for a pair, frame A then frame B.
+    pub images: Vec<Vec<f32>>,
     /// `[3, height, width]`.
     pub shape: [usize; 3],
     /// Every head's targets, `(fields, target components, h, w)`.
@@ -69,7 +75,8 @@ pub struct Encoded {
 /// A batch: images and every head's targets.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Batch {
-    /// Normalized images, `[batch, 3, edge, edge]` row-major.
+    /// Normalized images, `[batch, 3, edge, edge]` row-major; for pairs `[2 batch, ...]`, each
+    /// sample's frames A and B in a row (openpifpaf's `collate_tracking_images_targets_meta`).
     pub images: Vec<f32>,
     /// The images' shape.
     pub shape: [usize; 4],
@@ -91,23 +98,29 @@ impl TrainingData {
         transforms: Transforms,
         min_kp_anns: usize,
     ) -> Result<Self> {
-        let encoders = match heads {
-            [HeadMeta::Cif(cif), HeadMeta::Caf(caf), rest @ ..] => {
-                let mut encoders = vec![
-                    HeadEncoder::Cif(CifEncoder::new(cif)),
-                    HeadEncoder::Caf(CafEncoder::new(caf, pose.upright_pose)),
-                ];
-                match rest {
-                    [] => {}
-                    [HeadMeta::Caf(dense)] => {
-                        encoders.push(HeadEncoder::Caf(CafEncoder::dense(dense, caf, pose.upright_pose)))
-                    }
-                    _ => return Err(Error::invalid("heads", "expected CIF, CAF and at most a dense CAF")),
-                }
-                encoders
-            }
-            _ => return Err(Error::invalid("heads", "expected CIF, CAF and at most a dense CAF")),
+        let bad_heads = || Error::invalid("heads", "expected CIF, CAF, at most a dense CAF, and a TCAF for pairs");
+        let (cif, caf, rest) = match heads {
+            [HeadMeta::Cif(cif), HeadMeta::Caf(caf), rest @ ..] => (cif, caf, rest),
+            _ => return Err(bad_heads()),
         };
+        let mut encoders =
+            vec![HeadEncoder::Cif(CifEncoder::new(cif)), HeadEncoder::Caf(CafEncoder::new(caf, pose.upright_pose))];
+        let (dense, tcaf) = match rest {
+            [] => (None, None),
+            [HeadMeta::Caf(dense)] => (Some(dense), None),
+            [HeadMeta::Tcaf(tcaf)] => (None, Some(tcaf)),
+            [HeadMeta::Caf(dense), HeadMeta::Tcaf(tcaf)] => (Some(dense), Some(tcaf)),
+            _ => return Err(bad_heads()),
+        };
+        if let Some(dense) = dense {
+            encoders.push(HeadEncoder::Caf(CafEncoder::dense(dense, caf, pose.upright_pose)));
+        }
+        match (tcaf, matches!(transforms, Transforms::Pairs(_))) {
+            (Some(tcaf), true) => encoders.push(HeadEncoder::Tcaf(TcafEncoder::new(tcaf, pose.upright_pose))),
+            (None, false) => {}
+            (Some(_), false) => return Err(Error::invalid("heads", "a TCAF head trains on frame pairs")),
+            (None, true) => return Err(Error::invalid("heads", "frame pairs train a TCAF head, and there is none")),
+        }
         let ids: Vec<u64> = coco.images_with_people(min_kp_anns.max(1)).iter().map(|image| image.id).collect();
         if ids.is_empty() {
             return Err(Error::invalid(
@@ -131,26 +144,59 @@ impl TrainingData {
     /// Decodes, transforms and encodes image `index` of the dataset (random choices from
     /// `rng`): the normalized image and every head's targets.
     pub fn sample(&self, index: usize, rng: &mut StdRng) -> Result<Encoded> {
-        let id = self.ids[index];
-        let entry = self.coco.image(id).ok_or_else(|| Error::invalid("dataset", format!("no image {id}")))?;
-        let path = self.image_dir.join(&entry.file_name);
-        let sample = Sample::new(read_image(&path)?, self.coco.ground_truth(id).to_vec());
-        let sample = match &self.transforms {
-            Transforms::Train(config) => augment::train(sample, self.pose, config, rng),
-            Transforms::Eval(edge) => augment::eval(sample, *edge),
-        }
-        .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
-        let (w, h) = sample.image.dimensions();
+        let (sample, path) = self.read(index)?;
+        let named = |e: Error| Error::invalid(path.display().to_string(), e.to_string());
+        let frames = match &self.transforms {
+            Transforms::Train(config) => vec![augment::train(sample, self.pose, config, rng).map_err(named)?],
+            Transforms::Eval(edge) => vec![augment::eval(sample, *edge).map_err(named)?],
+            Transforms::Pairs(config) => {
+                // the replacing frame of `RandomizeOneFrame`: another image, drawn from the seed
+                let other = match self.len() {
+                    1 => None,
+                    n => Some(self.read((index + rng.random_range(1..n)) % n)?.0),
+                };
+                augment::pair::single_image_pair(sample, other, self.pose, config, rng).map_err(named)?.to_vec()
+            }
+        };
+        let current = &frames[0];
+        let (w, h) = current.image.dimensions();
         let size = (w as usize, h as usize);
+        let tracked = |frame: &Sample| -> Vec<TrackedGroundTruth> {
+            frame
+                .annotations
+                .iter()
+                .zip(&frame.track_ids)
+                .map(|(truth, &track_id)| TrackedGroundTruth { track_id, truth: truth.clone() })
+                .collect()
+        };
         let targets = self
             .encoders
             .iter()
             .map(|encoder| match encoder {
-                HeadEncoder::Cif(e) => e.encode(&sample.annotations, size, Some(sample.valid_area)),
-                HeadEncoder::Caf(e) => e.encode(&sample.annotations, size, Some(sample.valid_area)),
+                HeadEncoder::Cif(e) => e.encode(&current.annotations, size, Some(current.valid_area)),
+                HeadEncoder::Caf(e) => e.encode(&current.annotations, size, Some(current.valid_area)),
+                HeadEncoder::Tcaf(e) => match frames.get(1) {
+                    Some(previous) => e.encode(&tracked(current), &tracked(previous), size),
+                    None => e.encode(&[], &[], size),
+                },
             })
             .collect();
-        Ok(Encoded { image: normalize(&sample.image), shape: [3, h as usize, w as usize], targets })
+        if let Some(other) = frames.iter().find(|f| f.image.dimensions() != (w, h)) {
+            return Err(named(Error::invalid(
+                "pair",
+                format!("frames of {:?} and {:?}", (w, h), other.image.dimensions()),
+            )));
+        }
+        let images = frames.iter().map(|frame| normalize(&frame.image)).collect();
+        Ok(Encoded { images, shape: [3, h as usize, w as usize], targets })
+    }
+
+    /// Image `index` with its annotations, and its file.
+    fn read(&self, index: usize) -> Result<(Sample, PathBuf)> {
+        let id = self.ids[index];
+        let entry = self.coco.image(id).ok_or_else(|| Error::invalid("dataset", format!("no image {id}")))?;
+        let path = self.image_dir.join(&entry.file_name);
+        Ok((Sample::new(read_image(&path)?, self.coco.ground_truth(id).to_vec()), path))
     }
 
     /// The batches of epoch `epoch`: the images in an order shuffled by `(seed, epoch)` when
@@ -198,7 +244,8 @@ impl TrainingData {
                 format!("images of shapes {shape:?} and {:?} do not stack", other.shape),
             ));
         }
-        let images = samples.iter().flat_map(|s| s.image.iter().copied()).collect();
+        let frames = samples[0].images.len();
+        let images = samples.iter().flat_map(|s| s.images.iter().flatten().copied()).collect();
         let targets = (0..self.encoders.len())
             .map(|head| {
                 let views: Vec<_> = samples.iter().map(|s| s.targets[head].view()).collect();
@@ -206,7 +253,7 @@ impl TrainingData {
             })
             .collect::<Result<_>>()?;
         let image_ids = indices.iter().map(|&i| self.ids[i]).collect();
-        Ok(Batch { images, shape: [indices.len(), shape[0], shape[1], shape[2]], targets, image_ids })
+        Ok(Batch { images, shape: [frames * indices.len(), shape[0], shape[1], shape[2]], targets, image_ids })
     }
 }
 

@@ -17,6 +17,8 @@ use crate::metadata::PoseMeta;
 use crate::preprocess::{Geometry, Padding, Preprocess};
 use crate::{Error, Result};
 
+pub mod pair;
+
 /// The augmentation settings, with openpifpaf's CocoKp defaults.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AugmentConfig {
@@ -48,6 +50,8 @@ pub struct Sample {
     pub annotations: Vec<GroundTruth>,
     /// Where the image has content (outside it: padding).
     pub valid_area: [f64; 4],
+    /// For a frame of a tracking pair, the track of each annotation (empty otherwise).
+    pub track_ids: Vec<i64>,
 }
 
 impl Sample {
@@ -55,7 +59,7 @@ impl Sample {
     pub fn new(image: RgbImage, annotations: Vec<GroundTruth>) -> Self {
         let (w, h) = image.dimensions();
         let valid_area = [0.0, 0.0, f64::from(w) - 1.0, f64::from(h) - 1.0];
-        Self { image, annotations, valid_area }
+        Self { image, annotations, valid_area, track_ids: Vec::new() }
     }
 
     /// `HFlip`: mirrors image, keypoints (swapped by `flip`, except in crowds), boxes and
@@ -96,15 +100,37 @@ impl Sample {
 
     /// `Crop(edge, use_area_of_interest=True)`: a random `edge`-sided window near the
     /// annotated people; boxes clipped to the new valid area, annotations without box left out.
-    fn crop(mut self, edge: u32, rng: &mut impl Rng) -> Self {
+    fn crop(self, edge: u32, rng: &mut impl Rng) -> Self {
         let (w, h) = self.image.dimensions();
         let interest = area_of_interest(&self.annotations, self.valid_area);
+        let mut sticky = [0.0; 2];
+        for (d, size) in [w, h].into_iter().enumerate() {
+            // drawn where `random_location` draws: only when the window is smaller
+            if size > edge + 1 {
+                sticky[d] = rng.random::<f64>();
+            }
+        }
+        let window = Window { edge, valid_area: self.valid_area, interest, sticky, shift: [0.0; 2] };
+        self.crop_at(&window)
+    }
+
+    /// The crop of [`Sample::crop`] at a window chosen already (a pair's frames share one).
+    fn crop_at(mut self, window: &Window) -> Self {
+        let (w, h) = self.image.dimensions();
+        let edge = window.edge;
         let mut offset = [0u32; 2];
         for (d, size) in [w, h].into_iter().enumerate() {
             if size > edge {
-                let valid = (self.valid_area[d], self.valid_area[d + 2]);
-                offset[d] =
-                    random_location(f64::from(size - 1), valid, (interest[d], interest[d + 2]), f64::from(edge), rng);
+                let valid = (window.valid_area[d], window.valid_area[d + 2]);
+                let interest = (window.interest[d], window.interest[d + 2]);
+                offset[d] = random_location(
+                    f64::from(size - 1),
+                    valid,
+                    interest,
+                    f64::from(edge),
+                    window.sticky[d],
+                    window.shift[d],
+                );
             }
         }
         let (new_w, new_h) = (edge.min(w - offset[0]), edge.min(h - offset[1]));
@@ -135,14 +161,26 @@ impl Sample {
                 ann.bbox[d + 2] = corner - ann.bbox[d];
             }
         }
-        self.annotations.retain(|a| a.bbox[2] > 0.0 && a.bbox[3] > 0.0);
+        let kept: Vec<bool> = self.annotations.iter().map(|a| a.bbox[2] > 0.0 && a.bbox[3] > 0.0).collect();
+        let mut keep = kept.iter();
+        self.annotations.retain(|_| *keep.next().unwrap_or(&false));
+        if self.track_ids.len() == kept.len() {
+            let mut keep = kept.iter();
+            self.track_ids.retain(|_| *keep.next().unwrap_or(&false));
+        }
         self
     }
 
     /// `CenterPad(edge)`: pads to at least `edge` a side, centred, with colour `fill`.
-    fn center_pad(mut self, edge: u32, fill: [u8; 3]) -> Self {
+    fn center_pad(self, edge: u32, fill: [u8; 3]) -> Self {
         let (w, h) = self.image.dimensions();
         let (left, top) = (edge.saturating_sub(w) / 2, edge.saturating_sub(h) / 2);
+        self.pad_at(edge, [left, top], fill)
+    }
+
+    /// Pads to at least `edge` a side with the image at `[left, top]`.
+    fn pad_at(mut self, edge: u32, [left, top]: [u32; 2], fill: [u8; 3]) -> Self {
+        let (w, h) = self.image.dimensions();
         let mut padded = RgbImage::from_pixel(w.max(edge), h.max(edge), image::Rgb(fill));
         image::imageops::replace(&mut padded, &self.image, i64::from(left), i64::from(top));
         self.image = padded;
@@ -162,6 +200,16 @@ impl Sample {
 
 /// openpifpaf's training transforms on `sample` of a dataset with pose `pose`.
 pub fn train(sample: Sample, pose: &PoseMeta, config: &AugmentConfig, rng: &mut impl Rng) -> Result<Sample> {
+    let sample = flip_and_rescale(sample, pose, config, rng)?;
+    let sample = sample.crop(config.square_edge, rng);
+    let grey = rng.random_range(0..255u8);
+    let mut sample = sample.center_pad(config.square_edge, [grey; 3]);
+    photometric(&mut sample.image, config, rng)?;
+    Ok(sample)
+}
+
+/// `HFlip` and `RescaleRelative`.
+fn flip_and_rescale(sample: Sample, pose: &PoseMeta, config: &AugmentConfig, rng: &mut impl Rng) -> Result<Sample> {
     let mut sample = sample;
     if rng.random_bool(config.hflip.clamp(0.0, 1.0)) {
         sample = sample.hflip(&pose.hflip_indices());
@@ -172,20 +220,21 @@ pub fn train(sample: Sample, pose: &PoseMeta, config: &AugmentConfig, rng: &mut 
     let stretch = s_lo + rng.random::<f64>() * (s_hi - s_lo);
     let (w, h) = sample.image.dimensions();
     let (tw, th) = ((f64::from(w) * scale * stretch) as u32, (f64::from(h) * scale) as u32);
-    sample = sample.rescale(tw, th)?;
-    sample = sample.crop(config.square_edge, rng);
-    let grey = rng.random_range(0..255u8);
-    sample = sample.center_pad(config.square_edge, [grey; 3]);
+    sample.rescale(tw, th)
+}
+
+/// The colour transforms: jitter, JPEG artefacts, grayscale (when [`AugmentConfig::colour`]).
+fn photometric(image: &mut RgbImage, config: &AugmentConfig, rng: &mut impl Rng) -> Result<()> {
     if config.colour {
-        colour_jitter(&mut sample.image, rng);
+        colour_jitter(image, rng);
         if rng.random_bool(0.1) {
-            sample.image = jpeg_artefacts(&sample.image, 50)?;
+            *image = jpeg_artefacts(image, 50)?;
         }
         if rng.random_bool(0.01) {
-            grayscale(&mut sample.image);
+            grayscale(image);
         }
     }
-    Ok(sample)
+    Ok(())
 }
 
 /// openpifpaf's transforms without augmentation (validation): `RescaleAbsolute(edge)` and
@@ -214,8 +263,21 @@ fn area_of_interest(annotations: &[GroundTruth], va: [f64; 4]) -> [f64; 4] {
     [left, top, right - left, bottom - top]
 }
 
-/// `Crop.random_location_1d` with its defaults (tail 0.1, no shift).
-fn random_location(length: f64, valid: (f64, f64), interest: (f64, f64), crop: f64, rng: &mut impl Rng) -> u32 {
+/// Where a crop goes: its side, the valid area and area of interest it keeps to, the uniform
+/// draws that place it (one per axis) and a camera shift in pixels (openpifpaf's pair `Crop`
+/// shifts the second frame's window).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Window {
+    edge: u32,
+    valid_area: [f64; 4],
+    interest: [f64; 4],
+    sticky: [f64; 2],
+    shift: [f64; 2],
+}
+
+/// `Crop.random_location_1d` with tail 0.1 and `fix_inconsistent`, `uniform` its random draw
+/// in `[0, 1)` and `shift` its camera shift.
+fn random_location(length: f64, valid: (f64, f64), interest: (f64, f64), crop: f64, uniform: f64, shift: f64) -> u32 {
     if length <= crop {
         return 0;
     }
@@ -224,8 +286,9 @@ fn random_location(length: f64, valid: (f64, f64), interest: (f64, f64), crop: f
     let interest_min = interest.0.clamp(0.0, length);
     let interest_len = interest.1.clamp(0.0, length - interest_min);
     let tail = 0.1;
-    let sticky = (-tail + 2.0 * tail * rng.random::<f64>()).clamp(0.0, 1.0);
+    let sticky = (-tail + 2.0 * tail * uniform).clamp(0.0, 1.0);
     if interest_len > crop {
+        let sticky = (sticky + shift / interest_len).clamp(0.0, 1.0);
         return (interest_min + (interest_len - crop) * sticky) as u32;
     }
     let mut min_v = interest_min + interest_len - crop;
@@ -239,6 +302,7 @@ fn random_location(length: f64, valid: (f64, f64), interest: (f64, f64), crop: f
     }
     let min_v = min_v.clamp(0.0, length - crop);
     let max_v = max_v.clamp(0.0, length - crop).max(min_v);
+    let sticky = (sticky + shift / (max_v - min_v + 1e-3)).clamp(0.0, 1.0);
     (min_v + (max_v - min_v) * sticky) as u32
 }
 
