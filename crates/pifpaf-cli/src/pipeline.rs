@@ -90,7 +90,8 @@ pub fn run(
             }
         });
         let mut batch: Vec<Loaded> = Vec::with_capacity(images.batch_size);
-        let mut received = loaded_rx.iter();
+        // owned, so that the reader thread stops when this loop does
+        let mut received = loaded_rx.into_iter();
         loop {
             batch.clear();
             batch.extend(received.by_ref().take(images.batch_size));

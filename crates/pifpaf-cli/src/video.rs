@@ -107,7 +107,8 @@ pub struct Args {
     /// Write openpifpaf's JSON lines here.
     #[arg(long)]
     json_output: Option<PathBuf>,
-    /// Also write the tracks as a PoseTrack 2018 file (as openpifpaf's tracking evaluation).
+    /// Also write the tracks as a PoseTrack 2018 file (as openpifpaf's tracking evaluation;
+    /// `eval-posetrack` reads poseval's annolist files, to which poseval converts these).
     #[arg(long)]
     posetrack_output: Option<PathBuf>,
     /// Also write the video with each track's skeleton in its colour and its id (needs ffmpeg).
@@ -217,7 +218,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     };
 
     let expected = info.frame_count.map(|n| {
-        let remaining = n.saturating_sub(args.start_frame).div_ceil(args.skip_frames + 1);
+        let remaining = n.saturating_sub(args.start_frame).div_ceil(args.skip_frames.saturating_add(1));
         args.max_frames.map_or(remaining, |max| remaining.min(max))
     });
     let progress = match (quiet, expected) {
@@ -234,6 +235,8 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         video: None,
     };
 
+    // errors past the source's own name the source and the frame
+    let at = |index: u64| format!("{}: frame {index}", info.name.display());
     let started = Instant::now();
     let (mut network_time, mut tracking_time) = (Duration::ZERO, Duration::ZERO);
     let (loaded_tx, loaded_rx) = sync_channel::<Result<Loaded>>(2);
@@ -242,7 +245,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         scope.spawn(move || {
             for frame in source {
                 let loaded = frame.map_err(anyhow::Error::from).and_then(|frame| {
-                    let prepared = preprocess.apply(&frame.image).with_context(|| format!("frame {}", frame.index))?;
+                    let prepared = preprocess.apply(&frame.image).with_context(|| at(frame.index))?;
                     Ok(Loaded { frame, prepared })
                 });
                 let failed = loaded.is_err();
@@ -256,7 +259,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             for computed in computed_rx {
                 let start = Instant::now();
                 let index = computed.frame.index;
-                let poses = tracker.next(&computed.fields).with_context(|| format!("frame {index}"))?;
+                let poses = tracker.next(&computed.fields).with_context(|| at(index))?;
                 tracking_time += start.elapsed();
                 let poses: Vec<TrackedPose> = poses
                     .into_iter()
@@ -272,8 +275,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         for loaded in loaded_rx {
             let Loaded { frame, prepared } = loaded?;
             let start = Instant::now();
-            let fields =
-                network.frame_fields(&prepared, &mut cache).with_context(|| format!("frame {}", frame.index))?;
+            let fields = network.frame_fields(&prepared, &mut cache).with_context(|| at(frame.index))?;
             network_time += start.elapsed();
             if computed_tx.send(Computed { frame, transform: prepared.transform, fields }).is_err() {
                 break;
@@ -283,7 +285,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         writer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))?
     });
     progress.finish_and_clear();
-    let n_frames = n_frames.with_context(|| info.name.display().to_string())?;
+    let n_frames = n_frames?;
     finish(args, outputs)?;
 
     let per_frame = |d: Duration| d.as_secs_f64() * 1000.0 / n_frames.max(1) as f64;
@@ -325,7 +327,11 @@ fn write_frame(
         pifpaf::draw::draw_tracks(&mut image, poses, skeleton);
         let video = match &mut outputs.video {
             Some(video) => video,
-            None => outputs.video.insert(VideoWriter::create(path, width, height, info.fps, &Default::default())?),
+            None => {
+                // the frames kept play at the source's pace
+                let fps = info.fps / args.skip_frames.saturating_add(1) as f64;
+                outputs.video.insert(VideoWriter::create(path, width, height, fps, &Default::default())?)
+            }
         };
         video.write_frame(&image)?;
     }

@@ -93,11 +93,6 @@ impl FeatureCache {
         Self::default()
     }
 
-    /// Forgets the previous frame (openpifpaf's `eval_reset`).
-    pub fn clear(&mut self) {
-        self.previous = None;
-    }
-
     /// The features to pair with `current`, which then become the previous frame's: the
     /// cached ones, or `current` itself on the first frame or when the frame size changed (the
     /// running cache substitutes the current frame for a missing or odd-sized one).

@@ -65,25 +65,26 @@ pub struct AnnotationJson {
     pub category_id: u32,
 }
 
-/// Rounds half to even at `digits` decimals, as numpy's `around` does.
-fn around(value: f64, digits: i32) -> f64 {
-    let factor = 10f64.powi(digits);
-    (value * factor).round_ties_even() / factor
+/// The bounding box `[x, y, w, h]` of the `keypoints` with a confidence, each grown by its
+/// joint scale, in single precision (openpifpaf `Annotation.bbox_from_keypoints`); zeros when
+/// none has a confidence.
+pub fn keypoint_box(keypoints: &[Keypoint]) -> [f32; 4] {
+    let visible = || keypoints.iter().filter(|k| k.confidence > 0.0);
+    if visible().next().is_none() {
+        return [0.0; 4];
+    }
+    let x = visible().map(|k| k.x - k.scale).fold(f32::INFINITY, f32::min);
+    let y = visible().map(|k| k.y - k.scale).fold(f32::INFINITY, f32::min);
+    let x2 = visible().map(|k| k.x + k.scale).fold(f32::NEG_INFINITY, f32::max);
+    let y2 = visible().map(|k| k.y + k.scale).fold(f32::NEG_INFINITY, f32::max);
+    [x, y, x2 - x, y2 - y]
 }
 
 impl Annotation {
     /// The bounding box `[x, y, w, h]` of the visible keypoints grown by their joint scales
     /// (openpifpaf `Annotation.bbox_from_keypoints`); zeros when none is visible.
     pub fn bbox(&self) -> [f32; 4] {
-        let visible = || self.keypoints.iter().filter(|k| k.confidence > 0.0);
-        if visible().next().is_none() {
-            return [0.0; 4];
-        }
-        let x = visible().map(|k| k.x - k.scale).fold(f32::INFINITY, f32::min);
-        let y = visible().map(|k| k.y - k.scale).fold(f32::INFINITY, f32::min);
-        let x2 = visible().map(|k| k.x + k.scale).fold(f32::NEG_INFINITY, f32::max);
-        let y2 = visible().map(|k| k.y + k.scale).fold(f32::NEG_INFINITY, f32::max);
-        [x, y, x2 - x, y2 - y]
+        keypoint_box(&self.keypoints)
     }
 
     /// openpifpaf's JSON: coordinates rounded to two digits, visible confidences at least 0.01
@@ -95,13 +96,13 @@ impl Annotation {
             .iter()
             .flat_map(|k| {
                 let c = if k.confidence > 0.0 { k.confidence.max(0.01) } else { k.confidence };
-                [k.x, k.y, c].map(|v| around(f64::from(v), 2))
+                [k.x, k.y, c].map(|v| crate::numpy::around(f64::from(v), 2))
             })
             .collect();
         AnnotationJson {
             keypoints,
-            bbox: self.bbox().map(|v| around(f64::from(v), 2)),
-            score: around(f64::from(self.score), 3).max(0.001),
+            bbox: self.bbox().map(|v| crate::numpy::around(f64::from(v), 2)),
+            score: crate::numpy::around(f64::from(self.score), 3).max(0.001),
             category_id: self.category_id,
         }
     }

@@ -20,6 +20,7 @@ pub mod eval;
 pub mod fields;
 pub mod headmeta;
 pub mod metadata;
+mod numpy;
 pub mod preprocess;
 pub mod tracking;
 pub mod video;

@@ -70,19 +70,6 @@ impl TcafEncoder {
         Self { caf, n_keypoints: meta.keypoints.len() }
     }
 
-    /// With `b_min` of `bmin` pixels (openpifpaf `--posetrack-bmin`).
-    pub fn with_bmin(mut self, bmin: f64) -> Self {
-        self.caf.bmin = bmin;
-        self
-    }
-
-    /// With or without leaving out associations that have a joint outside the field
-    /// (openpifpaf's `Tcaf` meta defaults to without; `Posetrack2018` sets it).
-    pub fn with_only_in_field_of_view(mut self, only: bool) -> Self {
-        self.caf.only_in_field_of_view = only;
-        self
-    }
-
     /// The targets between the annotations of the `current` frame A and of the `previous`
     /// frame B, on frame A's image of `(width, height)` pixels.
     ///

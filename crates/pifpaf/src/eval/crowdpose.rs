@@ -181,7 +181,7 @@ impl CrowdPoseEvaluator {
         }
         // numpy sums pairwise, this in order: the mean can differ in its last bit, which moves
         // the rounded value only for a mean within that bit of a rounding boundary.
-        Ok(numpy_round4(sum / (s.t * s.r * s.k * s.m) as f64))
+        Ok(crate::numpy::around(sum / (s.t * s.r * s.k * s.m) as f64, 4))
     }
 }
 
@@ -248,11 +248,6 @@ fn set_box_areas(path: &Path, dataset: &mut Dataset, category_id: u64) -> Result
 /// Whether xtcocotools keeps the detection: some keypoint has a confidence above 0.
 fn has_positive_confidence(detection: &Annotation) -> bool {
     detection.keypoints.as_ref().is_some_and(|k| k.chunks_exact(3).any(|p| p[2] > 0.0))
-}
-
-/// `round(x, 4)` of a numpy float: `rint(x * 10⁴) / 10⁴`, halves to even.
-fn numpy_round4(x: f64) -> f64 {
-    (x * 1e4).round_ties_even() / 1e4
 }
 
 #[cfg(test)]
@@ -378,13 +373,13 @@ mod tests {
 
     #[test]
     fn rounding_is_numpys() {
-        assert_eq!(numpy_round4(0.34435), 0.3444);
-        assert_eq!(numpy_round4(0.000_05), 0.0);
-        assert_eq!(numpy_round4(-1.0), -1.0);
-        assert_eq!(numpy_round4(0.123_449_999), 0.1234);
+        assert_eq!(crate::numpy::around(0.34435, 4), 0.3444);
+        assert_eq!(crate::numpy::around(0.000_05, 4), 0.0);
+        assert_eq!(crate::numpy::around(-1.0, 4), -1.0);
+        assert_eq!(crate::numpy::around(0.123_449_999, 4), 0.1234);
         // Python's own `round` gives 0.3443, 0.0003 and 0.1235 for these.
-        assert_eq!(numpy_round4(0.000_25), 0.0002);
-        assert_eq!(numpy_round4(0.12345), 0.1234);
+        assert_eq!(crate::numpy::around(0.000_25, 4), 0.0002);
+        assert_eq!(crate::numpy::around(0.12345, 4), 0.1234);
     }
 
     #[test]

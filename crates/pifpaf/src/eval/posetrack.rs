@@ -88,7 +88,7 @@ impl TrackingMetrics {
         }
         for values in [&mut metrics.mota, &mut metrics.motp, &mut metrics.pre, &mut metrics.rec] {
             let defined: Vec<f64> = values[..NUM_JOINTS].iter().copied().filter(|v| !v.is_nan()).collect();
-            values[NUM_JOINTS] = mot::numpy_sum(&defined) / defined.len() as f64;
+            values[NUM_JOINTS] = crate::numpy::sum(&defined) / defined.len() as f64;
         }
         metrics
     }
@@ -113,7 +113,7 @@ impl TrackingMetrics {
         let mut cells = [0.0; 11];
         for (cell, group) in cells.iter_mut().zip(GROUPS) {
             let values: Vec<f64> = group.iter().map(|&j| self.mota[j]).collect();
-            *cell = mot::numpy_sum(&values) / values.len() as f64;
+            *cell = crate::numpy::sum(&values) / values.len() as f64;
         }
         cells[7..].copy_from_slice(&[
             self.mota[NUM_JOINTS],

@@ -19,6 +19,7 @@ pub mod track;
 use std::collections::HashMap;
 
 use crate::annotation::Annotation;
+use crate::{Error, Result};
 pub use similarity::{PoseDistance, PoseSimilarity, PoseSimilarityConfig};
 pub use tcaf::{TrackingConfig, TrackingPose};
 pub use track::Track;
@@ -40,6 +41,22 @@ pub struct TrackConfig {
     pub multi_pose_n: usize,
     /// A good track's current pose scores above this (`--tr-minimum-threshold`, 0.1).
     pub minimum_threshold: f64,
+}
+
+impl TrackConfig {
+    /// Checks that the thresholds are scores (in `[0, 1]`; openpifpaf asserts the minimum is
+    /// not negative, so that a missing pose is never good).
+    pub fn validated(&self) -> Result<()> {
+        let thresholds = [
+            ("single-pose threshold", self.single_pose_threshold),
+            ("multi-pose threshold", self.multi_pose_threshold),
+            ("minimum threshold", self.minimum_threshold),
+        ];
+        match thresholds.iter().find(|(_, v)| !(0.0..=1.0).contains(v)) {
+            Some((what, value)) => Err(Error::invalid(*what, format!("{value} is not in [0, 1]"))),
+            None => Ok(()),
+        }
+    }
 }
 
 impl Default for TrackConfig {
@@ -77,16 +94,6 @@ impl Tracks {
     /// Forgets every track: the next frame starts a new sequence.
     pub fn reset(&mut self) {
         *self = Self::new(self.config);
-    }
-
-    /// The tracks alive, oldest first.
-    pub fn active(&self) -> &[Track] {
-        &self.active
-    }
-
-    /// The current frame number, 1 for the first frame, 0 before it.
-    pub fn frame(&self) -> u64 {
-        self.frame
     }
 
     /// Moves on to the next frame and returns its number.

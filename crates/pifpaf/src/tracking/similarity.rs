@@ -10,7 +10,6 @@ use crate::annotation::{Annotation, Keypoint};
 use crate::decoder::{CifCaf, CifCafConfig};
 use crate::headmeta::{CafMeta, CifMeta};
 use crate::tracking::Track;
-use crate::tracking::track::numpy_sum;
 use crate::{Error, Result};
 
 /// The cost of a pair that cannot match: a track too old, or with no pose to compare.
@@ -63,6 +62,15 @@ impl PoseDistance {
         Self::Oks { track_poses: vec![1], inflate: 1.0 }
     }
 
+    /// This distance with OKS sigmas times `inflate` (`--posesimilarity-oks-inflate`); a
+    /// Euclidean distance stays as it is.
+    pub fn inflated(self, inflate: f64) -> Self {
+        match self {
+            Self::Oks { track_poses, .. } => Self::Oks { track_poses, inflate },
+            euclidean => euclidean,
+        }
+    }
+
     fn track_poses(&self) -> &[usize] {
         match self {
             Self::Euclidean { track_poses } | Self::Oks { track_poses, .. } => track_poses,
@@ -105,6 +113,12 @@ impl PoseSimilarity {
         if let Some(&n) = config.distance.track_poses().iter().find(|&&n| n == 0) {
             return Err(Error::invalid("pose distance", format!("track pose {n}: counts from 1, the latest")));
         }
+        if let PoseDistance::Oks { inflate, .. } = config.distance
+            && !(inflate.is_finite() && inflate > 0.0)
+        {
+            return Err(Error::invalid("OKS inflate", format!("{inflate} is not a positive factor")));
+        }
+        config.tracks.validated()?;
         let invalid = invalid_keypoints(&cif.dataset, &cif.keypoints);
         let valid_keypoints = (0..cif.keypoints.len()).filter(|i| !invalid.contains(i)).collect();
         Ok(Self {
@@ -119,11 +133,6 @@ impl PoseSimilarity {
     /// Forgets every track: the next frame starts a new sequence.
     pub fn reset(&mut self) {
         self.tracks.reset();
-    }
-
-    /// The tracks alive after the last frame.
-    pub fn tracks(&self) -> &Tracks {
-        &self.tracks
     }
 
     /// Decodes the next frame and returns the good tracks' poses in it.
@@ -198,7 +207,7 @@ impl PoseSimilarity {
                         }
                     })
                     .collect();
-                f64::from(numpy_sum(&distances) / distances.len() as f32)
+                f64::from(crate::numpy::sum(&distances) / distances.len() as f32)
             }
             PoseDistance::Oks { inflate, .. } => {
                 let visible: Vec<_> = pairs().filter(|(_, a, b)| a.confidence > 0.0 && b.confidence > 0.0).collect();

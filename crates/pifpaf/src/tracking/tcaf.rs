@@ -12,7 +12,7 @@ use ndarray::ArrayView4;
 
 use super::{TrackConfig, TrackedPose, Tracks, invalid_keypoints};
 use crate::Result;
-use crate::annotation::Keypoint;
+use crate::annotation::{Keypoint, keypoint_box};
 use crate::decoder::occupancy::Occupancy;
 use crate::decoder::{CifCaf, CifCafConfig, InitialPose};
 use crate::headmeta::{CafMeta, CifMeta, TcafMeta};
@@ -50,6 +50,7 @@ pub struct TrackingPose {
 impl TrackingPose {
     /// A tracker over a network's single-frame `cif` and `caf` heads and its `tcaf` head.
     pub fn new(cif: &CifMeta, caf: &CafMeta, tcaf: &TcafMeta, config: TrackingConfig) -> Result<Self> {
+        config.tracks.validated()?;
         Ok(Self {
             generator: CifCaf::spatio_temporal(cif, caf, tcaf, config.decoder.clone())?,
             n_keypoints: cif.keypoints.len(),
@@ -62,11 +63,6 @@ impl TrackingPose {
     /// Forgets every track: the next frame starts a new sequence.
     pub fn reset(&mut self) {
         self.tracks.reset();
-    }
-
-    /// The tracks alive after the last frame.
-    pub fn tracks(&self) -> &Tracks {
-        &self.tracks
     }
 
     /// Decodes the next frame from its CIF and CAF fields and the TCAF between it and the
@@ -127,7 +123,8 @@ impl TrackingPose {
             if !joints.iter().any(|j| j.confidence > 0.0) {
                 continue;
             }
-            let height = box_height(&joints);
+            // openpifpaf sorts by the height of `Annotation.bbox`
+            let height = keypoint_box(&joints)[3];
             initial.push((track.id, joints, height));
         }
         initial.sort_by(|a, b| b.2.total_cmp(&a.2));
@@ -218,13 +215,4 @@ impl TrackingPose {
 /// of `data` but not `joint_scales`.
 fn clear(keypoint: &mut Keypoint) {
     *keypoint = Keypoint { scale: keypoint.scale, ..Keypoint::default() };
-}
-
-/// The height of the box around the confident joints, each widened by its scale (openpifpaf
-/// `Annotation.bbox`, in single precision as it computes it).
-fn box_height(joints: &[Keypoint]) -> f32 {
-    let visible = || joints.iter().filter(|j| j.confidence > 0.0);
-    let top = visible().map(|j| j.y - j.scale).fold(f32::INFINITY, f32::min);
-    let bottom = visible().map(|j| j.y + j.scale).fold(f32::NEG_INFINITY, f32::max);
-    if top.is_finite() { bottom - top } else { 0.0 }
 }

@@ -1,8 +1,6 @@
 //! A track: one person's poses over frames, and the scores that decide whether it is shown and
 //! kept (paper Sec. IV-B "From Spatio-Temporal Poses to Tracks"; openpifpaf `TrackAnnotation`).
 
-use std::ops::Add;
-
 use crate::annotation::Annotation;
 
 /// Frames a track's score looks back over ([`Track::score`]).
@@ -26,7 +24,7 @@ fn pose_score_weights(n: usize) -> Vec<f64> {
     for w in weights.iter_mut().rev().take(2) {
         *w = 0.0;
     }
-    let sum = numpy_sum(&weights);
+    let sum = crate::numpy::sum(&weights);
     weights.iter().map(|w| w / sum).collect()
 }
 
@@ -41,26 +39,7 @@ pub fn pose_score(pose: &Annotation) -> f64 {
     }
     let weighted: Vec<f64> =
         confidences.iter().zip(pose_score_weights(confidences.len())).map(|(&c, w)| f64::from(c) * w).collect();
-    numpy_sum(&weighted)
-}
-
-/// The sum `numpy.sum` computes for fewer than 128 values: eight interleaved partial sums
-/// combined pairwise, then the rest added in order — so scores compare with openpifpaf's to the
-/// bit where thresholds decide.
-pub(super) fn numpy_sum<T: Copy + Default + Add<Output = T>>(values: &[T]) -> T {
-    if values.len() < 8 {
-        return values.iter().fold(T::default(), |acc, &v| acc + v);
-    }
-    let blocks = values.len() - values.len() % 8;
-    let mut p = [T::default(); 8];
-    p.copy_from_slice(&values[..8]);
-    for chunk in values[8..blocks].chunks_exact(8) {
-        for (p, &v) in p.iter_mut().zip(chunk) {
-            *p = *p + v;
-        }
-    }
-    let sum = ((p[0] + p[1]) + (p[2] + p[3])) + ((p[4] + p[5]) + (p[6] + p[7]));
-    values[blocks..].iter().fold(sum, |acc, &v| acc + v)
+    crate::numpy::sum(&weighted)
 }
 
 /// One person's poses, in increasing frame order, under a track id.
@@ -169,13 +148,6 @@ mod tests {
         assert!(pose_score(&pose(&c)) > 0.0);
         let full = pose_score(&pose(&[1.0; 17]));
         assert!((full - 1.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn numpy_sum_matches_plain_sums_closely() {
-        let values: Vec<f64> = (0..17).map(|i| 0.1 * f64::from(i)).collect();
-        assert!((numpy_sum(&values) - values.iter().sum::<f64>()).abs() < 1e-12);
-        assert_eq!(numpy_sum(&[1.0f32, 2.0]), 3.0);
     }
 
     #[test]

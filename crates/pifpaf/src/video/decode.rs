@@ -67,6 +67,12 @@ impl FfmpegDecoder {
                 self.messages = (!messages.is_empty()).then_some(messages);
                 Ok(None)
             }
+            // A frame refused mid-stream (a PPM header out of bounds, say): ffmpeg still writes
+            // and would block on the full pipe, so it is stopped first.
+            Err(error) if !self.frames.ended() => {
+                self.child.kill();
+                Err(error)
+            }
             Err(error) => Err(match (error, self.child.finish()) {
                 (Error::Video { path, reason }, Err(failed)) => Error::video(path, format!("{reason}; {failed}")),
                 (error, _) => error,

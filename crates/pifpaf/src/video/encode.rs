@@ -92,11 +92,6 @@ impl VideoWriter {
         Ok(())
     }
 
-    /// The frames written so far.
-    pub fn frames(&self) -> u64 {
-        self.frames
-    }
-
     /// Closes ffmpeg's input, waits for it to write the file, and renames that into place.
     pub fn finish(mut self) -> Result<()> {
         self.stdin = None;

@@ -10,6 +10,7 @@ use std::thread::JoinHandle;
 
 use serde::Deserialize;
 
+use crate::preprocess::MAX_SIDE;
 use crate::{Error, Result};
 
 /// The programs to run: `ffmpeg` and `ffprobe` found on `PATH` by default.
@@ -94,8 +95,11 @@ impl Ffmpeg {
         let (Some(width), Some(height)) = (stream.width, stream.height) else {
             return Err(Error::video(path, "the video stream has no frame size"));
         };
-        if width == 0 || height == 0 {
-            return Err(Error::video(path, format!("the video stream is {width}x{height} pixels")));
+        if width == 0 || height == 0 || width > MAX_SIDE || height > MAX_SIDE {
+            return Err(Error::video(
+                path,
+                format!("the video stream is {width}x{height} pixels (at most {MAX_SIDE} a side)"),
+            ));
         }
         let rotation = stream
             .side_data_list

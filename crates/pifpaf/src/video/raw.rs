@@ -34,11 +34,19 @@ pub(super) struct RawFrames<R> {
     name: PathBuf,
     /// Frames read so far (the index of the next one).
     frames: u64,
+    /// Whether the stream has ended.
+    ended: bool,
 }
 
 impl<R: Read> RawFrames<R> {
     pub(super) fn new(reader: R, layout: Layout, name: &Path) -> Self {
-        Self { reader: BufReader::with_capacity(1 << 16, reader), layout, name: name.to_owned(), frames: 0 }
+        Self {
+            reader: BufReader::with_capacity(1 << 16, reader),
+            layout,
+            name: name.to_owned(),
+            frames: 0,
+            ended: false,
+        }
     }
 
     /// The next frame, `None` at the end of the stream.
@@ -64,12 +72,21 @@ impl<R: Read> RawFrames<R> {
         Ok(Some(RgbImage::from_raw(width, height, pixels).expect("the buffer holds width * height pixels")))
     }
 
+    /// Whether the stream has ended (a writer that exited), as opposed to a frame refused while
+    /// the writer still writes.
+    pub(super) fn ended(&self) -> bool {
+        self.ended
+    }
+
     /// Reads into `buf` until it is full or the stream ends; the bytes read.
     fn fill(&mut self, buf: &mut [u8]) -> Result<usize> {
         let mut filled = 0;
         while filled < buf.len() {
             match self.reader.read(&mut buf[filled..]) {
-                Ok(0) => break,
+                Ok(0) => {
+                    self.ended = true;
+                    break;
+                }
                 Ok(n) => filled += n,
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
                 Err(e) => return Err(Error::io(&self.name, e)),

@@ -12,6 +12,7 @@ use super::decode::{FfmpegDecoder, Input};
 use super::ffmpeg::Ffmpeg;
 use super::images::ImageSequence;
 use super::raw::{Layout, RawFrames};
+use crate::preprocess::MAX_SIDE;
 use crate::{Error, Result};
 
 /// The frame rate of sources that carry none (image directories, standard input, raw
@@ -182,8 +183,11 @@ impl FrameSource {
         name: &Path,
         options: &SourceOptions,
     ) -> Result<Self> {
-        if width == 0 || height == 0 {
-            return Err(Error::invalid("raw frame size", format!("{width}x{height} has no pixels")));
+        if width == 0 || height == 0 || width > MAX_SIDE || height > MAX_SIDE {
+            return Err(Error::invalid(
+                "raw frame size",
+                format!("{width}x{height}: each side must be 1 to {MAX_SIDE}"),
+            ));
         }
         if !(options.fps.is_finite() && options.fps > 0.0) {
             return Err(Error::invalid("fps", format!("{} is not a positive frame rate", options.fps)));
@@ -229,7 +233,7 @@ impl FrameSource {
     fn target(&self) -> u64 {
         match self.yielded {
             0 => self.start_frame,
-            _ => self.position + self.skip_frames,
+            _ => self.position.saturating_add(self.skip_frames),
         }
     }
 

@@ -146,7 +146,7 @@ impl Accumulator {
 
     /// The counts so far, with the distances summed as pandas' `events['D'].sum()`.
     pub(super) fn counts(&self) -> JointCounts {
-        JointCounts { distance_sum: numpy_sum(&self.distances), ..self.counts }
+        JointCounts { distance_sum: crate::numpy::sum(&self.distances), ..self.counts }
     }
 }
 
@@ -158,30 +158,6 @@ fn expensive_edges(costs: &[f64], r: usize) -> Vec<f64> {
     let Some(largest) = largest else { return vec![0.0; costs.len()] };
     let expensive = (2 * r) as f64 * (largest + 1.0) + 1.0;
     costs.iter().map(|&c| if c.is_finite() { c } else { expensive }).collect()
-}
-
-/// numpy's `sum` of a float64 array: pairwise summation in blocks of 8 lanes.
-pub(super) fn numpy_sum(values: &[f64]) -> f64 {
-    const BLOCK: usize = 128;
-    let n = values.len();
-    if n < 8 {
-        values.iter().fold(0.0, |sum, v| sum + v)
-    } else if n <= BLOCK {
-        let mut lanes = [0.0; 8];
-        lanes.copy_from_slice(&values[..8]);
-        let whole = n - n % 8;
-        for chunk in values[8..whole].chunks_exact(8) {
-            for (lane, v) in lanes.iter_mut().zip(chunk) {
-                *lane += v;
-            }
-        }
-        let [a, b, c, d, e, f, g, h] = lanes;
-        let sum = ((a + b) + (c + d)) + ((e + f) + (g + h));
-        values[whole..].iter().fold(sum, |sum, v| sum + v)
-    } else {
-        let half = n / 2 - (n / 2) % 8;
-        numpy_sum(&values[..half]) + numpy_sum(&values[half..])
-    }
 }
 
 #[cfg(test)]
@@ -235,23 +211,5 @@ mod tests {
         assert_eq!((c.objects, c.misses, c.false_positives, c.detections()), (1, 1, 2, 0));
         assert_eq!(c.distance_sum, 0.0);
         assert!(acc.update(&[1], &[2, 3], &[0.1]).is_err());
-    }
-
-    /// numpy's `v[:n].sum()`, bit for bit.
-    #[test]
-    fn sums_like_numpy() {
-        let values: Vec<f64> = (0..300).map(|i| 0.1 * f64::from(i) + 1e-3 / f64::from(i + 1)).collect();
-        let numpy: [(usize, u64); 6] = [
-            (9, 0x400cd297fe7ddb95),
-            (16, 0x402801bb1e70ecd4),
-            (127, 0x408900d7e93ce1f6),
-            (128, 0x4089667186ef0f04),
-            (129, 0x4089ccd7f165e7fa),
-            (300, 0x40b185019bbd9be6),
-        ];
-        for (n, bits) in numpy {
-            assert_eq!(numpy_sum(&values[..n]), f64::from_bits(bits), "{n}");
-        }
-        assert_eq!(numpy_sum(&[]), 0.0);
     }
 }
