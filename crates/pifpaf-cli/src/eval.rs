@@ -21,6 +21,9 @@ pub struct Args {
     /// Dataset whose OKS sigmas are used; `crowdpose` also selects CrowdPose's evaluation.
     #[arg(long, default_value = "cocokp")]
     dataset: Dataset,
+    /// OKS sigmas, one per keypoint, in place of the dataset's.
+    #[arg(long, num_args = 1.., value_delimiter = ',')]
+    sigmas: Option<Vec<f64>>,
     /// Print one JSON object {"stats": [AP, AP50, AP75, APm, APl, AR, AR50, AR75, ARm, ARl]}
     /// (for crowdpose {"stats": [AP, AP50, AP75, AR, AR50, AR75, APeasy, APmedium, APhard]}).
     #[arg(long)]
@@ -28,7 +31,10 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let params = KeypointEvalParams::default().with_f32_sigmas(args.dataset.pose().sigmas);
+    let mut params = KeypointEvalParams::default().with_f32_sigmas(args.dataset.pose().sigmas);
+    if let Some(sigmas) = &args.sigmas {
+        params.sigmas = Some(sigmas.clone());
+    }
     let (stats, table): (Vec<f64>, String) = if args.dataset == Dataset::CrowdPose {
         let stats = evaluate_crowdpose_file(&args.gt, &args.predictions, &params)?;
         (stats.stats.to_vec(), stats.to_string())

@@ -62,6 +62,9 @@ pub struct Args {
     /// Evaluate even when `OUT.stats.json` exists (openpifpaf skips it).
     #[arg(long)]
     eval_no_skip_existing: bool,
+    /// Print one JSON object {"stats", "text_labels"} last.
+    #[arg(long)]
+    json: bool,
     /// Also read the dense-connection CAF head `caf25`.
     #[arg(long)]
     dense_connections: bool,
@@ -228,5 +231,8 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     });
     pifpaf::atomic::write(&stats_path, summary.to_string().as_bytes())
         .with_context(|| format!("cannot write {}", stats_path.display()))?;
+    if args.json {
+        println!("{}", serde_json::json!({"stats": summary["stats"], "text_labels": summary["text_labels"]}));
+    }
     Ok(())
 }

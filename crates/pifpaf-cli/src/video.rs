@@ -242,16 +242,30 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let (loaded_tx, loaded_rx) = sync_channel::<Result<Loaded>>(2);
     let (computed_tx, computed_rx) = sync_channel::<Computed>(2);
     let n_frames = std::thread::scope(|scope| -> Result<u64> {
+        let progress = &progress;
         scope.spawn(move || {
-            for frame in source {
-                let loaded = frame.map_err(anyhow::Error::from).and_then(|frame| {
-                    let prepared = preprocess.apply(&frame.image).with_context(|| at(frame.index))?;
-                    Ok(Loaded { frame, prepared })
-                });
+            let mut source = source;
+            // A frame the source cannot give (an image that does not decode, a truncated last
+            // frame) is skipped with a warning; the frames before and after it are tracked.
+            for frame in source.by_ref() {
+                let frame = match frame {
+                    Ok(frame) => frame,
+                    Err(error) => {
+                        progress.suspend(|| eprintln!("pifpaf: warning: {error}; frame skipped"));
+                        continue;
+                    }
+                };
+                let loaded = preprocess
+                    .apply(&frame.image)
+                    .with_context(|| at(frame.index))
+                    .map(|prepared| Loaded { frame, prepared });
                 let failed = loaded.is_err();
                 if loaded_tx.send(loaded).is_err() || failed {
                     return;
                 }
+            }
+            if let Some(messages) = source.ffmpeg_messages() {
+                progress.suspend(|| eprintln!("pifpaf: warning: ffmpeg reported, and went on: {messages}"));
             }
         });
         let writer = scope.spawn(|| -> Result<u64> {

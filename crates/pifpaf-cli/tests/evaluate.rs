@@ -76,9 +76,12 @@ fn eval_matches_openpifpaf_eval() {
 fn eval_n_images_and_bad_inputs() {
     let dir = temp_dir("eval-inputs");
     let out = dir.join("three");
-    let output = eval(&out, &["--eval-n-images", "3"]);
+    let output = eval(&out, &["--eval-n-images", "3", "--json"]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     assert_eq!(read_json(&PathBuf::from(format!("{}.stats.json", out.display())))["n_images"], 3);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let last: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(last["stats"].as_array().unwrap().len(), 10, "{stdout}");
 
     let missing = dir.join("missing.json");
     let checkpoint = shared().join("reference/fixtures/detector/shufflenetv2k16-detector.pkl");
@@ -93,4 +96,26 @@ fn eval_n_images_and_bad_inputs() {
     ]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success() && stderr.contains("missing.json") && !stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn eval_coco_takes_sigmas_in_place_of_the_datasets() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/apollo-animal/animal");
+    let (gt, predictions) = (dir.join("ground_truth.json"), dir.join("predictions.json"));
+    let (gt, predictions) = (gt.to_str().unwrap(), predictions.to_str().unwrap());
+    let stats = |extra: &[&str]| {
+        let mut args = vec!["eval-coco", "--gt", gt, "--predictions", predictions, "--json"];
+        args.extend_from_slice(extra);
+        let output = pifpaf(&args);
+        (output.status.success(), String::from_utf8_lossy(&output.stdout).into_owned(), output.stderr)
+    };
+    let sigmas: Vec<String> =
+        pifpaf::metadata::Dataset::AnimalPose.pose().sigmas.iter().map(|s| s.to_string()).collect();
+    let by_dataset = stats(&["--dataset", "animal"]);
+    let by_sigmas = stats(&["--sigmas", &sigmas.join(",")]);
+    assert!(by_dataset.0 && by_sigmas.0);
+    assert_eq!(by_dataset.1, by_sigmas.1);
+    let (ok, _, stderr) = stats(&["--sigmas", "0.1,0.2"]);
+    let stderr = String::from_utf8_lossy(&stderr);
+    assert!(!ok && stderr.contains("2 keypoints") && !stderr.contains("panicked"), "{stderr}");
 }

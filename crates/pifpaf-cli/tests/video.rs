@@ -205,3 +205,25 @@ fn bad_sources_and_decoders_are_one_line_errors() {
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
 }
+
+#[test]
+fn a_frame_that_does_not_decode_is_skipped_with_a_warning() {
+    let dir = temp_dir("video-broken-frame");
+    let frames = frames(&dir);
+    std::fs::write(frames.join("001b.jpg"), b"not a jpeg").unwrap();
+    let checkpoint = detector();
+    let output = pifpaf(&[
+        "video",
+        "--source",
+        frames.to_str().unwrap(),
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+        "--long-edge",
+        "321",
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(stderr.contains("001b.jpg") && stderr.contains("frame skipped"), "{stderr}");
+    let lines = String::from_utf8_lossy(&output.stdout).lines().count();
+    assert_eq!(lines, FRAMES, "the other frames are all tracked");
+}

@@ -114,7 +114,8 @@ impl Backend {
 }
 
 /// The frames of a source, in order: an iterator of `Result<Frame>` that ends after the last
-/// frame, after [`SourceOptions::max_frames`], or after its first error. Dropping it early
+/// frame, after [`SourceOptions::max_frames`], or after its first error — except that in an
+/// image directory an image that does not decode is an error for its frame only. Dropping it early
 /// kills and reaps the ffmpeg process it reads.
 pub struct FrameSource {
     /// `None` once the source is exhausted or failed.
@@ -249,9 +250,10 @@ impl FrameSource {
             }
             self.position += 1;
         }
-        let Some((image, path)) = backend.next()? else { return Ok(None) };
         let index = self.position;
+        let next = backend.next();
         self.position += 1;
+        let Some((image, path)) = next? else { return Ok(None) };
         self.yielded += 1;
         Ok(Some(Frame { index, image, timestamp_s: index as f64 / self.info.fps, path }))
     }
@@ -262,7 +264,10 @@ impl Iterator for FrameSource {
 
     fn next(&mut self) -> Option<Self::Item> {
         let frame = self.advance().transpose();
-        if !matches!(frame, Some(Ok(_))) {
+        // An image of a directory that does not decode is that frame's error only; the next
+        // call goes on with the next image.
+        let recoverable = matches!(frame, Some(Err(_))) && matches!(self.backend, Some(Backend::Images(_)));
+        if !matches!(frame, Some(Ok(_))) && !recoverable {
             // Exhausted or failed: stop ffmpeg now rather than when the source is dropped.
             if let Some(Backend::Ffmpeg(decoder)) = self.backend.as_mut() {
                 self.messages = decoder.take_messages();
