@@ -16,6 +16,7 @@ mod network;
 mod pipeline;
 mod predict;
 mod train;
+mod train_data;
 mod video;
 
 use std::process::ExitCode;

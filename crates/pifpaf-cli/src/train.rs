@@ -8,7 +8,6 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use pifpaf::augment::AugmentConfig;
 use pifpaf::augment::pair::PairConfig;
 use pifpaf::dataset::coco::CocoKeypoints;
 use pifpaf::dataset::training::{Batch, TrainingData, Transforms};
@@ -19,43 +18,19 @@ use pifpaf_nn::train::{LrSchedule, OptimizerConfig, TrainConfig, Trainer};
 use pifpaf_nn::{Device, LoadOptions, Network, Tensor, TensorData, factory};
 use serde_json::json;
 
-/// Train a network on COCO keypoints (openpifpaf's `python -m openpifpaf.train` flags).
+use crate::train_data::DataArgs;
+
+/// Train a network on a keypoint dataset (openpifpaf's `python -m openpifpaf.train` flags).
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The dataset: `cocokp`, or `cocokpst` (COCO's single images as frame pairs with
-    /// synthetic camera shifts, for tracking networks: `--basenet tshufflenetv2k16`).
+    /// The dataset: `cocokp`, `crowdpose`, `apollo-24`, `apollo-66`, `animal`, or `cocokpst`
+    /// (COCO's single images as frame pairs with synthetic camera shifts, for tracking
+    /// networks: `--basenet tshufflenetv2k16`).
     #[arg(long, default_value = "cocokp")]
     dataset: String,
     /// The largest synthetic camera shift between the frames of a `cocokpst` pair, in pixels.
     #[arg(long, default_value_t = 30.0)]
     cocokpst_max_shift: f64,
-    /// Training annotations (COCO keypoint JSON).
-    #[arg(long)]
-    cocokp_train_annotations: PathBuf,
-    /// Training images.
-    #[arg(long)]
-    cocokp_train_image_dir: PathBuf,
-    /// Validation annotations.
-    #[arg(long)]
-    cocokp_val_annotations: Option<PathBuf>,
-    /// Validation images.
-    #[arg(long)]
-    cocokp_val_image_dir: Option<PathBuf>,
-    /// Side of the square training images.
-    #[arg(long, default_value_t = 385)]
-    cocokp_square_edge: u32,
-    /// Head upsample stride (sub-pixel convolution).
-    #[arg(long, default_value_t = 1)]
-    cocokp_upsample: usize,
-    /// Also train the dense-connection head.
-    #[arg(long)]
-    cocokp_with_dense: bool,
-    /// Train without augmentation (rescale and pad only).
-    #[arg(long)]
-    cocokp_no_augmentation: bool,
-    /// Skip images with fewer annotated people.
-    #[arg(long, default_value_t = 1)]
-    cocokp_min_kp_anns: usize,
     /// The base network of a new network (from scratch): shufflenetv2k16, ..., or
     /// shufflenetv2k-mini (small, for quick CPU runs).
     #[arg(long, default_value = "shufflenetv2k16", conflicts_with = "checkpoint")]
@@ -138,6 +113,8 @@ pub struct Args {
     /// optimizer state, step and data order as they were; give the other flags as before).
     #[arg(long, conflicts_with = "checkpoint")]
     resume: bool,
+    #[command(flatten)]
+    data: DataArgs,
 }
 
 /// What `--resume` reads: the last finished epoch and where its state is.
@@ -180,9 +157,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     // cocokpst: openpifpaf's COCO keypoints as tracking pairs (plugins.posetrack.CocoKpSt)
     let tracking = args.dataset == "cocokpst";
     let dataset: Dataset = if tracking { Dataset::CocoKp } else { args.dataset.parse()? };
-    if dataset != Dataset::CocoKp {
-        bail!("--dataset {}: only cocokp and cocokpst can be trained so far", args.dataset);
-    }
+    let data = args.data.resolve(dataset)?;
     if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 {
         bail!("--batch-size, --epochs and --val-interval must be at least 1");
     }
@@ -193,15 +168,15 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         (Some(state), _) => Network::from_checkpoint(&state.params, &device, unfolded)?,
         (None, Some(path)) => Network::from_checkpoint(path, &device, unfolded)?,
         (None, None) => {
-            let strides = Strides::new(16, args.cocokp_upsample)?;
+            let strides = Strides::new(16, data.upsample)?;
             let metas = match tracking {
-                true if args.cocokp_with_dense => bail!("--cocokp-with-dense: not with cocokpst yet"),
+                true if data.dense => bail!("--with-dense: not with cocokpst yet"),
                 true => {
                     let heads = TrackingHeads::for_pose(&args.dataset, dataset.pose(), strides);
                     vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf), HeadMeta::Tcaf(heads.tcaf)]
                 }
                 false => {
-                    let heads = PoseHeads::new(dataset, strides, args.cocokp_with_dense)?;
+                    let heads = PoseHeads::new(dataset, strides, data.dense)?;
                     let mut metas = vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
                     metas.extend(heads.dense.map(HeadMeta::Caf));
                     metas
@@ -213,35 +188,43 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     };
     let heads = network.heads.clone();
     let pose = dataset.pose();
-    let open = |annotations: &Path, images: &Path, transforms: Transforms| -> Result<Arc<TrainingData>> {
-        let coco = CocoKeypoints::open(annotations, 1, pose.n_keypoints())?;
-        Ok(Arc::new(TrainingData::new(coco, images, pose, &heads, transforms, args.cocokp_min_kp_anns)?))
+    check_heads(&heads, dataset)?;
+    let open = |(annotations, images): &(PathBuf, PathBuf), transforms: Transforms| -> Result<Arc<TrainingData>> {
+        let coco = CocoKeypoints::open(annotations, data.defaults.category_id, pose.n_keypoints())?;
+        let training = TrainingData::new(coco, images, pose, &heads, transforms, data.min_kp_anns)?;
+        Ok(Arc::new(training.with_bmin(data.bmin)))
     };
-    let augment = AugmentConfig { square_edge: args.cocokp_square_edge, ..Default::default() };
     // a tracking network trains on pairs, and openpifpaf validates it on augmented pairs too
     let pairs = heads.iter().any(|h| matches!(h, HeadMeta::Tcaf(_)));
-    let (transforms, val_transforms) = match (pairs, args.cocokp_no_augmentation) {
-        (true, true) => bail!("--cocokp-no-augmentation: not for frame pairs yet"),
-        (true, false) => {
+    let edge = data.square_edge;
+    let (transforms, val_transforms) = match (pairs, data.augment.clone()) {
+        (true, None) => bail!("--no-augmentation: not for frame pairs yet"),
+        (true, Some(augment)) => {
             let pairs =
                 Transforms::Pairs(PairConfig { augment, max_shift: args.cocokpst_max_shift, ..Default::default() });
             (pairs.clone(), pairs)
         }
-        (false, true) => (Transforms::Eval(args.cocokp_square_edge), Transforms::Eval(args.cocokp_square_edge)),
-        (false, false) => (Transforms::Train(augment), Transforms::Eval(args.cocokp_square_edge)),
+        (false, None) => (Transforms::Eval(edge), Transforms::Eval(edge)),
+        (false, Some(augment)) => (Transforms::Train(augment), Transforms::Eval(edge)),
     };
-    let train_data = open(&args.cocokp_train_annotations, &args.cocokp_train_image_dir, transforms)?;
-    let val_data = match (&args.cocokp_val_annotations, &args.cocokp_val_image_dir) {
-        (Some(a), Some(d)) => Some(open(a, d, val_transforms)?),
-        (None, None) => None,
-        _ => bail!("give both --cocokp-val-annotations and --cocokp-val-image-dir, or neither"),
-    };
+    let train_data = open(&data.train, transforms)?;
+    let val_data = data.val.as_ref().map(|val| open(val, val_transforms)).transpose()?;
     let steps_per_epoch = (train_data.len() / args.batch_size).min(args.train_batches.unwrap_or(usize::MAX));
     if steps_per_epoch == 0 {
         bail!("{} training images make no batch of {}", train_data.len(), args.batch_size);
     }
 
-    let losses = heads.iter().map(|meta| CompositeLoss::new(meta, None)).collect::<pifpaf_nn::Result<Vec<_>>>()?;
+    let losses = heads
+        .iter()
+        .map(|meta| {
+            let weights = data.training_weights.as_ref().and_then(|(cif, caf)| match meta {
+                HeadMeta::Cif(_) => Some(cif.clone()),
+                HeadMeta::Caf(m) if m.name == "caf" => Some(caf.clone()),
+                _ => None,
+            });
+            CompositeLoss::new(meta, weights)
+        })
+        .collect::<pifpaf_nn::Result<Vec<_>>>()?;
     let lambdas = (!args.lambdas.is_empty()).then(|| args.lambdas.clone());
     let loss = MultiHeadLoss::new(LossConfig::default(), losses, lambdas)?;
     let config = TrainConfig {
@@ -356,6 +339,28 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     if !quiet {
         eprintln!("wrote {} ({} steps)", args.out.display(), trainer.step());
+    }
+    Ok(())
+}
+
+/// Fails unless the network's CIF and CAF heads are the dataset's keypoints and skeleton (a
+/// checkpoint of another dataset would need new heads, which fine-tuning does not make yet).
+fn check_heads(heads: &[HeadMeta], dataset: Dataset) -> Result<()> {
+    let pose = dataset.pose();
+    for head in heads {
+        let fits = match head {
+            HeadMeta::Cif(m) => m.keypoints.iter().eq(pose.keypoints),
+            HeadMeta::Caf(m) if m.name == "caf" => m.keypoints.iter().eq(pose.keypoints) && m.skeleton == pose.skeleton,
+            _ => true,
+        };
+        if !fits {
+            bail!(
+                "the network's head {} is for {} ({} fields), not for --dataset {dataset}",
+                head.name(),
+                head.dataset(),
+                head.layout().n_fields
+            );
+        }
     }
     Ok(())
 }

@@ -245,3 +245,214 @@ fn a_tracking_network_trains_on_frame_pairs_and_tracks_in_video() {
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     assert_eq!(String::from_utf8_lossy(&run.stdout).lines().count(), 3);
 }
+
+/// The first `n` images of the COCO-format `source` that show a person (not a crowd) with more
+/// than five labelled keypoints, with all their annotations, written to `dir/name`.
+fn subset_of(source: &Path, dir: &Path, n: usize, name: &str) -> PathBuf {
+    let mut coco: Value = serde_json::from_slice(&std::fs::read(source).unwrap()).unwrap();
+    let annotations = coco["annotations"].as_array().unwrap().clone();
+    let shown = |id: &Value| {
+        annotations
+            .iter()
+            .any(|a| &a["image_id"] == id && a["iscrowd"] == 0 && a["num_keypoints"].as_u64().unwrap_or(0) > 5)
+    };
+    let keep: Vec<Value> =
+        coco["images"].as_array().unwrap().iter().map(|i| i["id"].clone()).filter(shown).take(n).collect();
+    coco["images"] = coco["images"].as_array().unwrap().iter().filter(|i| keep.contains(&i["id"])).cloned().collect();
+    coco["annotations"] = annotations.into_iter().filter(|a| keep.contains(&a["image_id"])).collect();
+    let out = dir.join(name);
+    std::fs::write(&out, coco.to_string()).unwrap();
+    out
+}
+
+/// The COCO person file `people` with every person re-labelled as an object of `dataset`: its
+/// upright pose stretched over the person's box, all keypoints visible; crowds without
+/// keypoints, as in openpifpaf's converted car and animal files.
+fn relabelled(people: &Path, dataset: pifpaf::metadata::Dataset, name: &str) -> PathBuf {
+    let pose = dataset.pose().upright_pose;
+    let range = |d: usize| {
+        let values = pose.iter().map(|p| p[d]);
+        (values.clone().fold(f32::INFINITY, f32::min), values.fold(f32::NEG_INFINITY, f32::max))
+    };
+    let ((x0, x1), (y0, y1)) = (range(0), range(1));
+    let mut coco: Value = serde_json::from_slice(&std::fs::read(people).unwrap()).unwrap();
+    for ann in coco["annotations"].as_array_mut().unwrap() {
+        let b: Vec<f32> = ann["bbox"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
+        let keypoints: Vec<f32> = match ann["iscrowd"] == 0 {
+            true => pose
+                .iter()
+                .flat_map(|p| {
+                    let u = (p[0] - x0) / (x1 - x0).max(1e-3);
+                    let v = (y1 - p[1]) / (y1 - y0).max(1e-3);
+                    [b[0] + b[2] * (0.1 + 0.8 * u), b[1] + b[3] * (0.1 + 0.8 * v), 2.0]
+                })
+                .collect(),
+            false => Vec::new(),
+        };
+        ann["num_keypoints"] = (keypoints.len() / 3).into();
+        ann["keypoints"] = keypoints.into();
+    }
+    let out = people.with_file_name(name);
+    std::fs::write(&out, coco.to_string()).unwrap();
+    out
+}
+
+/// Two steps of `shufflenetv2k-mini` on `dataset` through openpifpaf's spellings of the data
+/// flags (`--<module>-...`, `image_flag` for the images); the log's train lines.
+fn train_two_steps(
+    dataset: &str,
+    module: &str,
+    annotations: &Path,
+    images: (&str, &Path),
+    out: &Path,
+    extra: &[&str],
+) -> Vec<Value> {
+    let (annotations, image_dir, out_path) =
+        (annotations.display().to_string(), images.1.display().to_string(), out.display().to_string());
+    let flags =
+        [format!("--{module}-train-annotations"), format!("--{module}-square-edge"), format!("--{module}-upsample")];
+    let mut args = vec![
+        "train",
+        "--dataset",
+        dataset,
+        &flags[0],
+        &annotations,
+        images.0,
+        &image_dir,
+        &flags[1],
+        "161",
+        &flags[2],
+        "2",
+        "--basenet",
+        "shufflenetv2k-mini",
+        "--batch-size",
+        "2",
+        "--epochs",
+        "2",
+        "--out",
+        &out_path,
+        "--quiet",
+    ];
+    args.extend(extra);
+    let run = pifpaf(&args);
+    assert!(run.status.success(), "{dataset}: {}", String::from_utf8_lossy(&run.stderr));
+    log(out).into_iter().filter(|l| l["type"] == "train").collect()
+}
+
+/// The checks every dataset's run passes: two finite steps of a CIF and a CAF head (three
+/// losses each), checkpoints whose heads carry the dataset's name and keypoints, and that
+/// `pifpaf predict` loads.
+fn check_run(steps: &[Value], out: &Path, headmeta_dataset: &str, n_keypoints: usize, n_connections: usize) {
+    assert_eq!(steps.len(), 2, "{headmeta_dataset}: one batch of two images an epoch");
+    for step in steps {
+        assert!(step["loss"].as_f64().is_some_and(f64::is_finite), "{step}");
+        let heads = step["head_losses"].as_array().unwrap();
+        assert_eq!(heads.len(), 6, "confidence, vector and scale losses of cif and caf: {step}");
+        assert!(heads.iter().all(|l| l.as_f64().is_some_and(f64::is_finite)), "{step}");
+    }
+    let checkpoint = PathBuf::from(format!("{}.epoch001", out.display()));
+    let heads = SavedModel::open(&checkpoint).unwrap().heads().unwrap();
+    match &heads[..] {
+        [pifpaf::headmeta::HeadMeta::Cif(cif), pifpaf::headmeta::HeadMeta::Caf(caf)] => {
+            assert_eq!((cif.dataset.as_str(), caf.dataset.as_str()), (headmeta_dataset, headmeta_dataset));
+            assert_eq!((cif.keypoints.len(), caf.skeleton.len()), (n_keypoints, n_connections));
+        }
+        other => panic!("{headmeta_dataset}: heads {other:?}"),
+    }
+
+    let image = shared().join("data/coco-mini/train2017/000000000790.jpg");
+    let predictions = out.with_extension("predictions");
+    std::fs::create_dir_all(&predictions).unwrap();
+    let (checkpoint, json) = (checkpoint.display().to_string(), predictions.display().to_string());
+    let run = pifpaf(&[
+        "predict",
+        &image.display().to_string(),
+        "--checkpoint",
+        &checkpoint,
+        "--json-output",
+        &json,
+        "--long-edge",
+        "161",
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{headmeta_dataset}: {}", String::from_utf8_lossy(&run.stderr));
+    let poses: Value =
+        serde_json::from_slice(&std::fs::read(predictions.join("000000000790.jpg.predictions.json")).unwrap()).unwrap();
+    assert!(poses.is_array());
+}
+
+#[test]
+fn crowdpose_trains_with_its_flags() {
+    // the CrowdPose-format fixture (coco-mini val people with head and neck) and its images
+    let dir = temp_dir("train-crowdpose");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/crowdpose/ground_truth.json");
+    let annotations = subset_of(&fixture, &dir, 2, "crowdpose_train.json");
+    let images = shared().join("data/coco-mini/val2017");
+    let out = dir.join("crowdpose.pt");
+    let steps = train_two_steps("crowdpose", "crowdpose", &annotations, ("--crowdpose-image-dir", &images), &out, &[]);
+    check_run(&steps, &out, "crowdpose", 14, 15);
+}
+
+#[test]
+fn cars_train_with_24_and_66_keypoints() {
+    use pifpaf::metadata::Dataset;
+    let dir = temp_dir("train-apollo");
+    let people = subset(&dir, 2);
+    let images = shared().join("data/coco-mini/train2017");
+    for (dataset, name, extra) in [
+        (Dataset::ApolloCar24, "apollo-24", &[][..]),
+        (Dataset::ApolloCar66, "apollo-66", &["--apollo-apply-local-centrality-weights", "--apollo-bmin", "2"][..]),
+    ] {
+        let annotations = relabelled(&people, dataset, &format!("{name}.json"));
+        let out = dir.join(format!("{name}.pt"));
+        let steps = train_two_steps(name, "apollo", &annotations, ("--apollo-train-image-dir", &images), &out, extra);
+        check_run(&steps, &out, "apollo", dataset.pose().n_keypoints(), dataset.pose().skeleton.len());
+    }
+}
+
+#[test]
+fn animals_train_and_validate() {
+    use pifpaf::metadata::Dataset;
+    let dir = temp_dir("train-animal");
+    let people = subset(&dir, 2);
+    let annotations = relabelled(&people, Dataset::AnimalPose, "animal_keypoints_20_train.json");
+    let images = shared().join("data/coco-mini/train2017");
+    let out = dir.join("animal.pt");
+    let (val, val_images) = (annotations.display().to_string(), images.display().to_string());
+    let extra = ["--animal-val-annotations", &val, "--animal-val-image-dir", &val_images];
+    let steps = train_two_steps("animal", "animal", &annotations, ("--animal-train-image-dir", &images), &out, &extra);
+    check_run(&steps, &out, "animal", 20, 20);
+    let val_epochs = log(&out).into_iter().filter(|l| l["type"] == "val-epoch").count();
+    assert_eq!(val_epochs, 2);
+}
+
+#[test]
+fn a_checkpoint_of_another_dataset_is_refused() {
+    let dir = temp_dir("train-mismatch");
+    let annotations = subset(&dir, 2);
+    let out = dir.join("coco.pt");
+    let args = train_args(&annotations, &out, &["--epochs", "1"]);
+    let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/crowdpose/ground_truth.json");
+    let crowdpose = subset_of(&fixture, &dir, 2, "crowdpose.json");
+    let images = shared().join("data/coco-mini/val2017").display().to_string();
+    let (checkpoint, tuned) = (out.display().to_string(), dir.join("tuned.pt").display().to_string());
+    let run = pifpaf(&[
+        "train",
+        "--dataset",
+        "crowdpose",
+        "--train-annotations",
+        &crowdpose.display().to_string(),
+        "--train-image-dir",
+        &images,
+        "--checkpoint",
+        &checkpoint,
+        "--out",
+        &tuned,
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(stderr.contains("not for --dataset crowdpose"), "{stderr}");
+}

@@ -339,10 +339,11 @@ pub struct PoseHeads {
 }
 
 impl PoseHeads {
-    /// The heads of `dataset` at `strides`, with the dense head when `dense` is set.
+    /// The heads of `dataset` at `strides`, with the dense head when `dense` is set; their
+    /// dataset is openpifpaf's ([`Dataset::headmeta_dataset`], `apollo` for both cars).
     pub fn new(dataset: Dataset, strides: Strides, dense: bool) -> Result<Self> {
         let pose = dataset.pose();
-        let name = dataset.name();
+        let name = dataset.headmeta_dataset();
         let dense = match (dense, dataset.dense_connections()) {
             (false, _) => None,
             (true, Some(connections)) => Some(CafMeta::new("caf25", name, pose, connections, strides)),
@@ -417,7 +418,7 @@ pub struct TrackingHeads {
 impl TrackingHeads {
     /// The tracking heads of `dataset` at `strides`.
     pub fn new(dataset: Dataset, strides: Strides) -> Self {
-        Self::for_pose(dataset.name(), dataset.pose(), strides)
+        Self::for_pose(dataset.headmeta_dataset(), dataset.pose(), strides)
     }
 
     /// The tracking heads of `pose` under the dataset name `name` (openpifpaf trains COCO's

@@ -1,19 +1,22 @@
-//! Training augmentations (paper Sec. V-C; openpifpaf CocoKp's training transforms, in their
-//! order): `NormalizeAnnotations`, `HFlip` (p 0.5, keypoints swapped by the pose's flip pairs),
-//! `RescaleRelative` (scale 2^U(log2 0.4, log2 2) with a horizontal stretch U(0.75, 1.33)),
-//! `Crop` to the square edge around the annotations' area of interest, `CenterPad` with a
-//! random grey, then colour jitter (brightness and saturation ±40%, contrast ±10%, hue ±0.1),
-//! JPEG artefacts (p 0.1, quality 50) and grayscale (p 0.01). Every random choice comes from
-//! the generator passed in, so a sample is reproducible from its seed.
+//! Training augmentations (paper Sec. V-C; openpifpaf's keypoint data modules' training
+//! transforms, in their order): `NormalizeAnnotations`, `AnnotationJitter` (CrowdPose only),
+//! `HFlip` (p 0.5, keypoints swapped by the pose's flip pairs), `RescaleRelative` (scale
+//! 2^U(log2 lo, log2 hi), CocoKp's 0.4 to 2, with a horizontal stretch U(0.75, 1.33)), `Crop` to
+//! the square edge around the annotations' area of interest, `CenterPad` with a random grey,
+//! `MinSize` (ApolloCar3D only: small annotations become crowds), then colour jitter
+//! (brightness and saturation ±40%, contrast ±10%, hue ±0.1), JPEG artefacts (p 0.1, quality 50)
+//! and grayscale (p 0.01). Every random choice comes from the generator passed in, so a sample
+//! is reproducible from its seed. [`AugmentConfig::for_dataset`] takes a dataset's settings
+//! from [`TrainingDefaults`].
 //!
-//! Not yet here: `RotateUniform(30)` (p 0.4 in openpifpaf), `RotateBy90`, `Blur` (off by
-//! default), the `--extended-scale` range.
+//! Not yet here: `RotateUniform(30)` (p 0.4 in CocoKp and AnimalKp, 0.2 in ApolloKp, none in
+//! CrowdPose), `RotateBy90` and `Blur` (both off by default in every data module).
 
 use image::RgbImage;
 use rand::{Rng, RngExt};
 
 use crate::encoder::rescaler::GroundTruth;
-use crate::metadata::PoseMeta;
+use crate::metadata::{PoseMeta, TrainingDefaults};
 use crate::preprocess::{Geometry, Padding, Preprocess};
 use crate::{Error, Result};
 
@@ -32,11 +35,40 @@ pub struct AugmentConfig {
     pub stretch_range: (f64, f64),
     /// Whether to jitter colours, add JPEG artefacts and turn some images grayscale.
     pub colour: bool,
+    /// `AnnotationJitter(epsilon)` first: every keypoint moved by up to this many pixels per
+    /// axis, every box corner and size by half of it; 0: none.
+    pub annotation_jitter: f64,
+    /// `MinSize(min_side)` after the pad: annotations whose box is not wider and taller than
+    /// this become crowds.
+    pub min_size: Option<f32>,
 }
 
 impl Default for AugmentConfig {
     fn default() -> Self {
-        Self { square_edge: 385, hflip: 0.5, scale_range: (0.4, 2.0), stretch_range: (0.75, 1.33), colour: true }
+        Self {
+            square_edge: 385,
+            hflip: 0.5,
+            scale_range: (0.4, 2.0),
+            stretch_range: (0.75, 1.33),
+            colour: true,
+            annotation_jitter: 0.0,
+            min_size: None,
+        }
+    }
+}
+
+impl AugmentConfig {
+    /// A dataset's augmentation with its data module's defaults (without the extended scale).
+    pub fn for_dataset(defaults: &TrainingDefaults) -> Self {
+        Self {
+            square_edge: defaults.square_edge,
+            hflip: defaults.hflip,
+            scale_range: defaults.scale_range,
+            stretch_range: defaults.stretch_range,
+            colour: true,
+            annotation_jitter: defaults.annotation_jitter,
+            min_size: defaults.min_size,
+        }
     }
 }
 
@@ -60,6 +92,33 @@ impl Sample {
         let (w, h) = image.dimensions();
         let valid_area = [0.0, 0.0, f64::from(w) - 1.0, f64::from(h) - 1.0];
         Self { image, annotations, valid_area, track_ids: Vec::new() }
+    }
+
+    /// `AnnotationJitter(epsilon)`: keypoints moved by `epsilon` U(-1, 1) per coordinate, boxes
+    /// by half that.
+    fn jitter(mut self, epsilon: f64, rng: &mut impl Rng) -> Self {
+        let mut draw = |scale: f64| (scale * (rng.random::<f64>() - 0.5) * 2.0) as f32;
+        for ann in &mut self.annotations {
+            for k in &mut ann.keypoints {
+                k[0] += draw(epsilon);
+                k[1] += draw(epsilon);
+            }
+            for v in &mut ann.bbox {
+                *v += draw(0.5 * epsilon);
+            }
+        }
+        self
+    }
+
+    /// `MinSize(min_side)`: annotations whose box is not larger than `min_side` both ways
+    /// become crowds.
+    fn min_size(mut self, min_side: f32) -> Self {
+        for ann in &mut self.annotations {
+            if ann.bbox[2] <= min_side || ann.bbox[3] <= min_side {
+                ann.iscrowd = true;
+            }
+        }
+        self
     }
 
     /// `HFlip`: mirrors image, keypoints (swapped by `flip`, except in crowds), boxes and
@@ -200,10 +259,17 @@ impl Sample {
 
 /// openpifpaf's training transforms on `sample` of a dataset with pose `pose`.
 pub fn train(sample: Sample, pose: &PoseMeta, config: &AugmentConfig, rng: &mut impl Rng) -> Result<Sample> {
+    let sample = match config.annotation_jitter {
+        epsilon if epsilon > 0.0 => sample.jitter(epsilon, rng),
+        _ => sample,
+    };
     let sample = flip_and_rescale(sample, pose, config, rng)?;
     let sample = sample.crop(config.square_edge, rng);
     let grey = rng.random_range(0..255u8);
     let mut sample = sample.center_pad(config.square_edge, [grey; 3]);
+    if let Some(min_side) = config.min_size {
+        sample = sample.min_size(min_side);
+    }
     photometric(&mut sample.image, config, rng)?;
     Ok(sample)
 }
@@ -489,5 +555,54 @@ mod tests {
         let out = eval(Sample::new(marked(640, 480, &people), people), 385).unwrap();
         assert_eq!(out.image.dimensions(), (385, 385));
         assert!((out.valid_area[2] - 384.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn cocokp_defaults_are_the_default_and_the_others_differ() {
+        let of = |d| AugmentConfig::for_dataset(TrainingDefaults::of(d).unwrap());
+        assert_eq!(of(Dataset::CocoKp), AugmentConfig::default());
+        let crowdpose = of(Dataset::CrowdPose);
+        assert_eq!((crowdpose.square_edge, crowdpose.annotation_jitter, crowdpose.min_size), (385, 0.5, None));
+        let car = of(Dataset::ApolloCar66);
+        assert_eq!((car.square_edge, car.scale_range, car.min_size), (513, (0.33, 1.33), Some(32.0)));
+        assert_eq!(of(Dataset::AnimalPose).scale_range, (0.3, 2.0));
+    }
+
+    #[test]
+    fn jitter_moves_keypoints_by_at_most_epsilon_and_boxes_by_half() {
+        let ann = person(100.0, 100.0);
+        let mut rng = StdRng::seed_from_u64(1);
+        let out = Sample::new(RgbImage::new(200, 200), vec![ann.clone()]).jitter(0.5, &mut rng);
+        let moved = &out.annotations[0];
+        for (a, b) in ann.keypoints.iter().zip(&moved.keypoints) {
+            assert!((a[0] - b[0]).abs() <= 0.5 && (a[1] - b[1]).abs() <= 0.5 && a[2] == b[2]);
+        }
+        assert!(ann.bbox.iter().zip(&moved.bbox).all(|(a, b)| (a - b).abs() <= 0.25));
+        assert_ne!(ann.keypoints, moved.keypoints);
+    }
+
+    #[test]
+    fn small_annotations_become_crowds() {
+        let mut small = person(100.0, 100.0);
+        small.bbox = [90.0, 90.0, 40.0, 32.0];
+        let out = Sample::new(RgbImage::new(200, 200), vec![person(100.0, 100.0), small]).min_size(32.0);
+        assert_eq!(out.annotations.iter().map(|a| a.iscrowd).collect::<Vec<_>>(), [false, true]);
+    }
+
+    #[test]
+    fn cars_train_at_their_square_edge_with_min_size() {
+        let pose = Dataset::ApolloCar24.pose();
+        let keypoints = pose.upright_pose.iter().map(|p| [200.0 + 40.0 * p[0], 200.0 - 40.0 * p[1], 2.0]).collect();
+        let car = GroundTruth { keypoints, bbox: [150.0, 150.0, 100.0, 100.0], iscrowd: false };
+        let config = AugmentConfig::for_dataset(TrainingDefaults::of(Dataset::ApolloCar24).unwrap());
+        for seed in 0..5 {
+            let sample = Sample::new(RgbImage::new(400, 400), vec![car.clone()]);
+            let out = train(sample, pose, &config, &mut StdRng::seed_from_u64(seed)).unwrap();
+            assert_eq!(out.image.dimensions(), (513, 513));
+            for ann in &out.annotations {
+                assert_eq!(ann.keypoints.len(), 24);
+                assert_eq!(ann.iscrowd, ann.bbox[2] <= 32.0 || ann.bbox[3] <= 32.0);
+            }
+        }
     }
 }

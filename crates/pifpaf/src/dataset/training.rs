@@ -131,6 +131,19 @@ impl TrainingData {
         Ok(Self { coco, image_dir: image_dir.to_owned(), ids, pose, encoders, transforms })
     }
 
+    /// The CIF and CAF encoders with `bmin` pixels (`--cocokp-bmin`, `--apollo-bmin`, ...;
+    /// 0.1 unless set). The TCAF encoder keeps its own.
+    pub fn with_bmin(mut self, bmin: f64) -> Self {
+        for encoder in &mut self.encoders {
+            match encoder {
+                HeadEncoder::Cif(e) => e.bmin = bmin,
+                HeadEncoder::Caf(e) => e.bmin = bmin,
+                HeadEncoder::Tcaf(_) => {}
+            }
+        }
+        self
+    }
+
     /// The number of images used.
     pub fn len(&self) -> usize {
         self.ids.len()

@@ -6,12 +6,18 @@
 //! `tests/metadata_parity.rs` checks every [`Dataset`] against them. Skeletons are stored
 //! 0-based; [`PoseMeta::skeleton_one_based`] converts at the boundary to the 1-based pairs that
 //! COCO files and openpifpaf's metas use.
+//!
+//! [`TrainingDefaults`] holds each dataset's training settings, as its data module defaults
+//! them (square edge, rescale range, flips, `bmin`, ...).
 
 mod animalpose;
 mod apollocar;
 mod coco;
 mod crowdpose;
 mod posetrack;
+mod training;
+
+pub use training::TrainingDefaults;
 
 use std::fmt;
 use std::str::FromStr;

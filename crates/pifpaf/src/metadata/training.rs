@@ -1,0 +1,268 @@
+//! Each dataset's training settings as openpifpaf 0.13.11's data modules default them
+//! ([`TrainingDefaults`]).
+
+use super::{Dataset, PoseMeta, apollocar};
+
+/// Each dataset's training settings as openpifpaf 0.13.11's data modules default them: their
+/// class attributes and what their `_preprocess` and `train_loader` build from them
+/// (`plugins/coco/cocokp.py`, `plugins/crowdpose/module.py`, `plugins/apollocar3d/apollo_kp.py`,
+/// `plugins/animalpose/animal_kp.py`). One table row per trainable [`Dataset`]:
+///
+/// | setting                  | cocokp      | crowdpose   | apollo-24/66   | animal      |
+/// |--------------------------|-------------|-------------|----------------|-------------|
+/// | square edge              | 385         | 385         | 513            | 513         |
+/// | upsample stride          | 1           | 1           | 1              | 1           |
+/// | rescale range            | 0.4 – 2     | 0.4 – 2     | 0.33 – 1.33    | 0.3 – 2     |
+/// | `--*-extended-scale`     | 0.25 – 2    | 0.25 – 2    | 0.2 – 2        | 0.2 – 2.5   |
+/// | stretch range            | 0.75 – 1.33 | 0.75 – 1.33 | 0.75 – 1.33    | 0.75 – 1.33 |
+/// | hflip probability        | 0.5         | 0.5         | 0.5            | 0.5         |
+/// | `AnnotationJitter`       | —           | 0.5 px      | —              | —           |
+/// | `RotateUniform(30)` p    | 0.4         | —           | 0.2            | 0.4         |
+/// | `MinSize` (to crowd)     | —           | —           | 32 px          | —           |
+/// | min_kp_anns              | 1           | 1           | 1              | 1           |
+/// | bmin (CIF, CAF encoders) | 0.1 px      | 0.1 px      | 1 px           | 1 px        |
+/// | category id              | 1           | 1           | 1              | 1           |
+/// | field training weights   | —           | —           | 66 kps: opt-in | —           |
+///
+/// The flips use the dataset's own pairs ([`PoseMeta::hflip`], the cars'
+/// `HFLIP_24` / `HFLIP_66`). The keypoint count of the annotation files is the pose's. Every
+/// module rescales relative to the image with `power_law` and multiplies the range by
+/// `--*-rescale-images`; without augmentation (`--*-no-augmentation`) all of them only rescale
+/// the long edge to the square edge and pad.
+///
+/// Settings that are off by default everywhere and not in this table: `Blur`
+/// (`--cocokp-blur`, `--apollo-blur`, `--animal-blur`, 0; CrowdPose has none) and `RotateBy90`
+/// (`--*-orientation-invariant`, 0). The rotation column is openpifpaf's default that
+/// [`crate::augment`] does not apply yet.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainingDefaults {
+    /// The dataset.
+    pub dataset: Dataset,
+    /// openpifpaf's data module, the prefix of its flags: `cocokp`, `crowdpose`, `apollo` or
+    /// `animal`.
+    pub module: &'static str,
+    /// The default training annotations (openpifpaf's `train_annotations`).
+    pub train_annotations: &'static str,
+    /// The default training images.
+    pub train_image_dir: &'static str,
+    /// The default validation images; `None` where the module has one image directory for
+    /// both (CrowdPose's `--crowdpose-image-dir`).
+    pub val_image_dir: Option<&'static str>,
+    /// The annotations' category read (`CocoDataset(category_ids=[1])`).
+    pub category_id: u64,
+    /// Side of the square training images (`--*-square-edge`).
+    pub square_edge: u32,
+    /// Head upsample stride (`--*-upsample`).
+    pub upsample_stride: usize,
+    /// `RescaleRelative`'s scale range.
+    pub scale_range: (f64, f64),
+    /// The scale range with `--*-extended-scale`.
+    pub extended_scale_range: (f64, f64),
+    /// `RescaleRelative`'s horizontal stretch range.
+    pub stretch_range: (f64, f64),
+    /// Probability of `HFlip`.
+    pub hflip: f64,
+    /// `AnnotationJitter`'s epsilon in pixels, before the flip; 0: none.
+    pub annotation_jitter: f64,
+    /// Probability of `RotateUniform(30.0)` (not applied by [`crate::augment`] yet).
+    pub rotate_uniform: f64,
+    /// `MinSize(min_side)` after the pad: smaller annotations become crowds.
+    pub min_size: Option<f32>,
+    /// Images need this many annotated people (`--*-min-kp-anns`).
+    pub min_kp_anns: usize,
+    /// The encoders' `bmin` in pixels (`--cocokp-bmin`, `--apollo-bmin`, `--animal-bmin`; the
+    /// encoders' own default for CrowdPose).
+    pub bmin: f64,
+    /// Per-keypoint CIF training weights that a flag turns on
+    /// (`--apollo-apply-local-centrality-weights`, 66 car keypoints only).
+    pub local_centrality_weights: Option<&'static [f32]>,
+}
+
+/// CocoKp's row, which the others start from.
+const COCOKP: TrainingDefaults = TrainingDefaults {
+    dataset: Dataset::CocoKp,
+    module: "cocokp",
+    train_annotations: "data-mscoco/annotations/person_keypoints_train2017.json",
+    train_image_dir: "data-mscoco/images/train2017/",
+    val_image_dir: Some("data-mscoco/images/val2017/"),
+    category_id: 1,
+    square_edge: 385,
+    upsample_stride: 1,
+    scale_range: (0.4, 2.0),
+    extended_scale_range: (0.25, 2.0),
+    stretch_range: (0.75, 1.33),
+    hflip: 0.5,
+    annotation_jitter: 0.0,
+    rotate_uniform: 0.4,
+    min_size: None,
+    min_kp_anns: 1,
+    bmin: 0.1,
+    local_centrality_weights: None,
+};
+
+/// ApolloKp's row with 66 keypoints, its default.
+const APOLLO_66: TrainingDefaults = TrainingDefaults {
+    dataset: Dataset::ApolloCar66,
+    module: "apollo",
+    train_annotations: "data-apollocar3d/annotations/apollo_keypoints_66_train.json",
+    train_image_dir: "data-apollocar3d/images/train/",
+    val_image_dir: Some("data-apollocar3d/images/val/"),
+    square_edge: 513,
+    scale_range: (0.33, 1.33),
+    extended_scale_range: (0.2, 2.0),
+    rotate_uniform: 0.2,
+    min_size: Some(32.0),
+    bmin: 1.0,
+    local_centrality_weights: Some(apollocar::LOCAL_CENTRALITY_WEIGHTS_66),
+    ..COCOKP
+};
+
+/// Every trainable dataset's row.
+const TABLE: &[TrainingDefaults] = &[
+    COCOKP,
+    TrainingDefaults {
+        dataset: Dataset::CrowdPose,
+        module: "crowdpose",
+        train_annotations: "data-crowdpose/json/crowdpose_train.json",
+        train_image_dir: "data-crowdpose/images/",
+        val_image_dir: None,
+        annotation_jitter: 0.5,
+        rotate_uniform: 0.0,
+        ..COCOKP
+    },
+    // `--apollo-use-24-kps` changes the constants, not the paths: openpifpaf asks for the
+    // 24-keypoint files, here they are the defaults
+    TrainingDefaults {
+        dataset: Dataset::ApolloCar24,
+        train_annotations: "data-apollocar3d/annotations/apollo_keypoints_24_train.json",
+        local_centrality_weights: None,
+        ..APOLLO_66
+    },
+    APOLLO_66,
+    TrainingDefaults {
+        dataset: Dataset::AnimalPose,
+        module: "animal",
+        train_annotations: "data-animalpose/annotations/animal_keypoints_20_train.json",
+        train_image_dir: "data-animalpose/images/train/",
+        val_image_dir: Some("data-animalpose/images/val/"),
+        square_edge: 513,
+        scale_range: (0.3, 2.0),
+        extended_scale_range: (0.2, 2.5),
+        bmin: 1.0,
+        ..COCOKP
+    },
+];
+
+impl TrainingDefaults {
+    /// The row of `dataset`; `None` for PoseTrack, which trains on frame pairs.
+    pub fn of(dataset: Dataset) -> Option<&'static Self> {
+        TABLE.iter().find(|row| row.dataset == dataset)
+    }
+
+    /// The scale range, extended or not, times `rescale_images` (`--*-rescale-images`).
+    pub fn scale_range(&self, extended: bool, rescale_images: f64) -> (f64, f64) {
+        let (lo, hi) = if extended { self.extended_scale_range } else { self.scale_range };
+        (lo * rescale_images, hi * rescale_images)
+    }
+
+    /// The CIF and CAF training weights of `--apollo-apply-local-centrality-weights`: the
+    /// keypoints' weights, and per connection the larger of its two keypoints' scaled to a mean
+    /// of 1 (`ApolloKp.__init__`). `None` where the dataset has none.
+    pub fn training_weights(&self, pose: &PoseMeta) -> Option<(Vec<f32>, Vec<f32>)> {
+        let keypoints = self.local_centrality_weights?;
+        let per_connection: Vec<f64> =
+            pose.skeleton.iter().map(|&(a, b)| f64::from(keypoints[a].max(keypoints[b]))).collect();
+        let sum: f64 = per_connection.iter().sum();
+        let n = per_connection.len() as f64;
+        let caf = per_connection.iter().map(|w| (w / sum * n) as f32).collect();
+        Some((keypoints.to_vec(), caf))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crowdpose_is_cocokp_with_jitter_and_without_rotations() {
+        // plugins/crowdpose/module.py: class attributes, `_preprocess`, `train_loader`
+        let row = TrainingDefaults::of(Dataset::CrowdPose).unwrap();
+        assert_eq!((row.module, row.square_edge, row.upsample_stride, row.min_kp_anns), ("crowdpose", 385, 1, 1));
+        assert_eq!(
+            (row.scale_range, row.extended_scale_range, row.stretch_range),
+            ((0.4, 2.0), (0.25, 2.0), (0.75, 1.33))
+        );
+        assert_eq!((row.hflip, row.annotation_jitter, row.rotate_uniform, row.min_size), (0.5, 0.5, 0.0, None));
+        // no bmin flag: `encoder.Cif.bmin` / `encoder.Caf.bmin`, 0.1
+        assert_eq!((row.bmin, row.category_id, row.val_image_dir), (0.1, 1, None));
+        assert_eq!(row.train_annotations, "data-crowdpose/json/crowdpose_train.json");
+    }
+
+    #[test]
+    fn apollo_has_its_scale_min_size_and_bmin() {
+        // plugins/apollocar3d/apollo_kp.py
+        for dataset in [Dataset::ApolloCar24, Dataset::ApolloCar66] {
+            let row = TrainingDefaults::of(dataset).unwrap();
+            assert_eq!((row.module, row.square_edge, row.upsample_stride, row.min_kp_anns), ("apollo", 513, 1, 1));
+            assert_eq!((row.scale_range, row.extended_scale_range), ((0.33, 1.33), (0.2, 2.0)));
+            assert_eq!((row.stretch_range, row.hflip, row.annotation_jitter), ((0.75, 1.33), 0.5, 0.0));
+            assert_eq!((row.rotate_uniform, row.min_size, row.bmin, row.category_id), (0.2, Some(32.0), 1.0, 1));
+            assert_eq!(row.val_image_dir, Some("data-apollocar3d/images/val/"));
+        }
+        let row = TrainingDefaults::of(Dataset::ApolloCar24).unwrap();
+        assert!(row.local_centrality_weights.is_none(), "openpifpaf raises for 24 keypoints");
+        assert!(row.train_annotations.ends_with("apollo_keypoints_24_train.json"));
+    }
+
+    #[test]
+    fn animal_has_its_scale_and_bmin() {
+        // plugins/animalpose/animal_kp.py
+        let row = TrainingDefaults::of(Dataset::AnimalPose).unwrap();
+        assert_eq!((row.module, row.square_edge, row.upsample_stride, row.min_kp_anns), ("animal", 513, 1, 1));
+        assert_eq!(
+            (row.scale_range, row.extended_scale_range, row.stretch_range),
+            ((0.3, 2.0), (0.2, 2.5), (0.75, 1.33))
+        );
+        assert_eq!((row.hflip, row.annotation_jitter, row.rotate_uniform, row.min_size), (0.5, 0.0, 0.4, None));
+        // scripts/voc_to_coco.py writes every animal as category 1
+        assert_eq!((row.bmin, row.category_id), (1.0, 1));
+        assert_eq!(row.train_annotations, "data-animalpose/annotations/animal_keypoints_20_train.json");
+    }
+
+    #[test]
+    fn cocokp_matches_its_data_module() {
+        // plugins/coco/cocokp.py
+        let row = TrainingDefaults::of(Dataset::CocoKp).unwrap();
+        assert_eq!((row.square_edge, row.upsample_stride, row.min_kp_anns, row.bmin), (385, 1, 1, 0.1));
+        assert_eq!((row.scale_range, row.extended_scale_range), ((0.4, 2.0), (0.25, 2.0)));
+        assert_eq!((row.hflip, row.rotate_uniform, row.annotation_jitter, row.min_size), (0.5, 0.4, 0.0, None));
+        assert!(TrainingDefaults::of(Dataset::PoseTrack).is_none());
+    }
+
+    #[test]
+    fn scale_ranges_extend_and_rescale() {
+        let row = TrainingDefaults::of(Dataset::AnimalPose).unwrap();
+        assert_eq!(row.scale_range(false, 1.0), (0.3, 2.0));
+        assert_eq!(row.scale_range(true, 2.0), (0.4, 5.0));
+    }
+
+    #[test]
+    fn local_centrality_weights_are_per_keypoint_and_per_connection() {
+        let row = TrainingDefaults::of(Dataset::ApolloCar66).unwrap();
+        let pose = Dataset::ApolloCar66.pose();
+        let (cif, caf) = row.training_weights(pose).unwrap();
+        assert_eq!((cif.len(), caf.len()), (pose.n_keypoints(), pose.skeleton.len()));
+        assert_eq!(cif[0], 0.890_968_5);
+        let mean = caf.iter().map(|&w| f64::from(w)).sum::<f64>() / caf.len() as f64;
+        assert!((mean - 1.0).abs() < 1e-6, "{mean}");
+        // a connection weighs its heavier keypoint, relative to the others
+        let (a, b) = pose.skeleton[0];
+        let ratio = caf[0] / caf[1];
+        let (c, d) = pose.skeleton[1];
+        let expected = cif[a].max(cif[b]) / cif[c].max(cif[d]);
+        assert!((ratio - expected).abs() < 1e-5);
+        assert!(
+            TrainingDefaults::of(Dataset::AnimalPose).unwrap().training_weights(Dataset::AnimalPose.pose()).is_none()
+        );
+    }
+}
