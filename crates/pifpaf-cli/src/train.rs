@@ -10,6 +10,7 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use pifpaf::augment::pair::PairConfig;
 use pifpaf::dataset::coco::CocoKeypoints;
+use pifpaf::dataset::posetrack::PoseTrackPairs;
 use pifpaf::dataset::training::{Batch, TrainingData, Transforms};
 use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides, TrackingHeads};
 use pifpaf::metadata::Dataset;
@@ -23,7 +24,8 @@ use crate::train_data::DataArgs;
 /// Train a network on a keypoint dataset (openpifpaf's `python -m openpifpaf.train` flags).
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The dataset: `cocokp`, `crowdpose`, `apollo-24`, `apollo-66`, `animal`, or `cocokpst`
+    /// The dataset: `cocokp`, `crowdpose`, `apollo-24`, `apollo-66`, `animal`, `posetrack2018`
+    /// (frame pairs 4, 8 and 12 frames apart, for tracking networks), or `cocokpst`
     /// (COCO's single images as frame pairs with synthetic camera shifts, for tracking
     /// networks: `--basenet tshufflenetv2k16`).
     #[arg(long, default_value = "cocokp")]
@@ -164,15 +166,17 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let device = Device::default().autodiff();
     let resumed = args.resume.then(|| State::read(&args.out)).transpose()?;
     let unfolded = LoadOptions { fold_batchnorm: false };
+    let posetrack = dataset == Dataset::PoseTrack;
     let network = match (&resumed, &args.checkpoint) {
         (Some(state), _) => Network::from_checkpoint(&state.params, &device, unfolded)?,
         (None, Some(path)) => Network::from_checkpoint(path, &device, unfolded)?,
         (None, None) => {
             let strides = Strides::new(16, data.upsample)?;
-            let metas = match tracking {
-                true if data.dense => bail!("--with-dense: not with cocokpst yet"),
+            let metas = match tracking || posetrack {
+                true if data.dense => bail!("--with-dense: not with frame pairs yet"),
                 true => {
-                    let heads = TrackingHeads::for_pose(&args.dataset, dataset.pose(), strides);
+                    let name = if tracking { args.dataset.as_str() } else { dataset.headmeta_dataset() };
+                    let heads = TrackingHeads::for_pose(name, dataset.pose(), strides);
                     vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf), HeadMeta::Tcaf(heads.tcaf)]
                 }
                 false => {
@@ -190,8 +194,19 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let pose = dataset.pose();
     check_heads(&heads, dataset)?;
     let open = |(annotations, images): &(PathBuf, PathBuf), transforms: Transforms| -> Result<Arc<TrainingData>> {
-        let coco = CocoKeypoints::open(annotations, data.defaults.category_id, pose.n_keypoints())?;
-        let training = TrainingData::new(coco, images, pose, &heads, transforms, data.min_kp_anns)?;
+        let training = match (posetrack, transforms) {
+            // PoseTrack: the sequence files (a folder of them, or one) and the data root
+            (true, Transforms::Pairs(config)) => {
+                let files = sequence_files(annotations)?;
+                let pairs = PoseTrackPairs::open(&files, images, pose.n_keypoints())?;
+                TrainingData::posetrack(pairs, pose, &heads, config)?
+            }
+            (true, _) => bail!("--dataset posetrack2018 trains a tracking network on frame pairs"),
+            (false, transforms) => {
+                let coco = CocoKeypoints::open(annotations, data.defaults.category_id, pose.n_keypoints())?;
+                TrainingData::new(coco, images, pose, &heads, transforms, data.min_kp_anns)?
+            }
+        };
         Ok(Arc::new(training.with_bmin(data.bmin)))
     };
     // a tracking network trains on pairs, and openpifpaf validates it on augmented pairs too
@@ -363,6 +378,24 @@ fn check_heads(heads: &[HeadMeta], dataset: Dataset) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The PoseTrack sequence files of `path`: its `*.json` files in name order when it is a
+/// folder (openpifpaf's `annotations/train/*.json`), else the file itself.
+fn sequence_files(path: &Path) -> Result<Vec<PathBuf>> {
+    if !path.is_dir() {
+        return Ok(vec![path.to_owned()]);
+    }
+    let entries = std::fs::read_dir(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("{}: no .json sequence files", path.display());
+    }
+    Ok(files)
 }
 
 /// openpifpaf's checkpoint name for an epoch: `OUT.epochNNN`.

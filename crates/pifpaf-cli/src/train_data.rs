@@ -13,11 +13,13 @@ use pifpaf::metadata::{Dataset, TrainingDefaults};
 #[derive(Debug, clap::Args)]
 #[command(next_help_heading = "Dataset (openpifpaf's per-dataset spellings are aliases)")]
 pub struct DataArgs {
-    /// Training annotations, COCO keypoint JSON [default: openpifpaf's path for the dataset].
-    #[arg(long, visible_aliases = ["cocokp-train-annotations", "crowdpose-train-annotations", "apollo-train-annotations", "animal-train-annotations"])]
+    /// Training annotations, COCO keypoint JSON (for posetrack2018 a folder of sequence files)
+    /// [default: openpifpaf's path for the dataset].
+    #[arg(long, visible_aliases = ["cocokp-train-annotations", "crowdpose-train-annotations", "apollo-train-annotations", "animal-train-annotations", "posetrack2018-train-annotations"])]
     train_annotations: Option<PathBuf>,
-    /// Training images [default: openpifpaf's path; CrowdPose's one image directory].
-    #[arg(long, visible_aliases = ["cocokp-train-image-dir", "crowdpose-image-dir", "apollo-train-image-dir", "animal-train-image-dir"])]
+    /// Training images [default: openpifpaf's path; CrowdPose's one image directory; PoseTrack's
+    /// data root, which the sequence files' image names are relative to].
+    #[arg(long, visible_aliases = ["cocokp-train-image-dir", "crowdpose-image-dir", "apollo-train-image-dir", "animal-train-image-dir", "posetrack2018-data-root"])]
     train_image_dir: Option<PathBuf>,
     /// Validation annotations (validation runs when given).
     #[arg(long, visible_aliases = ["cocokp-val-annotations", "crowdpose-val-annotations", "apollo-val-annotations", "animal-val-annotations"])]

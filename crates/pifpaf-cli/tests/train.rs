@@ -456,3 +456,95 @@ fn a_checkpoint_of_another_dataset_is_refused() {
     assert!(!run.status.success());
     assert!(stderr.contains("not for --dataset crowdpose"), "{stderr}");
 }
+
+/// A PoseTrack 2018 sequence folder under `root`: 13 frames, crops of a coco-mini image moving
+/// 2 px a frame, its people annotated (as tracks) in every fourth frame.
+fn posetrack_sequence(root: &Path) -> PathBuf {
+    let image_id = 790;
+    let coco_path = shared().join("data/coco-mini/annotations/person_keypoints_train2017.json");
+    let coco: Value = serde_json::from_slice(&std::fs::read(coco_path).unwrap()).unwrap();
+    let image = pifpaf::preprocess::read_image(&shared().join("data/coco-mini/train2017/000000000790.jpg")).unwrap();
+    std::fs::create_dir_all(root.join("images/seq")).unwrap();
+    let people: Vec<&Value> = coco["annotations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["image_id"] == image_id && a["iscrowd"] == 0)
+        .collect();
+    let (mut images, mut annotations) = (Vec::new(), Vec::new());
+    for frame in 0..13u32 {
+        let dx = 2 * frame;
+        let crop = pifpaf::image::imageops::crop_imm(&image, dx, 0, 560, 400).to_image();
+        let file_name = format!("images/seq/{frame:06}.png");
+        crop.save(root.join(&file_name)).unwrap();
+        images.push(serde_json::json!({"file_name": file_name, "frame_id": frame, "id": frame}));
+        if frame % 4 != 0 {
+            continue;
+        }
+        for person in &people {
+            let mut keypoints: Vec<f64> =
+                person["keypoints"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            for k in keypoints.chunks_mut(3) {
+                k[0] -= f64::from(dx);
+            }
+            let bbox: Vec<f64> = person["bbox"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            annotations.push(serde_json::json!({
+                "image_id": frame, "track_id": person["id"], "keypoints": keypoints,
+                "bbox": [bbox[0] - f64::from(dx), bbox[1], bbox[2], bbox[3]],
+                "bbox_head": [bbox[0] - f64::from(dx), bbox[1], bbox[2] / 3.0, bbox[3] / 5.0],
+            }));
+        }
+    }
+    let dir = root.join("annotations/train");
+    std::fs::create_dir_all(&dir).unwrap();
+    let sequence = serde_json::json!({"images": images, "annotations": annotations});
+    std::fs::write(dir.join("seq.json"), sequence.to_string()).unwrap();
+    dir
+}
+
+#[test]
+fn a_tracking_network_trains_on_posetrack_pairs() {
+    let dir = temp_dir("train-posetrack");
+    let annotations = posetrack_sequence(&dir);
+    let out = dir.join("posetrack");
+    let out_arg = out.display().to_string();
+    let (annotations, root) = (annotations.display().to_string(), dir.display().to_string());
+    let args = [
+        "train",
+        "--dataset",
+        "posetrack2018",
+        "--posetrack2018-train-annotations",
+        &annotations,
+        "--posetrack2018-data-root",
+        &root,
+        "--basenet",
+        "tshufflenetv2k-mini",
+        "--square-edge",
+        "161",
+        "--batch-size",
+        "2",
+        "--epochs",
+        "1",
+        "--train-batches",
+        "2",
+        "--adam",
+        "--lr",
+        "0.001",
+        "--out",
+        &out_arg,
+        "--quiet",
+    ];
+    let run = pifpaf(&args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let steps: Vec<Value> = log(&out).into_iter().filter(|l| l["type"] == "train").collect();
+    assert_eq!(steps.len(), 2);
+    for step in &steps {
+        let heads = step["head_losses"].as_array().unwrap();
+        assert_eq!(heads.len(), 9, "{step}");
+        assert!(heads.iter().all(|l| l.as_f64().is_some_and(f64::is_finite)), "{step}");
+    }
+    let saved = SavedModel::open(Path::new(&format!("{out_arg}.epoch001"))).unwrap();
+    let datasets: Vec<String> =
+        saved.head_metas().iter().map(|m| m["dataset"].as_str().unwrap_or_default().to_owned()).collect();
+    assert_eq!(datasets, ["posetrack2018"; 3]);
+}

@@ -41,6 +41,9 @@ pub struct AugmentConfig {
     /// `MinSize(min_side)` after the pad: annotations whose box is not wider and taller than
     /// this become crowds.
     pub min_size: Option<f32>,
+    /// `RescaleRelative(absolute_reference)`: the rescale is relative to the image resized to
+    /// this long edge, not to the image (PoseTrack's 801); `None`: to the image.
+    pub absolute_reference: Option<u32>,
 }
 
 impl Default for AugmentConfig {
@@ -53,6 +56,7 @@ impl Default for AugmentConfig {
             colour: true,
             annotation_jitter: 0.0,
             min_size: None,
+            absolute_reference: None,
         }
     }
 }
@@ -68,6 +72,7 @@ impl AugmentConfig {
             colour: true,
             annotation_jitter: defaults.annotation_jitter,
             min_size: defaults.min_size,
+            absolute_reference: defaults.absolute_reference,
         }
     }
 }
@@ -285,7 +290,12 @@ fn flip_and_rescale(sample: Sample, pose: &PoseMeta, config: &AugmentConfig, rng
     let (s_lo, s_hi) = config.stretch_range;
     let stretch = s_lo + rng.random::<f64>() * (s_hi - s_lo);
     let (w, h) = sample.image.dimensions();
-    let (tw, th) = ((f64::from(w) * scale * stretch) as u32, (f64::from(h) * scale) as u32);
+    let (w, h) = match config.absolute_reference.map(f64::from) {
+        Some(edge) if w > h => (edge, f64::from(h) * edge / f64::from(w)),
+        Some(edge) => (f64::from(w) * edge / f64::from(h), edge),
+        None => (f64::from(w), f64::from(h)),
+    };
+    let (tw, th) = ((w * scale * stretch) as u32, (h * scale) as u32);
     sample.rescale(tw, th)
 }
 

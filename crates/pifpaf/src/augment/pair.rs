@@ -50,15 +50,35 @@ pub fn single_image_pair(
     config: &PairConfig,
     rng: &mut impl Rng,
 ) -> Result<[Sample; 2]> {
-    let tracked = |mut s: Sample, first: i64| {
-        s.track_ids = (first..).take(s.annotations.len()).collect();
+    let tracked = |mut s: Sample| {
+        s.track_ids = (0..).take(s.annotations.len()).collect();
         s
     };
-    let mut frames = [tracked(sample.clone(), 0), tracked(sample, 0)];
+    frame_pair([tracked(sample.clone()), tracked(sample)], other.map(|o| other_tracks(tracked(o))), pose, config, rng)
+}
+
+/// `sample`'s track ids moved out of the way of another sequence's (openpifpaf adds 10000 to
+/// the tracks of a replacing frame from another annotation file).
+pub fn other_tracks(mut sample: Sample) -> Sample {
+    sample.track_ids.iter_mut().for_each(|t| *t += OTHER_TRACKS);
+    sample
+}
+
+/// The pair transforms on `frames` (`[current, previous]`, their people's tracks in
+/// `track_ids`): `other` (with its tracks, see [`other_tracks`]) replaces one frame with
+/// probability [`PairConfig::randomize_one_frame`].
+pub fn frame_pair(
+    frames: [Sample; 2],
+    other: Option<Sample>,
+    pose: &PoseMeta,
+    config: &PairConfig,
+    rng: &mut impl Rng,
+) -> Result<[Sample; 2]> {
+    let mut frames = frames;
     if let Some(other) = other
         && rng.random_bool(config.randomize_one_frame.clamp(0.0, 1.0))
     {
-        frames[rng.random_range(0..2usize)] = tracked(other, OTHER_TRACKS);
+        frames[rng.random_range(0..2usize)] = other;
     }
 
     // HFlip and RescaleRelative: the same draws for both frames

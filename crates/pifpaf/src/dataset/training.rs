@@ -20,6 +20,7 @@ use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
 
 use super::coco::CocoKeypoints;
+use super::posetrack::PoseTrackPairs;
 use crate::augment::pair::PairConfig;
 use crate::augment::{self, AugmentConfig, Sample};
 use crate::encoder::caf::CafEncoder;
@@ -50,12 +51,19 @@ pub enum Transforms {
     Pairs(PairConfig),
 }
 
+/// Where the samples come from.
+#[derive(Debug)]
+enum Source {
+    /// The selected images of a COCO keypoint file.
+    Coco { coco: CocoKeypoints, image_dir: PathBuf, ids: Vec<u64> },
+    /// PoseTrack 2018 frame pairs.
+    PoseTrack(PoseTrackPairs),
+}
+
 /// A dataset ready to be encoded for training.
 #[derive(Debug)]
 pub struct TrainingData {
-    coco: CocoKeypoints,
-    image_dir: PathBuf,
-    ids: Vec<u64>,
+    source: Source,
     pose: &'static PoseMeta,
     encoders: Vec<HeadEncoder>,
     transforms: Transforms,
@@ -98,29 +106,7 @@ impl TrainingData {
         transforms: Transforms,
         min_kp_anns: usize,
     ) -> Result<Self> {
-        let bad_heads = || Error::invalid("heads", "expected CIF, CAF, at most a dense CAF, and a TCAF for pairs");
-        let (cif, caf, rest) = match heads {
-            [HeadMeta::Cif(cif), HeadMeta::Caf(caf), rest @ ..] => (cif, caf, rest),
-            _ => return Err(bad_heads()),
-        };
-        let mut encoders =
-            vec![HeadEncoder::Cif(CifEncoder::new(cif)), HeadEncoder::Caf(CafEncoder::new(caf, pose.upright_pose))];
-        let (dense, tcaf) = match rest {
-            [] => (None, None),
-            [HeadMeta::Caf(dense)] => (Some(dense), None),
-            [HeadMeta::Tcaf(tcaf)] => (None, Some(tcaf)),
-            [HeadMeta::Caf(dense), HeadMeta::Tcaf(tcaf)] => (Some(dense), Some(tcaf)),
-            _ => return Err(bad_heads()),
-        };
-        if let Some(dense) = dense {
-            encoders.push(HeadEncoder::Caf(CafEncoder::dense(dense, caf, pose.upright_pose)));
-        }
-        match (tcaf, matches!(transforms, Transforms::Pairs(_))) {
-            (Some(tcaf), true) => encoders.push(HeadEncoder::Tcaf(TcafEncoder::new(tcaf, pose.upright_pose))),
-            (None, false) => {}
-            (Some(_), false) => return Err(Error::invalid("heads", "a TCAF head trains on frame pairs")),
-            (None, true) => return Err(Error::invalid("heads", "frame pairs train a TCAF head, and there is none")),
-        }
+        let encoders = encoders(heads, pose, &transforms)?;
         let ids: Vec<u64> = coco.images_with_people(min_kp_anns.max(1)).iter().map(|image| image.id).collect();
         if ids.is_empty() {
             return Err(Error::invalid(
@@ -128,7 +114,21 @@ impl TrainingData {
                 format!("no image has {} annotated people with keypoints", min_kp_anns.max(1)),
             ));
         }
-        Ok(Self { coco, image_dir: image_dir.to_owned(), ids, pose, encoders, transforms })
+        let source = Source::Coco { coco, image_dir: image_dir.to_owned(), ids };
+        Ok(Self { source, pose, encoders, transforms })
+    }
+
+    /// The frame pairs of `pairs`, for the heads of a tracking network (CIF, CAF and TCAF), with
+    /// the pair transforms of `config` (openpifpaf's `Posetrack2018` data module).
+    pub fn posetrack(
+        pairs: PoseTrackPairs,
+        pose: &'static PoseMeta,
+        heads: &[HeadMeta],
+        config: PairConfig,
+    ) -> Result<Self> {
+        let transforms = Transforms::Pairs(config);
+        let encoders = encoders(heads, pose, &transforms)?;
+        Ok(Self { source: Source::PoseTrack(pairs), pose, encoders, transforms })
     }
 
     /// The CIF and CAF encoders with `bmin` pixels (`--cocokp-bmin`, `--apollo-bmin`, ...;
@@ -146,17 +146,23 @@ impl TrainingData {
 
     /// The number of images used.
     pub fn len(&self) -> usize {
-        self.ids.len()
+        match &self.source {
+            Source::Coco { ids, .. } => ids.len(),
+            Source::PoseTrack(pairs) => pairs.len(),
+        }
     }
 
     /// Whether no image is used (never: [`new`](Self::new) refuses that).
     pub fn is_empty(&self) -> bool {
-        self.ids.is_empty()
+        self.len() == 0
     }
 
     /// Decodes, transforms and encodes image `index` of the dataset (random choices from
     /// `rng`): the normalized image and every head's targets.
     pub fn sample(&self, index: usize, rng: &mut StdRng) -> Result<Encoded> {
+        if let Source::PoseTrack(pairs) = &self.source {
+            return self.posetrack_sample(pairs, index, rng);
+        }
         let (sample, path) = self.read(index)?;
         let named = |e: Error| Error::invalid(path.display().to_string(), e.to_string());
         let frames = match &self.transforms {
@@ -171,6 +177,37 @@ impl TrainingData {
                 augment::pair::single_image_pair(sample, other, self.pose, config, rng).map_err(named)?.to_vec()
             }
         };
+        self.encode(frames).map_err(named)
+    }
+
+    /// PoseTrack pair `index`: its frames through the pair transforms, the replacing frame of
+    /// `RandomizeOneFrame` the current frame of another pair drawn from the seed, its people on
+    /// other tracks when it is of another sequence.
+    fn posetrack_sample(&self, pairs: &PoseTrackPairs, index: usize, rng: &mut StdRng) -> Result<Encoded> {
+        let Transforms::Pairs(config) = &self.transforms else {
+            return Err(Error::invalid("PoseTrack", "pairs need the pair transforms"));
+        };
+        let frames = pairs.read(index)?;
+        let other = match pairs.len() {
+            1 => None,
+            n => {
+                let j = (index + rng.random_range(1..n)) % n;
+                let [other, _] = pairs.read(j)?;
+                Some(if pairs.sequence(j) == pairs.sequence(index) {
+                    other
+                } else {
+                    augment::pair::other_tracks(other)
+                })
+            }
+        };
+        let what = || format!("PoseTrack pair {index}");
+        let frames = augment::pair::frame_pair(frames, other, self.pose, config, rng)
+            .map_err(|e| Error::invalid(what(), e.to_string()))?;
+        self.encode(frames.to_vec()).map_err(|e| Error::invalid(what(), e.to_string()))
+    }
+
+    /// Every head's targets of `frames` (one frame, or a pair: current then previous).
+    fn encode(&self, frames: Vec<Sample>) -> Result<Encoded> {
         let current = &frames[0];
         let (w, h) = current.image.dimensions();
         let size = (w as usize, h as usize);
@@ -195,10 +232,7 @@ impl TrainingData {
             })
             .collect();
         if let Some(other) = frames.iter().find(|f| f.image.dimensions() != (w, h)) {
-            return Err(named(Error::invalid(
-                "pair",
-                format!("frames of {:?} and {:?}", (w, h), other.image.dimensions()),
-            )));
+            return Err(Error::invalid("pair", format!("frames of {:?} and {:?}", (w, h), other.image.dimensions())));
         }
         let images = frames.iter().map(|frame| normalize(&frame.image)).collect();
         Ok(Encoded { images, shape: [3, h as usize, w as usize], targets })
@@ -206,10 +240,13 @@ impl TrainingData {
 
     /// Image `index` with its annotations, and its file.
     fn read(&self, index: usize) -> Result<(Sample, PathBuf)> {
-        let id = self.ids[index];
-        let entry = self.coco.image(id).ok_or_else(|| Error::invalid("dataset", format!("no image {id}")))?;
-        let path = self.image_dir.join(&entry.file_name);
-        Ok((Sample::new(read_image(&path)?, self.coco.ground_truth(id).to_vec()), path))
+        let Source::Coco { coco, image_dir, ids } = &self.source else {
+            return Err(Error::invalid("dataset", "not a COCO dataset"));
+        };
+        let id = ids[index];
+        let entry = coco.image(id).ok_or_else(|| Error::invalid("dataset", format!("no image {id}")))?;
+        let path = image_dir.join(&entry.file_name);
+        Ok((Sample::new(read_image(&path)?, coco.ground_truth(id).to_vec()), path))
     }
 
     /// The batches of epoch `epoch`: the images in an order shuffled by `(seed, epoch)` when
@@ -265,9 +302,44 @@ impl TrainingData {
                 ndarray::stack(Axis(0), &views).map_err(|e| Error::invalid("batch", e.to_string()))
             })
             .collect::<Result<_>>()?;
-        let image_ids = indices.iter().map(|&i| self.ids[i]).collect();
+        let image_ids = indices
+            .iter()
+            .map(|&i| match &self.source {
+                Source::Coco { ids, .. } => ids[i],
+                Source::PoseTrack(_) => i as u64,
+            })
+            .collect();
         Ok(Batch { images, shape: [frames * indices.len(), shape[0], shape[1], shape[2]], targets, image_ids })
     }
+}
+
+/// The encoders of `heads`: CIF, CAF, optionally the dense CAF, and a TCAF exactly when the
+/// samples are frame pairs.
+fn encoders(heads: &[HeadMeta], pose: &PoseMeta, transforms: &Transforms) -> Result<Vec<HeadEncoder>> {
+    let bad_heads = || Error::invalid("heads", "expected CIF, CAF, at most a dense CAF, and a TCAF for pairs");
+    let (cif, caf, rest) = match heads {
+        [HeadMeta::Cif(cif), HeadMeta::Caf(caf), rest @ ..] => (cif, caf, rest),
+        _ => return Err(bad_heads()),
+    };
+    let mut encoders =
+        vec![HeadEncoder::Cif(CifEncoder::new(cif)), HeadEncoder::Caf(CafEncoder::new(caf, pose.upright_pose))];
+    let (dense, tcaf) = match rest {
+        [] => (None, None),
+        [HeadMeta::Caf(dense)] => (Some(dense), None),
+        [HeadMeta::Tcaf(tcaf)] => (None, Some(tcaf)),
+        [HeadMeta::Caf(dense), HeadMeta::Tcaf(tcaf)] => (Some(dense), Some(tcaf)),
+        _ => return Err(bad_heads()),
+    };
+    if let Some(dense) = dense {
+        encoders.push(HeadEncoder::Caf(CafEncoder::dense(dense, caf, pose.upright_pose)));
+    }
+    match (tcaf, matches!(transforms, Transforms::Pairs(_))) {
+        (Some(tcaf), true) => encoders.push(HeadEncoder::Tcaf(TcafEncoder::new(tcaf, pose.upright_pose))),
+        (None, false) => {}
+        (Some(_), false) => return Err(Error::invalid("heads", "a TCAF head trains on frame pairs")),
+        (None, true) => return Err(Error::invalid("heads", "frame pairs train a TCAF head, and there is none")),
+    }
+    Ok(encoders)
 }
 
 /// A seed from the run's seed, the epoch and a position (splitmix64 finalizer of their mix).

@@ -56,6 +56,9 @@ pub struct TrainingDefaults {
     pub upsample_stride: usize,
     /// `RescaleRelative`'s scale range.
     pub scale_range: (f64, f64),
+    /// `RescaleRelative`'s `absolute_reference`: scales relative to this long edge, not to the
+    /// image (PoseTrack's 801).
+    pub absolute_reference: Option<u32>,
     /// The scale range with `--*-extended-scale`.
     pub extended_scale_range: (f64, f64),
     /// `RescaleRelative`'s horizontal stretch range.
@@ -89,6 +92,7 @@ const COCOKP: TrainingDefaults = TrainingDefaults {
     square_edge: 385,
     upsample_stride: 1,
     scale_range: (0.4, 2.0),
+    absolute_reference: None,
     extended_scale_range: (0.25, 2.0),
     stretch_range: (0.75, 1.33),
     hflip: 0.5,
@@ -151,10 +155,24 @@ const TABLE: &[TrainingDefaults] = &[
         bmin: 1.0,
         ..COCOKP
     },
+    // plugins/posetrack/posetrack2018.py: frame pairs of annotation files (one JSON per
+    // sequence) under its data root; its `RotateBy90(30)` / `RotateUniform(30)` choice 0.25
+    TrainingDefaults {
+        dataset: Dataset::PoseTrack,
+        module: "posetrack2018",
+        train_annotations: "data-posetrack2018/annotations/train",
+        train_image_dir: "data-posetrack2018",
+        val_image_dir: None,
+        scale_range: (0.5, 2.0),
+        absolute_reference: Some(801),
+        extended_scale_range: (0.5, 2.0),
+        rotate_uniform: 0.25,
+        ..COCOKP
+    },
 ];
 
 impl TrainingDefaults {
-    /// The row of `dataset`; `None` for PoseTrack, which trains on frame pairs.
+    /// The row of `dataset`.
     pub fn of(dataset: Dataset) -> Option<&'static Self> {
         TABLE.iter().find(|row| row.dataset == dataset)
     }
@@ -236,7 +254,8 @@ mod tests {
         assert_eq!((row.square_edge, row.upsample_stride, row.min_kp_anns, row.bmin), (385, 1, 1, 0.1));
         assert_eq!((row.scale_range, row.extended_scale_range), ((0.4, 2.0), (0.25, 2.0)));
         assert_eq!((row.hflip, row.rotate_uniform, row.annotation_jitter, row.min_size), (0.5, 0.4, 0.0, None));
-        assert!(TrainingDefaults::of(Dataset::PoseTrack).is_none());
+        let posetrack = TrainingDefaults::of(Dataset::PoseTrack).unwrap();
+        assert_eq!((posetrack.scale_range, posetrack.absolute_reference), ((0.5, 2.0), Some(801)));
     }
 
     #[test]
