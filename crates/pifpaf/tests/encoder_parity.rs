@@ -3,9 +3,12 @@
 //! with self-hidden keypoints, and plain ones, with and without a rescale; the same targets
 //! (CIF, CAF and the dense CAF), NaN where openpifpaf has NaN.
 
+mod common;
+
+use common::assert_targets;
+
 use std::path::{Path, PathBuf};
 
-use ndarray::Array4;
 use pifpaf::encoder::{CafEncoder, CifEncoder, GroundTruth};
 use pifpaf::headmeta::{PoseHeads, Strides};
 use pifpaf::metadata::Dataset;
@@ -27,17 +30,6 @@ fn ground_truth(json: &Value) -> Vec<GroundTruth> {
             iscrowd: a["iscrowd"].as_u64().unwrap() != 0,
         })
         .collect()
-}
-
-/// NaN where `expected` is NaN, within 1e-5 elsewhere, and at least one cell of intensity 1.
-fn assert_targets(ours: &Array4<f32>, expected: &Array4<f32>, what: &str) {
-    assert_eq!(ours.dim(), expected.dim(), "{what}");
-    let mut encoded = 0;
-    for ((index, a), b) in ours.indexed_iter().zip(expected.iter()) {
-        assert!((a.is_nan() && b.is_nan()) || (a - b).abs() <= 1e-5, "{what} at {index:?}: ours {a}, openpifpaf {b}");
-        encoded += usize::from(index.1 == 0 && *b == 1.0);
-    }
-    assert!(encoded > 0, "{what}: nothing encoded");
 }
 
 #[test]

@@ -4,9 +4,12 @@
 //! hidden keypoints, a rescaled pair, people missing from one frame, keypoint-less people, and a
 //! crowd with a wide pad; the same targets, NaN where openpifpaf has NaN.
 
+mod common;
+
+use common::assert_targets;
+
 use std::path::{Path, PathBuf};
 
-use ndarray::Array4;
 use pifpaf::encoder::{GroundTruth, TcafEncoder, TrackedGroundTruth};
 use pifpaf::headmeta::{Strides, TrackingHeads};
 use pifpaf::metadata::Dataset;
@@ -31,19 +34,6 @@ fn frame(annotations: &Value) -> Vec<TrackedGroundTruth> {
             },
         })
         .collect()
-}
-
-/// NaN where `expected` is NaN, within 1e-5 elsewhere, and at least one cell of intensity 1;
-/// the number of cells of intensity 1.
-fn assert_targets(ours: &Array4<f32>, expected: &Array4<f32>, what: &str) -> usize {
-    assert_eq!(ours.dim(), expected.dim(), "{what}");
-    let mut encoded = 0;
-    for ((index, a), b) in ours.indexed_iter().zip(expected.iter()) {
-        assert!((a.is_nan() && b.is_nan()) || (a - b).abs() <= 1e-5, "{what} at {index:?}: ours {a}, openpifpaf {b}");
-        encoded += usize::from(index.1 == 0 && *b == 1.0);
-    }
-    assert!(encoded > 0, "{what}: nothing encoded");
-    encoded
 }
 
 #[test]
