@@ -2,17 +2,19 @@
 //! `python -m openpifpaf.eval` (its image selection, eval preprocessing, 20 poses per image,
 //! its placeholder pose for images without any, `OUT.stats.json` and `--write-predictions`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use pifpaf::dataset::coco::CocoKeypoints;
+use pifpaf::decoder::CifCafConfig;
 use pifpaf::eval::crowdpose::CrowdPoseEvaluator;
 use pifpaf::eval::{CocoKeypointResult, KeypointEvalParams, KeypointEvaluator};
 use pifpaf::metadata::Dataset;
 use pifpaf::preprocess::Preprocess;
+use pifpaf_nn::Network;
 
 use crate::decoder_args::DecoderArgs;
 use crate::network::NetworkArgs;
@@ -73,7 +75,7 @@ pub struct Args {
 }
 
 /// openpifpaf's defaults per dataset: annotations, image directory, eval long edge.
-fn defaults(dataset: Dataset) -> Result<(&'static str, &'static str, u32)> {
+pub fn defaults(dataset: Dataset) -> Result<(&'static str, &'static str, u32)> {
     Ok(match dataset {
         Dataset::CocoKp => {
             ("data-mscoco/annotations/person_keypoints_val2017.json", "data-mscoco/images/val2017/", 641)
@@ -115,50 +117,70 @@ impl Metric {
     }
 }
 
-pub fn run(args: &Args, quiet: bool) -> Result<()> {
-    let (annotations, image_dir, long_edge) = defaults(args.dataset)?;
-    let annotations = args.val_annotations.clone().unwrap_or_else(|| annotations.into());
-    let image_dir = args.val_image_dir.clone().unwrap_or_else(|| image_dir.into());
-    let long_edge = args.eval_long_edge.unwrap_or(long_edge);
-    let output = args
-        .output
-        .clone()
-        .unwrap_or_else(|| format!("{}.eval-{}", args.network.checkpoint, args.dataset.name()).into());
-    let stats_path = PathBuf::from(format!("{}.stats.json", output.display()));
-    if stats_path.exists() && !args.eval_no_skip_existing {
-        println!("Output file {} exists already. Exiting.", stats_path.display());
-        return Ok(());
-    }
+/// What to evaluate a network on: a dataset's images and how to read them.
+pub struct Evaluation<'a> {
+    /// The dataset, whose sigmas and metric count.
+    pub dataset: Dataset,
+    /// Its annotations.
+    pub annotations: &'a Path,
+    /// Its images.
+    pub image_dir: &'a Path,
+    /// The eval long edge, `None` to keep the images' size.
+    pub long_edge: Option<u32>,
+    /// Images per network batch.
+    pub batch_size: usize,
+    /// Only the first N images.
+    pub n_images: Option<usize>,
+    /// An image needs this many annotated people.
+    pub min_kp_anns: usize,
+    /// The decoder.
+    pub decoder: CifCafConfig,
+    /// Read the dense head too.
+    pub dense: bool,
+}
 
+/// A network's evaluation.
+pub struct Evaluated {
+    /// The metric's numbers, their names and its table.
+    pub stats: Vec<f64>,
+    pub names: Vec<&'static str>,
+    pub table: String,
+    /// The predictions, COCO results.
+    pub results: Vec<CocoKeypointResult>,
+    /// Images, time in the network, in the decoder, in all.
+    pub n_images: usize,
+    pub nn_time: Duration,
+    pub decoder_time: Duration,
+    pub total_time: Duration,
+}
+
+/// openpifpaf's evaluation of `network` on `evaluation`'s images (see the module docs).
+pub fn evaluate(network: &Network, evaluation: &Evaluation<'_>, progress: &ProgressBar) -> Result<Evaluated> {
+    let (annotations, dataset) = (evaluation.annotations, evaluation.dataset);
     // openpifpaf's `CocoDataset` with `annotation_filter`: images with at least `min_kp_anns`
     // people (not crowds) with a labelled keypoint
-    let pose = args.dataset.pose();
-    let coco = CocoKeypoints::open(&annotations, 1, pose.keypoints.len())?;
-    let mut images = coco.images_with_people(args.min_kp_anns);
-    if let Some(n) = args.eval_n_images {
+    let pose = dataset.pose();
+    let coco = CocoKeypoints::open(annotations, 1, pose.keypoints.len())?;
+    let mut images = coco.images_with_people(evaluation.min_kp_anns);
+    if let Some(n) = evaluation.n_images {
         images.truncate(n);
     }
     if images.is_empty() {
-        bail!("{}: no image has {} annotated people", annotations.display(), args.min_kp_anns.max(1));
+        bail!("{}: no image has {} annotated people", annotations.display(), evaluation.min_kp_anns.max(1));
     }
     let image_ids: Vec<u64> = images.iter().map(|image| image.id).collect();
-    let paths: Vec<PathBuf> = images.iter().map(|image| image_dir.join(&image.file_name)).collect();
+    let paths: Vec<PathBuf> = images.iter().map(|image| evaluation.image_dir.join(&image.file_name)).collect();
     let params = KeypointEvalParams { image_ids: Some(image_ids.clone()), ..KeypointEvalParams::default() }
         .with_f32_sigmas(pose.sigmas);
-    let metric = match args.dataset {
-        Dataset::CrowdPose => Metric::CrowdPose(CrowdPoseEvaluator::new(&annotations, &params)?),
-        _ => Metric::Coco(KeypointEvaluator::new(&annotations, &params)?),
+    let metric = match dataset {
+        Dataset::CrowdPose => Metric::CrowdPose(CrowdPoseEvaluator::new(annotations, &params)?),
+        _ => Metric::Coco(KeypointEvaluator::new(annotations, &params)?),
     };
 
-    let network = args.network.load(quiet)?;
-    let (decoder, heads) = network.decoder(args.decoder.config(), args.dense_connections)?;
-    let long_edge = (long_edge > 0).then_some(long_edge);
-    let preprocess = Preprocess::eval(long_edge, Preprocess::padding(long_edge, args.batch_size)?)?;
-    let progress = match quiet {
-        true => ProgressBar::hidden(),
-        false => ProgressBar::new(paths.len() as u64)
-            .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} images, {per_sec}, {eta} left")?),
-    };
+    let (decoder, heads) = network.decoder(evaluation.decoder.clone(), evaluation.dense)?;
+    let long_edge = evaluation.long_edge;
+    let preprocess = Preprocess::eval(long_edge, Preprocess::padding(long_edge, evaluation.batch_size)?)?;
+    progress.set_length(paths.len() as u64);
     let first_error = Mutex::new(None);
     let failed = |_: usize, error: anyhow::Error| {
         first_error.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(error);
@@ -169,11 +191,11 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let batch = pipeline::Images {
         paths: &paths,
         preprocess: &preprocess,
-        batch_size: args.batch_size,
+        batch_size: evaluation.batch_size,
         keep_images: false,
-        progress: &progress,
+        progress,
     };
-    let nn_time = pipeline::run(&batch, &network, failed, |computed| {
+    let nn_time = pipeline::run(&batch, network, failed, |computed| {
         let decode_start = Instant::now();
         let cif = computed.fields[heads[0]].view();
         let cafs: Vec<_> = heads[1..].iter().map(|&i| computed.fields[i].view()).collect();
@@ -195,14 +217,49 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         Ok(())
     })?;
     let total_time = started.elapsed();
-    progress.finish_and_clear();
     if let Some(error) = first_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
         return Err(error);
     }
-
     let (stats, names, table) = metric.evaluate(&results)?;
+    Ok(Evaluated { stats, names, table, results, n_images: paths.len(), nn_time, decoder_time, total_time })
+}
+
+pub fn run(args: &Args, quiet: bool) -> Result<()> {
+    let (annotations, image_dir, long_edge) = defaults(args.dataset)?;
+    let annotations = args.val_annotations.clone().unwrap_or_else(|| annotations.into());
+    let image_dir = args.val_image_dir.clone().unwrap_or_else(|| image_dir.into());
+    let long_edge = args.eval_long_edge.unwrap_or(long_edge);
+    let output = args
+        .output
+        .clone()
+        .unwrap_or_else(|| format!("{}.eval-{}", args.network.checkpoint, args.dataset.name()).into());
+    let stats_path = PathBuf::from(format!("{}.stats.json", output.display()));
+    if stats_path.exists() && !args.eval_no_skip_existing {
+        println!("Output file {} exists already. Exiting.", stats_path.display());
+        return Ok(());
+    }
+    let network = args.network.load(quiet)?;
+    let progress = match quiet {
+        true => ProgressBar::hidden(),
+        false => ProgressBar::new(0)
+            .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} images, {per_sec}, {eta} left")?),
+    };
+    let evaluation = Evaluation {
+        dataset: args.dataset,
+        annotations: &annotations,
+        image_dir: &image_dir,
+        long_edge: (long_edge > 0).then_some(long_edge),
+        batch_size: args.batch_size,
+        n_images: args.eval_n_images,
+        min_kp_anns: args.min_kp_anns,
+        decoder: args.decoder.config(),
+        dense: args.dense_connections,
+    };
+    let evaluated = evaluate(&network, &evaluation, &progress)?;
+    progress.finish_and_clear();
+    let Evaluated { stats, names, table, results, n_images, nn_time, decoder_time, total_time } = evaluated;
     println!("{table}");
-    let n = paths.len() as f64;
+    let n = n_images as f64;
     println!(
         "time per image: decoder = {:.0}ms, nn = {:.0}ms, total = {:.0}ms",
         1000.0 * decoder_time.as_secs_f64() / n,
@@ -224,7 +281,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         "version": env!("CARGO_PKG_VERSION"),
         "dataset": args.dataset.name(),
         "checkpoint": args.network.checkpoint,
-        "n_images": paths.len(),
+        "n_images": n_images,
         "decoder_time": decoder_time.as_secs_f64(),
         "nn_time": nn_time.as_secs_f64(),
         "total_time": total_time.as_secs_f64(),

@@ -19,7 +19,7 @@ use pifpaf_nn::train::{LrSchedule, OptimizerConfig, TrainConfig, Trainer};
 use pifpaf_nn::{Device, LoadOptions, Network, Tensor, TensorData, factory};
 use serde_json::json;
 
-use crate::train_data::DataArgs;
+use crate::train_data::{DataArgs, DataSettings};
 
 /// Train a network on a keypoint dataset (openpifpaf's `python -m openpifpaf.train` flags).
 #[derive(Debug, clap::Args)]
@@ -52,6 +52,10 @@ pub struct Args {
     /// Validate every this many epochs.
     #[arg(long, default_value_t = 1)]
     val_interval: usize,
+    /// Also score the averaged network's COCO AP on the validation images at each validation
+    /// (openpifpaf's eval preprocessing and decoder; single-image networks).
+    #[arg(long)]
+    val_coco_ap: bool,
     /// Images per batch.
     #[arg(long, default_value_t = 8)]
     batch_size: usize,
@@ -343,10 +347,21 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
                 n += 1;
             }
             let n = n.max(1) as f64;
-            log.write(&json!({
+            let mut line = json!({
                 "type": "val-epoch", "epoch": epoch + 1, "loss": round(total / n),
                 "head_losses": sums.iter().map(|s| round(s / n)).collect::<Vec<_>>(), "time": round(started.elapsed().as_secs_f64()),
-            }))?;
+            });
+            if args.val_coco_ap
+                && let Some((annotations, image_dir)) = &data.val
+            {
+                let evaluated = val_coco_ap(&checkpoint, dataset, annotations, image_dir, &data)?;
+                line["coco_stats"] = json!(evaluated.stats);
+                line["coco_text_labels"] = json!(evaluated.names);
+                bar.suspend(|| {
+                    eprintln!("epoch {}: {}", epoch + 1, evaluated.table.lines().next().unwrap_or_default())
+                });
+            }
+            log.write(&line)?;
         }
     }
     bar.finish_and_clear();
@@ -378,6 +393,34 @@ fn check_heads(heads: &[HeadMeta], dataset: Dataset) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The COCO AP (the dataset's metric) of the network saved at `checkpoint` on the validation
+/// images, as `pifpaf eval` scores it.
+fn val_coco_ap(
+    checkpoint: &Path,
+    dataset: Dataset,
+    annotations: &Path,
+    image_dir: &Path,
+    data: &DataSettings,
+) -> Result<crate::evaluate::Evaluated> {
+    let network = Network::from_checkpoint(checkpoint, &Device::default(), LoadOptions::default())?;
+    if network.shell.tcaf.is_some() {
+        bail!("--val-coco-ap: for single-image networks (a tracking network is evaluated on sequences)");
+    }
+    let (_, _, long_edge) = crate::evaluate::defaults(dataset)?;
+    let evaluation = crate::evaluate::Evaluation {
+        dataset,
+        annotations,
+        image_dir,
+        long_edge: (long_edge > 0).then_some(long_edge),
+        batch_size: 1,
+        n_images: None,
+        min_kp_anns: data.min_kp_anns,
+        decoder: pifpaf::decoder::CifCafConfig::default(),
+        dense: data.dense,
+    };
+    crate::evaluate::evaluate(&network, &evaluation, &indicatif::ProgressBar::hidden())
 }
 
 /// The PoseTrack sequence files of `path`: its `*.json` files in name order when it is a

@@ -147,6 +147,7 @@ impl DataArgs {
 fn flag(defaults: &TrainingDefaults, name: &str) -> String {
     match (defaults.module, name) {
         ("crowdpose", "train-image-dir" | "val-image-dir") => "--crowdpose-image-dir".into(),
+        ("posetrack2018", "train-image-dir") => "--posetrack2018-data-root".into(),
         (module, name) => format!("--{module}-{name}"),
     }
 }
@@ -227,6 +228,7 @@ mod tests {
         assert_eq!(car.training_weights.unwrap().0.len(), 66);
         let err = resolve(Dataset::ApolloCar24, &["--val-annotations", "v.json"]).unwrap_err();
         assert!(err.to_string().contains("--apollo-val-image-dir"), "{err}");
-        assert!(resolve(Dataset::PoseTrack, &[]).is_err());
+        let posetrack = resolve(Dataset::PoseTrack, &[]).unwrap();
+        assert_eq!(posetrack.augment.unwrap().absolute_reference, Some(801));
     }
 }

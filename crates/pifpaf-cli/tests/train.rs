@@ -101,10 +101,26 @@ fn training_lowers_the_loss_and_writes_checkpoints_predict_loads() {
             "--lr-warm-up-start-epoch=-1",
             "--lr-warm-up-epochs",
             "0",
+            "--cocokp-val-annotations",
+            &annotations.display().to_string(),
+            "--cocokp-val-image-dir",
+            &shared().join("data/coco-mini/train2017").display().to_string(),
+            "--val-interval",
+            "2",
+            "--val-coco-ap",
         ],
     );
     let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // validation every second epoch, with the loss and COCO AP of the averaged network
+    let validations: Vec<Value> = log(&out).into_iter().filter(|l| l["type"] == "val-epoch").collect();
+    assert_eq!(validations.iter().map(|l| l["epoch"].as_u64().unwrap()).collect::<Vec<_>>(), [2, 4]);
+    for line in &validations {
+        let stats = line["coco_stats"].as_array().unwrap();
+        assert_eq!(stats.len(), 10, "{line}");
+        assert!(stats.iter().all(|s| s.as_f64().is_some_and(|s| (-1.0..=1.0).contains(&s))), "{line}");
+        assert_eq!(line["coco_text_labels"][0], "AP");
+    }
 
     let steps: Vec<f64> =
         log(&out).iter().filter(|l| l["type"] == "train").map(|l| l["loss"].as_f64().unwrap()).collect();
