@@ -73,11 +73,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let preprocess = Preprocess::predictor(args.long_edge, args.batch_size)?;
     let network = args.network.load(quiet)?;
     let (decoder, heads) = network.decoder(args.decoder.config(), args.dense_connections)?;
-    // openpifpaf draws the CAF head's skeleton (the decoder's second head is always its CAF).
-    let skeleton = match &network.heads[heads[1]] {
-        pifpaf::headmeta::HeadMeta::Caf(caf) => caf.skeleton.clone(),
-        _ => Vec::new(),
-    };
+    let skeleton = network.draw_skeleton()?;
     for image in &args.images {
         output_path(&args.json_output, image, args.images.len(), JSON)?;
         output_path(&args.image_output, image, args.images.len(), JPEG)?;

@@ -209,13 +209,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let preprocess = Preprocess::predictor(args.long_edge, 1)?;
     let network = args.network.load(quiet)?;
     let mut tracker = Tracker::new(&network, args)?;
-    let skeleton = match &network.heads[match &tracker {
-        Tracker::Tcaf(_, heads) => heads[1],
-        Tracker::Similarity(_, heads) => heads[1],
-    }] {
-        pifpaf::headmeta::HeadMeta::Caf(caf) => caf.skeleton.clone(),
-        _ => Vec::new(),
-    };
+    let skeleton = network.draw_skeleton()?;
 
     let expected = info.frame_count.map(|n| {
         let remaining = n.saturating_sub(args.start_frame).div_ceil(args.skip_frames.saturating_add(1));

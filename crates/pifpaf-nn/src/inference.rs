@@ -73,6 +73,11 @@ impl Network {
         }
     }
 
+    /// The skeleton openpifpaf draws: that of the CAF head after the first CIF head.
+    pub fn draw_skeleton(&self) -> Result<Vec<pifpaf::metadata::Connection>> {
+        Ok(self.cif_caf()?.2.skeleton.clone())
+    }
+
     /// The decoder of the first CIF head and the CAF head after it, with the dense head
     /// `caf25` when `dense` is set. Returns the decoder and the indices of the heads it reads,
     /// CIF first.

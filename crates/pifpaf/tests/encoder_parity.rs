@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::assert_targets;
+use common::{assert_targets, ground_truth};
 
 use std::path::{Path, PathBuf};
 
@@ -18,18 +18,8 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/encoder")
 }
 
-fn ground_truth(json: &Value) -> Vec<GroundTruth> {
-    let floats = |v: &Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect::<Vec<_>>();
-    json["annotations"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|a| GroundTruth {
-            keypoints: a["keypoints"].as_array().unwrap().iter().map(|k| floats(k).try_into().unwrap()).collect(),
-            bbox: floats(&a["bbox"]).try_into().unwrap(),
-            iscrowd: a["iscrowd"].as_u64().unwrap() != 0,
-        })
-        .collect()
+fn annotations(json: &Value) -> Vec<GroundTruth> {
+    json["annotations"].as_array().unwrap().iter().map(ground_truth).collect()
 }
 
 #[test]
@@ -53,7 +43,7 @@ fn cif_and_caf_targets_equal_openpifpafs() {
         let size = (size[0].as_u64().unwrap() as usize, size[1].as_u64().unwrap() as usize);
         let valid_area: Vec<f64> = json["valid_area"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
         let valid_area = Some(valid_area.try_into().unwrap());
-        let annotations = ground_truth(&json);
+        let annotations = annotations(&json);
         let expected = pifpaf::fields::read_npz(&case.with_extension("npz"), &["cif", "caf", "caf25"]).unwrap();
         let name = case.display();
         assert_targets(&cif.encode(&annotations, size, valid_area), &expected[0], &format!("{name} cif"));

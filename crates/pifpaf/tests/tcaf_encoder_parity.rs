@@ -6,11 +6,11 @@
 
 mod common;
 
-use common::assert_targets;
+use common::{assert_targets, ground_truth};
 
 use std::path::{Path, PathBuf};
 
-use pifpaf::encoder::{GroundTruth, TcafEncoder, TrackedGroundTruth};
+use pifpaf::encoder::{TcafEncoder, TrackedGroundTruth};
 use pifpaf::headmeta::{Strides, TrackingHeads};
 use pifpaf::metadata::Dataset;
 use serde_json::Value;
@@ -20,19 +20,9 @@ fn fixtures() -> PathBuf {
 }
 
 fn frame(annotations: &Value) -> Vec<TrackedGroundTruth> {
-    let floats = |v: &Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect::<Vec<_>>();
+    let annotations = annotations.as_array().unwrap().iter();
     annotations
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|a| TrackedGroundTruth {
-            track_id: a["track_id"].as_i64().unwrap(),
-            truth: GroundTruth {
-                keypoints: a["keypoints"].as_array().unwrap().iter().map(|k| floats(k).try_into().unwrap()).collect(),
-                bbox: floats(&a["bbox"]).try_into().unwrap(),
-                iscrowd: a["iscrowd"].as_u64().unwrap() != 0,
-            },
-        })
+        .map(|a| TrackedGroundTruth { track_id: a["track_id"].as_i64().unwrap(), truth: ground_truth(a) })
         .collect()
 }
 

@@ -41,11 +41,11 @@ impl Default for PairConfig {
 }
 
 /// The training pair of `sample`: `[current frame A, previous frame B]`, each with its people's
-/// `track_ids`. `other` (another image of the dataset) replaces one frame with probability
-/// [`PairConfig::randomize_one_frame`].
+/// `track_ids`. `other` reads another image of the dataset, which replaces one frame with
+/// probability [`PairConfig::randomize_one_frame`] (read only then).
 pub fn single_image_pair(
     sample: Sample,
-    other: Option<Sample>,
+    other: Option<&dyn Fn() -> Result<Sample>>,
     pose: &PoseMeta,
     config: &PairConfig,
     rng: &mut impl Rng,
@@ -54,7 +54,9 @@ pub fn single_image_pair(
         s.track_ids = (0..).take(s.annotations.len()).collect();
         s
     };
-    frame_pair([tracked(sample.clone()), tracked(sample)], other.map(|o| other_tracks(tracked(o))), pose, config, rng)
+    let other = other.map(|read| move || read().map(|o| other_tracks(tracked(o))));
+    let other = other.as_ref().map(|read| read as &dyn Fn() -> Result<Sample>);
+    frame_pair([tracked(sample.clone()), tracked(sample)], other, pose, config, rng)
 }
 
 /// `sample`'s track ids moved out of the way of another sequence's (openpifpaf adds 10000 to
@@ -65,11 +67,11 @@ pub fn other_tracks(mut sample: Sample) -> Sample {
 }
 
 /// The pair transforms on `frames` (`[current, previous]`, their people's tracks in
-/// `track_ids`): `other` (with its tracks, see [`other_tracks`]) replaces one frame with
-/// probability [`PairConfig::randomize_one_frame`].
+/// `track_ids`): `other` reads a frame (with its tracks, see [`other_tracks`]) that replaces
+/// one frame with probability [`PairConfig::randomize_one_frame`] (read only then).
 pub fn frame_pair(
     frames: [Sample; 2],
-    other: Option<Sample>,
+    other: Option<&dyn Fn() -> Result<Sample>>,
     pose: &PoseMeta,
     config: &PairConfig,
     rng: &mut impl Rng,
@@ -78,7 +80,7 @@ pub fn frame_pair(
     if let Some(other) = other
         && rng.random_bool(config.randomize_one_frame.clamp(0.0, 1.0))
     {
-        frames[rng.random_range(0..2usize)] = other;
+        frames[rng.random_range(0..2usize)] = other()?;
     }
 
     // HFlip and RescaleRelative: the same draws for both frames
@@ -170,7 +172,8 @@ mod tests {
         let pose = crate::metadata::Dataset::CocoKp.pose();
         let config = PairConfig { randomize_one_frame: 1.0, ..config() };
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-        let [a, b] = single_image_pair(sample(640, 480), Some(sample(500, 400)), pose, &config, &mut rng).unwrap();
+        let [a, b] =
+            single_image_pair(sample(640, 480), Some(&|| Ok(sample(500, 400))), pose, &config, &mut rng).unwrap();
         let (a_other, b_other) =
             (a.track_ids.iter().any(|&t| t >= OTHER_TRACKS), b.track_ids.iter().any(|&t| t >= OTHER_TRACKS));
         assert!(a_other != b_other, "exactly one frame is the other image: {:?} {:?}", a.track_ids, b.track_ids);
@@ -181,7 +184,8 @@ mod tests {
         let pose = crate::metadata::Dataset::CocoKp.pose();
         let run = |seed| {
             let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-            single_image_pair(sample(640, 480), Some(sample(500, 400)), pose, &PairConfig::default(), &mut rng).unwrap()
+            single_image_pair(sample(640, 480), Some(&|| Ok(sample(500, 400))), pose, &PairConfig::default(), &mut rng)
+                .unwrap()
         };
         assert_eq!(run(5), run(5));
     }

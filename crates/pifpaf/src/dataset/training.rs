@@ -169,12 +169,13 @@ impl TrainingData {
             Transforms::Train(config) => vec![augment::train(sample, self.pose, config, rng).map_err(named)?],
             Transforms::Eval(edge) => vec![augment::eval(sample, *edge).map_err(named)?],
             Transforms::Pairs(config) => {
-                // the replacing frame of `RandomizeOneFrame`: another image, drawn from the seed
-                let other = match self.len() {
-                    1 => None,
-                    n => Some(self.read((index + rng.random_range(1..n)) % n)?.0),
-                };
-                augment::pair::single_image_pair(sample, other, self.pose, config, rng).map_err(named)?.to_vec()
+                // the replacing frame of `RandomizeOneFrame`: another image, drawn from the seed,
+                // read only when it replaces one
+                let n = self.len();
+                let other = (n > 1).then(|| (index + rng.random_range(1..n)) % n);
+                let read = other.map(|j| move || self.read(j).map(|(sample, _)| sample));
+                let read = read.as_ref().map(|read| read as &dyn Fn() -> Result<Sample>);
+                augment::pair::single_image_pair(sample, read, self.pose, config, rng).map_err(named)?.to_vec()
             }
         };
         self.encode(frames).map_err(named)
@@ -188,20 +189,18 @@ impl TrainingData {
             return Err(Error::invalid("PoseTrack", "pairs need the pair transforms"));
         };
         let frames = pairs.read(index)?;
-        let other = match pairs.len() {
-            1 => None,
-            n => {
-                let j = (index + rng.random_range(1..n)) % n;
+        let n = pairs.len();
+        let other = (n > 1).then(|| (index + rng.random_range(1..n)) % n);
+        let read = other.map(|j| {
+            move || -> Result<Sample> {
                 let [other, _] = pairs.read(j)?;
-                Some(if pairs.sequence(j) == pairs.sequence(index) {
-                    other
-                } else {
-                    augment::pair::other_tracks(other)
-                })
+                let same_sequence = pairs.sequence(j) == pairs.sequence(index);
+                Ok(if same_sequence { other } else { augment::pair::other_tracks(other) })
             }
-        };
+        });
+        let read = read.as_ref().map(|read| read as &dyn Fn() -> Result<Sample>);
         let what = || format!("PoseTrack pair {index}");
-        let frames = augment::pair::frame_pair(frames, other, self.pose, config, rng)
+        let frames = augment::pair::frame_pair(frames, read, self.pose, config, rng)
             .map_err(|e| Error::invalid(what(), e.to_string()))?;
         self.encode(frames.to_vec()).map_err(|e| Error::invalid(what(), e.to_string()))
     }

@@ -2,6 +2,8 @@
 #![allow(dead_code)] // each test binary uses its own subset
 
 use ndarray::Array4;
+use pifpaf::encoder::GroundTruth;
+use serde_json::Value;
 
 /// Asserts NaN where `expected` is NaN, within 1e-5 elsewhere, and at least one cell of
 /// intensity 1; returns the number of cells of intensity 1.
@@ -14,4 +16,14 @@ pub fn assert_targets(ours: &Array4<f32>, expected: &Array4<f32>, what: &str) ->
     }
     assert!(encoded > 0, "{what}: nothing encoded");
     encoded
+}
+
+/// An annotation of an encoder fixture (`keypoints`, `bbox`, `iscrowd`).
+pub fn ground_truth(a: &Value) -> GroundTruth {
+    let floats = |v: &Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect::<Vec<_>>();
+    GroundTruth {
+        keypoints: a["keypoints"].as_array().unwrap().iter().map(|k| floats(k).try_into().unwrap()).collect(),
+        bbox: floats(&a["bbox"]).try_into().unwrap(),
+        iscrowd: a["iscrowd"].as_u64().unwrap() != 0,
+    }
 }
