@@ -17,6 +17,7 @@ mod pipeline;
 mod predict;
 mod train;
 mod train_data;
+mod train_sets;
 mod video;
 
 use std::process::ExitCode;

@@ -1,25 +1,23 @@
-//! `pifpaf train`: trains a network (from scratch or from a checkpoint) on a keypoint dataset
-//! with openpifpaf's recipe and flag names, writing a checkpoint after every epoch.
+//! `pifpaf train`: trains a network (from scratch or from a checkpoint) on a keypoint dataset,
+//! or on several at once (openpifpaf's `--dataset a-b`), with openpifpaf's recipe and flag
+//! names, writing a checkpoint after every epoch.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use pifpaf::augment::pair::PairConfig;
-use pifpaf::dataset::coco::CocoKeypoints;
-use pifpaf::dataset::posetrack::PoseTrackPairs;
-use pifpaf::dataset::training::{Batch, TrainingData, Transforms};
-use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides, TrackingHeads};
+use pifpaf::dataset::multi::{DatasetWeights, TrainingSet, schedule};
+use pifpaf::headmeta::HeadMeta;
 use pifpaf::metadata::Dataset;
-use pifpaf_nn::loss::{CompositeLoss, HeadTargets, LossConfig, MultiHeadLoss};
-use pifpaf_nn::train::{LrSchedule, OptimizerConfig, TrainConfig, Trainer};
-use pifpaf_nn::{Device, LoadOptions, Network, Tensor, TensorData, factory};
+use pifpaf_nn::loss::{LossConfig, MultiHeadLoss};
+use pifpaf_nn::train::{LrSchedule, OptimizerConfig, StepReport, TrainConfig, Trainer};
+use pifpaf_nn::{Device, LoadOptions, Network, factory};
 use serde_json::json;
 
 use crate::train_data::{DataArgs, DataSettings};
+use crate::train_sets::{Part, head_metas, head_ranges, loaders, next_batch};
 
 /// Train a network on a keypoint dataset (openpifpaf's `python -m openpifpaf.train` flags).
 #[derive(Debug, clap::Args)]
@@ -27,9 +25,17 @@ pub struct Args {
     /// The dataset: `cocokp`, `crowdpose`, `apollo-24`, `apollo-66`, `animal`, `posetrack2018`
     /// (frame pairs 4, 8 and 12 frames apart, for tracking networks), or `cocokpst`
     /// (COCO's single images as frame pairs with synthetic camera shifts, for tracking
-    /// networks: `--basenet tshufflenetv2k16`).
+    /// networks: `--basenet tshufflenetv2k16`). Several joined by `-` (`cocokp-animal`) train
+    /// one network with every dataset's heads, each batch from one dataset.
     #[arg(long, default_value = "cocokp")]
     dataset: String,
+    /// With several datasets, the share of the batches of each (or of all but the last, which
+    /// gets the rest) [default: equal].
+    #[arg(long, num_args = 1..)]
+    dataset_weights: Vec<f64>,
+    /// An optimizer step every this many batches, on their summed gradients.
+    #[arg(long, default_value_t = 1)]
+    stride_apply: usize,
     /// The largest synthetic camera shift between the frames of a `cocokpst` pair, in pixels.
     #[arg(long, default_value_t = 30.0)]
     cocokpst_max_shift: f64,
@@ -130,6 +136,12 @@ struct State {
     step: usize,
     steps_per_epoch: usize,
     seed: u64,
+    /// `--dataset` of the run (absent from the states of older runs).
+    #[serde(default)]
+    dataset: Option<String>,
+    /// `--stride-apply` of the run (absent from the states of older runs).
+    #[serde(default)]
+    stride_apply: Option<usize>,
     params: PathBuf,
     optimizer: PathBuf,
 }
@@ -160,90 +172,59 @@ fn suffixed(path: &Path, suffix: &str) -> PathBuf {
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
-    // cocokpst: openpifpaf's COCO keypoints as tracking pairs (plugins.posetrack.CocoKpSt)
-    let tracking = args.dataset == "cocokpst";
-    let dataset: Dataset = if tracking { Dataset::CocoKp } else { args.dataset.parse()? };
-    let data = args.data.resolve(dataset)?;
-    if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 {
-        bail!("--batch-size, --epochs and --val-interval must be at least 1");
+    let sets = TrainingSet::parse_combination(&args.dataset)?;
+    if sets.iter().filter(|set| set.pairs()).count() > 1 {
+        bail!("--dataset {}: a network with the TCAF heads of several datasets is not supported yet", args.dataset);
     }
+    if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 || args.stride_apply == 0 {
+        bail!("--batch-size, --epochs, --val-interval and --stride-apply must be at least 1");
+    }
+    let weights = DatasetWeights::new(&args.dataset_weights, sets.len())?;
+    args.data.check(&sets)?;
+    let settings = sets.iter().map(|&set| args.data.resolve(set)).collect::<Result<Vec<_>>>()?;
     let device = Device::default().autodiff();
     let resumed = args.resume.then(|| State::read(&args.out)).transpose()?;
     let unfolded = LoadOptions { fold_batchnorm: false };
-    let posetrack = dataset == Dataset::PoseTrack;
     let network = match (&resumed, &args.checkpoint) {
         (Some(state), _) => Network::from_checkpoint(&state.params, &device, unfolded)?,
         (None, Some(path)) => Network::from_checkpoint(path, &device, unfolded)?,
         (None, None) => {
-            let strides = Strides::new(16, data.upsample)?;
-            let metas = match tracking || posetrack {
-                true if data.dense => bail!("--with-dense: not with frame pairs yet"),
-                true => {
-                    let name = if tracking { args.dataset.as_str() } else { dataset.headmeta_dataset() };
-                    let heads = TrackingHeads::for_pose(name, dataset.pose(), strides);
-                    vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf), HeadMeta::Tcaf(heads.tcaf)]
-                }
-                false => {
-                    let heads = PoseHeads::new(dataset, strides, data.dense)?;
-                    let mut metas = vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
-                    metas.extend(heads.dense.map(HeadMeta::Caf));
-                    metas
-                }
-            };
+            // openpifpaf's `MultiDataModule.head_metas`: every dataset's heads, in order
+            let mut metas = Vec::new();
+            for (&set, data) in sets.iter().zip(&settings) {
+                metas.extend(head_metas(set, data)?);
+            }
             let saved = factory::from_scratch(&args.basenet, &metas, args.seed, &args.out)?;
             Network::from_saved(saved, &device, unfolded)?
         }
     };
     let heads = network.heads.clone();
-    let pose = dataset.pose();
-    check_heads(&heads, dataset)?;
-    let open = |(annotations, images): &(PathBuf, PathBuf), transforms: Transforms| -> Result<Arc<TrainingData>> {
-        let training = match (posetrack, transforms) {
-            // PoseTrack: the sequence files (a folder of them, or one) and the data root
-            (true, Transforms::Pairs(config)) => {
-                let files = sequence_files(annotations)?;
-                let pairs = PoseTrackPairs::open(&files, images, pose.n_keypoints())?;
-                TrainingData::posetrack(pairs, pose, &heads, config)?
-            }
-            (true, _) => bail!("--dataset posetrack2018 trains a tracking network on frame pairs"),
-            (false, transforms) => {
-                let coco = CocoKeypoints::open(annotations, data.defaults.category_id, pose.n_keypoints())?;
-                TrainingData::new(coco, images, pose, &heads, transforms, data.min_kp_anns)?
-            }
-        };
-        Ok(Arc::new(training.with_bmin(data.bmin)))
-    };
-    // a tracking network trains on pairs, and openpifpaf validates it on augmented pairs too
-    let pairs = heads.iter().any(|h| matches!(h, HeadMeta::Tcaf(_)));
-    let edge = data.square_edge;
-    let (transforms, val_transforms) = match (pairs, data.augment.clone()) {
-        (true, None) => bail!("--no-augmentation: not for frame pairs yet"),
-        (true, Some(augment)) => {
-            let pairs =
-                Transforms::Pairs(PairConfig { augment, max_shift: args.cocokpst_max_shift, ..Default::default() });
-            (pairs.clone(), pairs)
+    let ranges = head_ranges(&heads, &sets)?;
+    let parts = sets
+        .iter()
+        .zip(settings)
+        .zip(ranges)
+        .map(|((&set, data), range)| Part::open(set, data, &heads, range, args.cocokpst_max_shift))
+        .collect::<Result<Vec<_>>>()?;
+    let mut batches = Vec::with_capacity(parts.len());
+    for part in &parts {
+        let n = part.train.len() / args.batch_size;
+        if n == 0 {
+            bail!("{}: {} training images make no batch of {}", part.set, part.train.len(), args.batch_size);
         }
-        (false, None) => (Transforms::Eval(edge), Transforms::Eval(edge)),
-        (false, Some(augment)) => (Transforms::Train(augment), Transforms::Eval(edge)),
-    };
-    let train_data = open(&data.train, transforms)?;
-    let val_data = data.val.as_ref().map(|val| open(val, val_transforms)).transpose()?;
-    let steps_per_epoch = (train_data.len() / args.batch_size).min(args.train_batches.unwrap_or(usize::MAX));
+        batches.push(n);
+    }
+    let mut order = schedule(&batches, &weights);
+    order.truncate(args.train_batches.unwrap_or(usize::MAX));
+    let steps_per_epoch = order.len();
     if steps_per_epoch == 0 {
-        bail!("{} training images make no batch of {}", train_data.len(), args.batch_size);
+        bail!("--train-batches 0: no batch to train");
     }
 
-    let losses = heads
-        .iter()
-        .map(|meta| {
-            let weights = data.training_weights.as_ref().and_then(|(cif, caf)| match meta {
-                HeadMeta::Cif(_) => Some(cif.clone()),
-                HeadMeta::Caf(m) if m.name == "caf" => Some(caf.clone()),
-                _ => None,
-            });
-            CompositeLoss::new(meta, weights)
-        })
-        .collect::<pifpaf_nn::Result<Vec<_>>>()?;
+    let mut losses = Vec::new();
+    for part in &parts {
+        losses.extend(part.losses(&heads)?);
+    }
     let lambdas = (!args.lambdas.is_empty()).then(|| args.lambdas.clone());
     let loss = MultiHeadLoss::new(LossConfig::default(), losses, lambdas)?;
     let config = TrainConfig {
@@ -267,6 +248,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             ..Default::default()
         },
         ema_decay: args.ema,
+        stride_apply: args.stride_apply,
     };
     let mut trainer = Trainer::new(network, loss, config, steps_per_epoch)?;
     let mut first_epoch = 0;
@@ -278,6 +260,10 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
                 state.seed,
                 args.seed
             );
+        }
+        let run = (state.dataset.as_deref().unwrap_or(&args.dataset), state.stride_apply.unwrap_or(args.stride_apply));
+        if run != (args.dataset.as_str(), args.stride_apply) {
+            bail!("--resume: the run had --dataset {} --stride-apply {}, give the same", run.0, run.1);
         }
         if state.epoch >= args.epochs {
             bail!("--resume: {} epochs are done already; ask for more with --epochs", state.epoch);
@@ -293,34 +279,62 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let style = ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg} {elapsed} ({eta} left)");
     bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
     let device = trainer.network().device().inner();
+    let n_losses = trainer.loss().names().len();
     for epoch in first_epoch..args.epochs {
         bar.set_prefix(format!("epoch {}/{}", epoch + 1, args.epochs));
         trainer.start_epoch();
         let started = Instant::now();
-        let (mut epoch_loss, mut last) = (0.0, Instant::now());
-        let batches = train_data.batches(args.batch_size, args.seed, epoch, true, Some(steps_per_epoch));
-        for (i, batch) in batches.enumerate() {
-            let batch = batch?;
+        let mut means = Means::new(n_losses);
+        let mut last = Instant::now();
+        let mut loaders = loaders(&parts, &order, |part| Some(&part.train), (args.batch_size, args.seed), epoch, true);
+        for (i, &d) in order.iter().enumerate() {
+            let batch = next_batch(&mut loaders[d], &parts[d])?;
             let data_time = last.elapsed().as_secs_f64();
-            let (images, targets) = tensors(&batch, &heads, &device)?;
+            let (images, targets) = parts[d].tensors(&batch, &heads, &device)?;
             let report = trainer.train_step(images, &targets)?;
-            epoch_loss += report.loss;
+            means.add(&report);
             bar.set_message(format!("loss {:.3}", report.loss));
             bar.inc(1);
             log.write(&json!({
                 "type": "train", "epoch": epoch, "batch": i, "n_batches": steps_per_epoch,
                 "time": round(last.elapsed().as_secs_f64()), "data_time": round(data_time),
-                "lr": report.lr, "loss": round(report.loss), "head_losses": report.head_losses.iter().map(|l| round(*l)).collect::<Vec<_>>(),
+                "lr": report.lr, "loss": round(report.loss), "head_losses": rounded(&report.head_losses),
+                "dataset": parts[d].set.name(), "optimizer_step": report.applied,
             }))?;
             last = Instant::now();
         }
         let checkpoint = epoch_path(&args.out, epoch + 1);
         trainer.save(&checkpoint)?;
+        log.write(&json!({
+            "type": "train-epoch", "epoch": epoch + 1, "loss": round(means.total / steps_per_epoch as f64),
+            "head_losses": means.heads(), "time": round(started.elapsed().as_secs_f64()),
+            "checkpoint": checkpoint.display().to_string(),
+        }))?;
+        if (epoch + 1) % args.val_interval == 0 && parts.iter().any(|p| p.val.is_some()) {
+            let mut line = validate(&trainer, &parts, &weights, &heads, args, epoch, &device)?;
+            line["epoch"] = json!(epoch + 1);
+            let first = &parts[0];
+            if args.val_coco_ap
+                && let Some((annotations, image_dir)) = &first.data.val
+            {
+                let evaluated = val_coco_ap(&checkpoint, first.set.dataset(), annotations, image_dir, &first.data)?;
+                line["coco_stats"] = json!(evaluated.stats);
+                line["coco_text_labels"] = json!(evaluated.names);
+                bar.suspend(|| {
+                    eprintln!("epoch {}: {}", epoch + 1, evaluated.table.lines().next().unwrap_or_default())
+                });
+            }
+            log.write(&line)?;
+        }
+        // after the validation, which updates the BatchNorm statistics (as openpifpaf's, in
+        // training mode): a resumed run goes on from where this one would
         let state = State {
             epoch: epoch + 1,
             step: trainer.step(),
             steps_per_epoch,
             seed: args.seed,
+            dataset: Some(args.dataset.clone()),
+            stride_apply: Some(args.stride_apply),
             params: suffixed(&checkpoint, ".state"),
             optimizer: suffixed(&checkpoint, ".optim"),
         };
@@ -331,68 +345,76 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             let _ = std::fs::remove_file(suffixed(&previous, ".state"));
             let _ = std::fs::remove_file(suffixed(&previous, ".optim"));
         }
-        log.write(&json!({
-            "type": "train-epoch", "epoch": epoch + 1, "loss": round(epoch_loss / steps_per_epoch as f64),
-            "time": round(started.elapsed().as_secs_f64()), "checkpoint": checkpoint.display().to_string(),
-        }))?;
-        if let Some(val) = val_data.as_ref().filter(|_| (epoch + 1) % args.val_interval == 0) {
-            let started = Instant::now();
-            let (mut total, mut sums, mut n) = (0.0, vec![0.0; trainer.loss().names().len()], 0usize);
-            for batch in val.batches(args.batch_size, args.seed, epoch, false, args.val_batches) {
-                let batch = batch?;
-                let (images, targets) = tensors(&batch, &heads, &device)?;
-                let report = trainer.val_step(images, &targets)?;
-                total += report.loss;
-                sums.iter_mut().zip(&report.head_losses).for_each(|(s, l)| *s += l);
-                n += 1;
-            }
-            let n = n.max(1) as f64;
-            let mut line = json!({
-                "type": "val-epoch", "epoch": epoch + 1, "loss": round(total / n),
-                "head_losses": sums.iter().map(|s| round(s / n)).collect::<Vec<_>>(), "time": round(started.elapsed().as_secs_f64()),
-            });
-            if args.val_coco_ap
-                && let Some((annotations, image_dir)) = &data.val
-            {
-                let evaluated = val_coco_ap(&checkpoint, dataset, annotations, image_dir, &data)?;
-                line["coco_stats"] = json!(evaluated.stats);
-                line["coco_text_labels"] = json!(evaluated.names);
-                bar.suspend(|| {
-                    eprintln!("epoch {}: {}", epoch + 1, evaluated.table.lines().next().unwrap_or_default())
-                });
-            }
-            log.write(&line)?;
-        }
     }
     bar.finish_and_clear();
     std::fs::copy(epoch_path(&args.out, args.epochs), &args.out)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     if !quiet {
-        eprintln!("wrote {} ({} steps)", args.out.display(), trainer.step());
+        eprintln!("wrote {} ({} batches)", args.out.display(), trainer.step());
     }
     Ok(())
 }
 
-/// Fails unless the network's CIF and CAF heads are the dataset's keypoints and skeleton (a
-/// checkpoint of another dataset would need new heads, which fine-tuning does not make yet).
-fn check_heads(heads: &[HeadMeta], dataset: Dataset) -> Result<()> {
-    let pose = dataset.pose();
-    for head in heads {
-        let fits = match head {
-            HeadMeta::Cif(m) => m.keypoints.iter().eq(pose.keypoints),
-            HeadMeta::Caf(m) if m.name == "caf" => m.keypoints.iter().eq(pose.keypoints) && m.skeleton == pose.skeleton,
-            _ => true,
-        };
-        if !fits {
-            bail!(
-                "the network's head {} is for {} ({} fields), not for --dataset {dataset}",
-                head.name(),
-                head.dataset(),
-                head.layout().n_fields
-            );
+/// The validation losses of the averaged network on the datasets with validation data, their
+/// batches alternating as in training (openpifpaf's `MultiDataModule.val_loader`), at most
+/// `--val-batches` of them: a `val-epoch` log line.
+fn validate(
+    trainer: &Trainer,
+    parts: &[Part],
+    weights: &DatasetWeights,
+    heads: &[HeadMeta],
+    args: &Args,
+    epoch: usize,
+    device: &Device,
+) -> Result<serde_json::Value> {
+    let started = Instant::now();
+    let validated: Vec<usize> = (0..parts.len()).filter(|&i| parts[i].val.is_some()).collect();
+    let shares: Vec<f64> = validated.iter().map(|&i| weights.values()[i]).collect();
+    let batches: Vec<usize> =
+        validated.iter().map(|&i| parts[i].val.as_ref().map_or(0, |v| v.len() / args.batch_size)).collect();
+    let mut order: Vec<usize> =
+        schedule(&batches, &DatasetWeights::new(&shares, shares.len())?).into_iter().map(|k| validated[k]).collect();
+    order.truncate(args.val_batches.unwrap_or(usize::MAX));
+    let mut loaders = loaders(parts, &order, |part| part.val.as_ref(), (args.batch_size, args.seed), epoch, false);
+    let mut means = Means::new(trainer.loss().names().len());
+    for &d in &order {
+        let batch = next_batch(&mut loaders[d], &parts[d])?;
+        let (images, targets) = parts[d].tensors(&batch, heads, device)?;
+        means.add(&trainer.val_step(images, &targets)?);
+    }
+    let n = order.len().max(1) as f64;
+    Ok(json!({
+        "type": "val-epoch", "loss": round(means.total / n), "head_losses": means.heads(),
+        "time": round(started.elapsed().as_secs_f64()),
+    }))
+}
+
+/// The mean losses of an epoch: the total over its batches, each head loss over the batches it
+/// was computed in (openpifpaf's `head_epoch_counts`).
+struct Means {
+    total: f64,
+    sums: Vec<f64>,
+    counts: Vec<usize>,
+}
+
+impl Means {
+    fn new(n: usize) -> Self {
+        Self { total: 0.0, sums: vec![0.0; n], counts: vec![0; n] }
+    }
+
+    fn add(&mut self, report: &StepReport) {
+        self.total += report.loss;
+        for ((sum, count), loss) in self.sums.iter_mut().zip(&mut self.counts).zip(&report.head_losses) {
+            if let Some(loss) = loss {
+                *sum += loss;
+                *count += 1;
+            }
         }
     }
-    Ok(())
+
+    fn heads(&self) -> Vec<f64> {
+        self.sums.iter().zip(&self.counts).map(|(s, &c)| round(s / c.max(1) as f64)).collect()
+    }
 }
 
 /// The COCO AP (the dataset's metric) of the network saved at `checkpoint` on the validation
@@ -423,24 +445,6 @@ fn val_coco_ap(
     crate::evaluate::evaluate(&network, &evaluation, &indicatif::ProgressBar::hidden())
 }
 
-/// The PoseTrack sequence files of `path`: its `*.json` files in name order when it is a
-/// folder (openpifpaf's `annotations/train/*.json`), else the file itself.
-fn sequence_files(path: &Path) -> Result<Vec<PathBuf>> {
-    if !path.is_dir() {
-        return Ok(vec![path.to_owned()]);
-    }
-    let entries = std::fs::read_dir(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        bail!("{}: no .json sequence files", path.display());
-    }
-    Ok(files)
-}
-
 /// openpifpaf's checkpoint name for an epoch: `OUT.epochNNN`.
 fn epoch_path(out: &Path, epoch: usize) -> PathBuf {
     suffixed(out, &format!(".epoch{epoch:03}"))
@@ -450,15 +454,9 @@ fn round(v: f64) -> f64 {
     (v * 1e5).round() / 1e5
 }
 
-/// A batch as tensors: the images on the training device, the targets as the loss needs them.
-fn tensors(batch: &Batch, heads: &[HeadMeta], device: &Device) -> Result<(Tensor<4>, Vec<HeadTargets>)> {
-    let images = Tensor::<4>::from_data(TensorData::new(batch.images.clone(), batch.shape), device);
-    let targets = heads
-        .iter()
-        .zip(&batch.targets)
-        .map(|(meta, t)| HeadTargets::new(meta.layout(), t.view(), device))
-        .collect::<pifpaf_nn::Result<Vec<_>>>()?;
-    Ok((images, targets))
+/// Head losses rounded for the log, `None` (JSON `null`) where a head had no targets.
+fn rounded(losses: &[Option<f64>]) -> Vec<Option<f64>> {
+    losses.iter().map(|l| l.map(round)).collect()
 }
 
 /// The JSON-lines training log (openpifpaf's `OUT.log`), flushed after every line.

@@ -1,59 +1,313 @@
-//! The dataset flags of `pifpaf train`: one generic name each, with the spellings of
-//! openpifpaf's data modules (`--cocokp-*`, `--crowdpose-*`, `--apollo-*`, `--animal-*`) as
-//! aliases, resolved once against the dataset's [`TrainingDefaults`].
+//! The dataset flags of `pifpaf train`: one generic name each, for every dataset trained, and
+//! the spellings of openpifpaf's data modules (`--cocokp-*`, `--crowdpose-*`, `--apollo-*`,
+//! `--animal-*`, `--posetrack2018-*`) for one dataset of a combination, resolved once per
+//! dataset against its [`TrainingDefaults`].
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
+use clap::{Arg, ArgAction, ArgMatches, Command, value_parser};
 use pifpaf::augment::AugmentConfig;
-use pifpaf::metadata::{Dataset, TrainingDefaults};
+use pifpaf::dataset::multi::TrainingSet;
+use pifpaf::metadata::TrainingDefaults;
 
-/// The data flags. An alias sets the generic flag whatever `--dataset` is; what is not given
-/// comes from openpifpaf's defaults for the dataset.
-#[derive(Debug, clap::Args)]
-#[command(next_help_heading = "Dataset (openpifpaf's per-dataset spellings are aliases)")]
-pub struct DataArgs {
-    /// Training annotations, COCO keypoint JSON (for posetrack2018 a folder of sequence files)
-    /// [default: openpifpaf's path for the dataset].
-    #[arg(long, visible_aliases = ["cocokp-train-annotations", "crowdpose-train-annotations", "apollo-train-annotations", "animal-train-annotations", "posetrack2018-train-annotations"])]
+/// One data setting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Field {
+    TrainAnnotations,
+    TrainImageDir,
+    ValAnnotations,
+    ValImageDir,
+    SquareEdge,
+    Upsample,
+    ExtendedScale,
+    RescaleImages,
+    NoAugmentation,
+    MinKpAnns,
+    Bmin,
+    WithDense,
+    LocalCentralityWeights,
+}
+
+/// A data flag: its generic name (`None`: only a data module's), its help, and the data
+/// modules' spellings of it.
+struct Flag {
+    field: Field,
+    generic: Option<&'static str>,
+    help: &'static str,
+    modules: &'static [(&'static str, &'static str)],
+}
+
+/// Every data flag, as openpifpaf's data modules spell them (`plugins/*/`'s `cli`).
+const FLAGS: &[Flag] = &[
+    Flag {
+        field: Field::TrainAnnotations,
+        generic: Some("train-annotations"),
+        help: "Training annotations, COCO keypoint JSON (for posetrack2018 a folder of sequence files) [default: openpifpaf's path for the dataset]",
+        modules: &[
+            ("cocokp", "cocokp-train-annotations"),
+            ("crowdpose", "crowdpose-train-annotations"),
+            ("apollo", "apollo-train-annotations"),
+            ("animal", "animal-train-annotations"),
+            ("posetrack2018", "posetrack2018-train-annotations"),
+        ],
+    },
+    Flag {
+        field: Field::TrainImageDir,
+        generic: Some("train-image-dir"),
+        help: "Training images [default: openpifpaf's path; CrowdPose's one image directory; PoseTrack's data root, which the sequence files' image names are relative to]",
+        modules: &[
+            ("cocokp", "cocokp-train-image-dir"),
+            ("crowdpose", "crowdpose-image-dir"),
+            ("apollo", "apollo-train-image-dir"),
+            ("animal", "animal-train-image-dir"),
+            ("posetrack2018", "posetrack2018-data-root"),
+        ],
+    },
+    Flag {
+        field: Field::ValAnnotations,
+        generic: Some("val-annotations"),
+        help: "Validation annotations (validation runs when given)",
+        modules: &[
+            ("cocokp", "cocokp-val-annotations"),
+            ("crowdpose", "crowdpose-val-annotations"),
+            ("apollo", "apollo-val-annotations"),
+            ("animal", "animal-val-annotations"),
+        ],
+    },
+    Flag {
+        field: Field::ValImageDir,
+        generic: Some("val-image-dir"),
+        help: "Validation images [default: openpifpaf's path; for crowdpose the training images]",
+        modules: &[
+            ("cocokp", "cocokp-val-image-dir"),
+            ("apollo", "apollo-val-image-dir"),
+            ("animal", "animal-val-image-dir"),
+        ],
+    },
+    Flag {
+        field: Field::SquareEdge,
+        generic: Some("square-edge"),
+        help: "Side of the square training images [default: 385 for people, 513 for cars and animals]",
+        modules: &[
+            ("cocokp", "cocokp-square-edge"),
+            ("crowdpose", "crowdpose-square-edge"),
+            ("apollo", "apollo-square-edge"),
+            ("animal", "animal-square-edge"),
+        ],
+    },
+    Flag {
+        field: Field::Upsample,
+        generic: Some("upsample"),
+        help: "Head upsample stride (sub-pixel convolution) [default: 1]",
+        modules: &[
+            ("cocokp", "cocokp-upsample"),
+            ("crowdpose", "crowdpose-upsample"),
+            ("apollo", "apollo-upsample"),
+            ("animal", "animal-upsample"),
+        ],
+    },
+    Flag {
+        field: Field::ExtendedScale,
+        generic: Some("extended-scale"),
+        help: "Rescale over the dataset's extended scale range",
+        modules: &[
+            ("cocokp", "cocokp-extended-scale"),
+            ("crowdpose", "crowdpose-extended-scale"),
+            ("apollo", "apollo-extended-scale"),
+            ("animal", "animal-extended-scale"),
+        ],
+    },
+    Flag {
+        field: Field::RescaleImages,
+        generic: Some("rescale-images"),
+        help: "Overall rescale factor of the images (multiplies the scale range) [default: 1]",
+        modules: &[
+            ("cocokp", "cocokp-rescale-images"),
+            ("crowdpose", "crowdpose-rescale-images"),
+            ("apollo", "apollo-rescale-images"),
+            ("animal", "animal-rescale-images"),
+        ],
+    },
+    Flag {
+        field: Field::NoAugmentation,
+        generic: Some("no-augmentation"),
+        help: "Train without augmentation (rescale and pad only)",
+        modules: &[
+            ("cocokp", "cocokp-no-augmentation"),
+            ("crowdpose", "crowdpose-no-augmentation"),
+            ("apollo", "apollo-no-augmentation"),
+            ("animal", "animal-no-augmentation"),
+        ],
+    },
+    Flag {
+        field: Field::MinKpAnns,
+        generic: Some("min-kp-anns"),
+        help: "Skip images with fewer annotated people [default: 1]",
+        modules: &[
+            ("cocokp", "cocokp-min-kp-anns"),
+            ("crowdpose", "crowdpose-min-kp-anns"),
+            ("apollo", "apollo-min-kp-anns"),
+            ("animal", "animal-min-kp-anns"),
+        ],
+    },
+    Flag {
+        field: Field::Bmin,
+        generic: Some("bmin"),
+        help: "The encoders' b_min in pixels [default: 0.1 for people, 1 for cars and animals]",
+        modules: &[("cocokp", "cocokp-bmin"), ("apollo", "apollo-bmin"), ("animal", "animal-bmin")],
+    },
+    Flag {
+        field: Field::WithDense,
+        generic: Some("with-dense"),
+        help: "Also train the dense-connection head (cocokp)",
+        modules: &[("cocokp", "cocokp-with-dense")],
+    },
+    Flag {
+        field: Field::LocalCentralityWeights,
+        generic: None,
+        help: "Weigh the CIF and CAF fields by the cars' local centrality (apollo-66)",
+        modules: &[("apollo", "apollo-apply-local-centrality-weights")],
+    },
+];
+
+/// The values of the data flags of one scope: the generic flags, or one data module's.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Values {
     train_annotations: Option<PathBuf>,
-    /// Training images [default: openpifpaf's path; CrowdPose's one image directory; PoseTrack's
-    /// data root, which the sequence files' image names are relative to].
-    #[arg(long, visible_aliases = ["cocokp-train-image-dir", "crowdpose-image-dir", "apollo-train-image-dir", "animal-train-image-dir", "posetrack2018-data-root"])]
     train_image_dir: Option<PathBuf>,
-    /// Validation annotations (validation runs when given).
-    #[arg(long, visible_aliases = ["cocokp-val-annotations", "crowdpose-val-annotations", "apollo-val-annotations", "animal-val-annotations"])]
     val_annotations: Option<PathBuf>,
-    /// Validation images [default: openpifpaf's path; for crowdpose the training images].
-    #[arg(long, visible_aliases = ["cocokp-val-image-dir", "apollo-val-image-dir", "animal-val-image-dir"])]
     val_image_dir: Option<PathBuf>,
-    /// Side of the square training images [default: 385 for people, 513 for cars and animals].
-    #[arg(long, visible_aliases = ["cocokp-square-edge", "crowdpose-square-edge", "apollo-square-edge", "animal-square-edge"])]
     square_edge: Option<u32>,
-    /// Head upsample stride (sub-pixel convolution) [default: 1].
-    #[arg(long, visible_aliases = ["cocokp-upsample", "crowdpose-upsample", "apollo-upsample", "animal-upsample"])]
     upsample: Option<usize>,
-    /// Rescale over the dataset's extended scale range.
-    #[arg(long, visible_aliases = ["cocokp-extended-scale", "crowdpose-extended-scale", "apollo-extended-scale", "animal-extended-scale"])]
     extended_scale: bool,
-    /// Overall rescale factor of the images (multiplies the scale range).
-    #[arg(long, default_value_t = 1.0, visible_aliases = ["cocokp-rescale-images", "crowdpose-rescale-images", "apollo-rescale-images", "animal-rescale-images"])]
-    rescale_images: f64,
-    /// Train without augmentation (rescale and pad only).
-    #[arg(long, visible_aliases = ["cocokp-no-augmentation", "crowdpose-no-augmentation", "apollo-no-augmentation", "animal-no-augmentation"])]
+    rescale_images: Option<f64>,
     no_augmentation: bool,
-    /// Skip images with fewer annotated people [default: 1].
-    #[arg(long, visible_aliases = ["cocokp-min-kp-anns", "crowdpose-min-kp-anns", "apollo-min-kp-anns", "animal-min-kp-anns"])]
     min_kp_anns: Option<usize>,
-    /// The encoders' b_min in pixels [default: 0.1 for people, 1 for cars and animals].
-    #[arg(long, visible_aliases = ["cocokp-bmin", "apollo-bmin", "animal-bmin"])]
     bmin: Option<f64>,
-    /// Also train the dense-connection head (cocokp).
-    #[arg(long, visible_alias = "cocokp-with-dense")]
     with_dense: bool,
-    /// Weigh the CIF and CAF fields by the cars' local centrality (apollo-66).
-    #[arg(long)]
-    apollo_apply_local_centrality_weights: bool,
+    local_centrality_weights: bool,
+}
+
+impl Values {
+    /// Reads `field` from the argument `id` of `matches`.
+    fn read(&mut self, field: Field, matches: &ArgMatches, id: &str) {
+        let path = || matches.get_one::<PathBuf>(id).cloned();
+        let flag = || matches.get_flag(id);
+        match field {
+            Field::TrainAnnotations => self.train_annotations = path(),
+            Field::TrainImageDir => self.train_image_dir = path(),
+            Field::ValAnnotations => self.val_annotations = path(),
+            Field::ValImageDir => self.val_image_dir = path(),
+            Field::SquareEdge => self.square_edge = matches.get_one(id).copied(),
+            Field::Upsample => self.upsample = matches.get_one(id).copied(),
+            Field::ExtendedScale => self.extended_scale = flag(),
+            Field::RescaleImages => self.rescale_images = matches.get_one(id).copied(),
+            Field::NoAugmentation => self.no_augmentation = flag(),
+            Field::MinKpAnns => self.min_kp_anns = matches.get_one(id).copied(),
+            Field::Bmin => self.bmin = matches.get_one(id).copied(),
+            Field::WithDense => self.with_dense = flag(),
+            Field::LocalCentralityWeights => self.local_centrality_weights = flag(),
+        }
+    }
+
+    /// These values where set, `fallback`'s elsewhere.
+    fn or(&self, fallback: &Values) -> Values {
+        Values {
+            train_annotations: self.train_annotations.clone().or_else(|| fallback.train_annotations.clone()),
+            train_image_dir: self.train_image_dir.clone().or_else(|| fallback.train_image_dir.clone()),
+            val_annotations: self.val_annotations.clone().or_else(|| fallback.val_annotations.clone()),
+            val_image_dir: self.val_image_dir.clone().or_else(|| fallback.val_image_dir.clone()),
+            square_edge: self.square_edge.or(fallback.square_edge),
+            upsample: self.upsample.or(fallback.upsample),
+            extended_scale: self.extended_scale || fallback.extended_scale,
+            rescale_images: self.rescale_images.or(fallback.rescale_images),
+            no_augmentation: self.no_augmentation || fallback.no_augmentation,
+            min_kp_anns: self.min_kp_anns.or(fallback.min_kp_anns),
+            bmin: self.bmin.or(fallback.bmin),
+            with_dense: self.with_dense || fallback.with_dense,
+            local_centrality_weights: self.local_centrality_weights || fallback.local_centrality_weights,
+        }
+    }
+}
+
+/// The data flags: the generic ones set every dataset's setting, a data module's spelling
+/// (`--crowdpose-square-edge`) that dataset's only, over the generic one; what is not given
+/// comes from openpifpaf's defaults for the dataset.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DataArgs {
+    generic: Values,
+    /// The data modules whose flags were given, with their values.
+    modules: Vec<(&'static str, Values)>,
+    /// Every module flag given, to name in errors.
+    given: Vec<(&'static str, &'static str)>,
+}
+
+/// The value parser of a field's flag.
+fn arg(field: Field, id: &'static str, help: String) -> Arg {
+    let arg = Arg::new(id).long(id).help(help);
+    match field {
+        Field::TrainAnnotations | Field::TrainImageDir | Field::ValAnnotations | Field::ValImageDir => {
+            arg.value_parser(value_parser!(PathBuf)).value_name("PATH")
+        }
+        Field::SquareEdge => arg.value_parser(value_parser!(u32)).value_name("PIXELS"),
+        Field::Upsample | Field::MinKpAnns => arg.value_parser(value_parser!(usize)).value_name("N"),
+        Field::RescaleImages | Field::Bmin => arg.value_parser(value_parser!(f64)).value_name("VALUE"),
+        Field::ExtendedScale | Field::NoAugmentation | Field::WithDense | Field::LocalCentralityWeights => {
+            arg.action(ArgAction::SetTrue)
+        }
+    }
+}
+
+impl clap::Args for DataArgs {
+    fn augment_args(cmd: Command) -> Command {
+        let mut cmd = cmd.next_help_heading("Dataset (a data module's spelling sets one dataset of a combination)");
+        for flag in FLAGS {
+            let spellings: Vec<String> = flag.modules.iter().map(|(_, long)| format!("--{long}")).collect();
+            if let Some(generic) = flag.generic {
+                let help = format!("{}; per dataset: {}", flag.help, spellings.join(", "));
+                cmd = cmd.arg(arg(flag.field, generic, help));
+            }
+            for (module, long) in flag.modules {
+                let hide = flag.generic.is_some();
+                cmd = cmd.arg(arg(flag.field, long, format!("{} ({module})", flag.help)).hide(hide));
+            }
+        }
+        cmd
+    }
+
+    fn augment_args_for_update(cmd: Command) -> Command {
+        Self::augment_args(cmd)
+    }
+}
+
+impl clap::FromArgMatches for DataArgs {
+    fn from_arg_matches(matches: &ArgMatches) -> Result<Self, clap::Error> {
+        let mut args = Self::default();
+        args.update_from_arg_matches(matches)?;
+        Ok(args)
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &ArgMatches) -> Result<(), clap::Error> {
+        let given = |id: &str| matches.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
+        for flag in FLAGS {
+            if let Some(generic) = flag.generic.filter(|id| given(id)) {
+                self.generic.read(flag.field, matches, generic);
+            }
+            for &(module, long) in flag.modules.iter().filter(|(_, long)| given(long)) {
+                let index = match self.modules.iter().position(|(m, _)| *m == module) {
+                    Some(index) => index,
+                    None => {
+                        self.modules.push((module, Values::default()));
+                        self.modules.len() - 1
+                    }
+                };
+                self.modules[index].1.read(flag.field, matches, long);
+                self.given.push((module, long));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The data flags resolved for one dataset.
@@ -82,48 +336,78 @@ pub struct DataSettings {
 }
 
 impl DataArgs {
-    /// The settings of `dataset`: the flags given, openpifpaf's defaults for the others.
-    pub fn resolve(&self, dataset: Dataset) -> Result<DataSettings> {
+    /// Fails on a data module's flag for no dataset of `sets`, and on the generic data paths
+    /// when there are several datasets to give them to.
+    pub fn check(&self, sets: &[TrainingSet]) -> Result<()> {
+        let names: Vec<&str> = sets.iter().map(|s| s.name()).collect();
+        for (module, long) in &self.given {
+            if !sets.iter().any(|set| module_of(*set) == *module) {
+                bail!("--{long}: a flag of {module}, which --dataset {} does not train", names.join("-"));
+            }
+        }
+        if sets.len() > 1 {
+            let generic = &self.generic;
+            let paths = [
+                (Field::TrainAnnotations, generic.train_annotations.is_some()),
+                (Field::TrainImageDir, generic.train_image_dir.is_some()),
+                (Field::ValAnnotations, generic.val_annotations.is_some()),
+                (Field::ValImageDir, generic.val_image_dir.is_some()),
+            ];
+            if let Some((field, _)) = paths.iter().find(|(_, given)| *given) {
+                let own: Vec<String> =
+                    sets.iter().filter_map(|set| spelling(*field, module_of(*set))).map(|s| format!("--{s}")).collect();
+                let generic = FLAGS.iter().find(|f| f.field == *field).and_then(|f| f.generic).unwrap_or_default();
+                bail!("--{generic}: with several datasets give each its own ({})", own.join(", "));
+            }
+        }
+        Ok(())
+    }
+
+    /// The settings of `set`: its data module's flags, the generic flags where those are not
+    /// given, openpifpaf's defaults for the others.
+    pub fn resolve(&self, set: TrainingSet) -> Result<DataSettings> {
+        let dataset = set.dataset();
         let Some(defaults) = TrainingDefaults::of(dataset) else {
-            bail!(
-                "--dataset {dataset}: not trainable here yet (choose cocokp, cocokpst, crowdpose, apollo-24, apollo-66 or animal)"
-            );
+            bail!("--dataset {dataset}: not trainable here yet");
         };
+        let own = self.modules.iter().find(|(module, _)| *module == defaults.module).map(|(_, values)| values);
+        let values = own.map_or_else(|| self.generic.clone(), |own| own.or(&self.generic));
         let path = |given: &Option<PathBuf>, default: &str| given.clone().unwrap_or_else(|| default.into());
-        let train_images = path(&self.train_image_dir, defaults.train_image_dir);
-        let train = (path(&self.train_annotations, defaults.train_annotations), train_images.clone());
-        let val = match (&self.val_annotations, &self.val_image_dir, defaults.val_image_dir) {
+        let train_images = path(&values.train_image_dir, defaults.train_image_dir);
+        let train = (path(&values.train_annotations, defaults.train_annotations), train_images.clone());
+        let val_image_flag = display(Field::ValImageDir, defaults.module);
+        let val = match (&values.val_annotations, &values.val_image_dir, defaults.val_image_dir) {
             (None, None, _) => None,
-            (None, Some(_), _) => bail!("--val-image-dir without --val-annotations"),
+            (None, Some(_), _) => bail!("{val_image_flag} without {}", display(Field::ValAnnotations, defaults.module)),
             (Some(a), Some(d), _) => Some((a.clone(), d.clone())),
             (Some(a), None, Some(d)) => Some((a.clone(), d.into())),
             (Some(a), None, None) => Some((a.clone(), train_images)),
         };
-        let (train_flag, val_flag) = (flag(defaults, "train-image-dir"), flag(defaults, "val-image-dir"));
-        directory(&train.1, &train_flag)?;
+        directory(&train.1, &display(Field::TrainImageDir, defaults.module))?;
         if let Some((_, dir)) = &val {
-            directory(dir, &val_flag)?;
+            directory(dir, &val_image_flag)?;
         }
-        let square_edge = self.square_edge.unwrap_or(defaults.square_edge);
+        let square_edge = values.square_edge.unwrap_or(defaults.square_edge);
         if square_edge < 16 {
             bail!("--square-edge {square_edge}: at least 16 pixels");
         }
-        if !(self.rescale_images.is_finite() && self.rescale_images > 0.0) {
-            bail!("--rescale-images {}: must be positive", self.rescale_images);
+        let rescale_images = values.rescale_images.unwrap_or(1.0);
+        if !(rescale_images.is_finite() && rescale_images > 0.0) {
+            bail!("--rescale-images {rescale_images}: must be positive");
         }
-        let augment = (!self.no_augmentation).then(|| AugmentConfig {
+        let augment = (!values.no_augmentation).then(|| AugmentConfig {
             square_edge,
-            scale_range: defaults.scale_range(self.extended_scale, self.rescale_images),
+            scale_range: defaults.scale_range(values.extended_scale, rescale_images),
             ..AugmentConfig::for_dataset(defaults)
         });
-        let training_weights = match self.apollo_apply_local_centrality_weights {
+        let training_weights = match values.local_centrality_weights {
             false => None,
             true => match defaults.training_weights(dataset.pose()) {
                 Some(weights) => Some(weights),
                 None => bail!("--apollo-apply-local-centrality-weights: only with --dataset apollo-66"),
             },
         };
-        let bmin = self.bmin.unwrap_or(defaults.bmin);
+        let bmin = values.bmin.unwrap_or(defaults.bmin);
         if !(bmin.is_finite() && bmin >= 0.0) {
             bail!("--bmin {bmin}: must be a non-negative number of pixels");
         }
@@ -131,25 +415,35 @@ impl DataArgs {
             defaults,
             train,
             val,
-            upsample: self.upsample.unwrap_or(defaults.upsample_stride),
-            dense: self.with_dense,
+            upsample: values.upsample.unwrap_or(defaults.upsample_stride),
+            dense: values.with_dense,
             augment,
             square_edge,
-            min_kp_anns: self.min_kp_anns.unwrap_or(defaults.min_kp_anns),
+            min_kp_anns: values.min_kp_anns.unwrap_or(defaults.min_kp_anns),
             bmin,
             training_weights,
         })
     }
 }
 
-/// openpifpaf's spelling of a flag for the dataset's module (CrowdPose's one image directory
-/// for both image flags).
-fn flag(defaults: &TrainingDefaults, name: &str) -> String {
-    match (defaults.module, name) {
-        ("crowdpose", "train-image-dir" | "val-image-dir") => "--crowdpose-image-dir".into(),
-        ("posetrack2018", "train-image-dir") => "--posetrack2018-data-root".into(),
-        (module, name) => format!("--{module}-{name}"),
-    }
+/// The openpifpaf data module whose flags `set` reads (`cocokp`'s for `cocokpst`).
+fn module_of(set: TrainingSet) -> &'static str {
+    TrainingDefaults::of(set.dataset()).map_or("", |defaults| defaults.module)
+}
+
+/// The data module's spelling of `field`, if it has one (CrowdPose's one image directory for
+/// both image flags, PoseTrack's data root for the training images).
+fn spelling(field: Field, module: &str) -> Option<&'static str> {
+    let field = if (module, field) == ("crowdpose", Field::ValImageDir) { Field::TrainImageDir } else { field };
+    let flag = FLAGS.iter().find(|f| f.field == field)?;
+    flag.modules.iter().find(|(m, _)| *m == module).map(|(_, long)| *long)
+}
+
+/// `--` and the flag that sets `field` for the data module: its own spelling, else the
+/// generic one.
+fn display(field: Field, module: &str) -> String {
+    let generic = FLAGS.iter().find(|f| f.field == field).and_then(|f| f.generic).unwrap_or_default();
+    format!("--{}", spelling(field, module).unwrap_or(generic))
 }
 
 /// Fails early, naming the flag, when `dir` is not a directory.
@@ -163,6 +457,7 @@ fn directory(dir: &Path, flag: &str) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use clap::Parser;
+    use pifpaf::metadata::Dataset;
 
     use super::*;
 
@@ -177,7 +472,9 @@ mod tests {
         let here = here.to_str().unwrap();
         let mut all = vec!["pifpaf", "--train-image-dir", here];
         all.extend(args);
-        Cli::try_parse_from(all)?.data.resolve(dataset)
+        let data = Cli::try_parse_from(all)?.data;
+        data.check(&[TrainingSet::Dataset(dataset)])?;
+        data.resolve(TrainingSet::Dataset(dataset))
     }
 
     #[test]
@@ -223,6 +520,8 @@ mod tests {
     #[test]
     fn bad_settings_name_their_flag() {
         let err = resolve(Dataset::AnimalPose, &["--apollo-apply-local-centrality-weights"]).unwrap_err();
+        assert!(err.to_string().contains("a flag of apollo, which --dataset animal does not train"), "{err}");
+        let err = resolve(Dataset::ApolloCar24, &["--apollo-apply-local-centrality-weights"]).unwrap_err();
         assert!(err.to_string().contains("apollo-66"), "{err}");
         let car = resolve(Dataset::ApolloCar66, &["--apollo-apply-local-centrality-weights"]).unwrap();
         assert_eq!(car.training_weights.unwrap().0.len(), 66);
@@ -230,5 +529,48 @@ mod tests {
         assert!(err.to_string().contains("--apollo-val-image-dir"), "{err}");
         let posetrack = resolve(Dataset::PoseTrack, &[]).unwrap();
         assert_eq!(posetrack.augment.unwrap().absolute_reference, Some(801));
+    }
+
+    #[test]
+    fn a_modules_spelling_sets_its_dataset_of_a_combination_only() {
+        let here = std::env::temp_dir().display().to_string();
+        let all = [
+            "pifpaf",
+            "--cocokp-train-image-dir",
+            &here,
+            "--crowdpose-image-dir",
+            &here,
+            "--cocokp-train-annotations",
+            "people.json",
+            "--crowdpose-train-annotations",
+            "crowd.json",
+            "--square-edge",
+            "129",
+            "--crowdpose-square-edge",
+            "161",
+            "--cocokp-with-dense",
+        ];
+        let data = Cli::try_parse_from(all).unwrap().data;
+        let sets = [TrainingSet::Dataset(Dataset::CocoKp), TrainingSet::Dataset(Dataset::CrowdPose)];
+        data.check(&sets).unwrap();
+        let (coco, crowd) = (data.resolve(sets[0]).unwrap(), data.resolve(sets[1]).unwrap());
+        assert_eq!((coco.train.0.as_path(), coco.square_edge, coco.dense), (Path::new("people.json"), 129, true));
+        assert_eq!((crowd.train.0.as_path(), crowd.square_edge, crowd.dense), (Path::new("crowd.json"), 161, false));
+        // a flag of a module not trained, and generic paths for two datasets
+        let err = data.check(&sets[..1]).unwrap_err().to_string();
+        assert!(err.starts_with("--crowdpose-train-annotations: a flag of crowdpose, which --dataset cocokp"), "{err}");
+        let generic = Cli::try_parse_from(["pifpaf", "--train-annotations", "a.json"]).unwrap().data;
+        let err = generic.check(&sets).unwrap_err().to_string();
+        assert!(err.contains("--cocokp-train-annotations, --crowdpose-train-annotations"), "{err}");
+        generic.check(&sets[1..]).unwrap();
+    }
+
+    #[test]
+    fn missing_data_names_the_datasets_flag() {
+        let data = Cli::try_parse_from(["pifpaf"]).unwrap().data;
+        let err = data.resolve(TrainingSet::Dataset(Dataset::CrowdPose)).unwrap_err().to_string();
+        assert!(err.contains("(set it with --crowdpose-image-dir)"), "{err}");
+        let err = data.resolve(TrainingSet::CocoKpSt).unwrap_err().to_string();
+        assert!(err.contains("(set it with --cocokp-train-image-dir)"), "{err}");
     }
 }

@@ -564,3 +564,152 @@ fn a_tracking_network_trains_on_posetrack_pairs() {
         saved.head_metas().iter().map(|m| m["dataset"].as_str().unwrap_or_default().to_owned()).collect();
     assert_eq!(datasets, ["posetrack2018"; 3]);
 }
+
+/// `--dataset cocokp-animal` on two coco-mini people images and the same people relabelled as
+/// animals, one image a batch, with the flags `extra`; the log's train lines.
+fn train_people_and_animals(dir: &Path, out: &Path, extra: &[&str]) -> Vec<Value> {
+    let people = subset(dir, 2);
+    let animals = relabelled(&people, pifpaf::metadata::Dataset::AnimalPose, "animal_keypoints_20_train.json");
+    let images = shared().join("data/coco-mini/train2017").display().to_string();
+    let (people, animals, out_path) =
+        (people.display().to_string(), animals.display().to_string(), out.display().to_string());
+    let mut args = vec![
+        "train",
+        "--dataset",
+        "cocokp-animal",
+        "--cocokp-train-annotations",
+        &people,
+        "--cocokp-train-image-dir",
+        &images,
+        "--animal-train-annotations",
+        &animals,
+        "--animal-train-image-dir",
+        &images,
+        "--square-edge",
+        "161",
+        "--upsample",
+        "2",
+        "--basenet",
+        "shufflenetv2k-mini",
+        "--batch-size",
+        "1",
+        "--lr",
+        "0.001",
+        "--out",
+        &out_path,
+        "--quiet",
+    ];
+    args.extend(extra);
+    let run = pifpaf(&args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    log(out).into_iter().filter(|l| l["type"] == "train").collect()
+}
+
+#[test]
+fn two_datasets_train_one_network_in_alternating_batches() {
+    let dir = temp_dir("train-multi");
+    let out = dir.join("both.pt");
+    let (val, images) = (dir.join("train.json").display().to_string(), shared().join("data/coco-mini/train2017"));
+    let images = images.display().to_string();
+    let extra =
+        ["--epochs", "2", "--stride-apply", "2", "--cocokp-val-annotations", &val, "--cocokp-val-image-dir", &images];
+    let steps = train_people_and_animals(&dir, &out, &extra);
+    // openpifpaf's MultiLoader: min(2 / 0.5, 2 / 0.5) = 4 batches an epoch, the first dataset
+    // first; --stride-apply 2: optimizer steps at batches 0 and 2 of each epoch
+    assert_eq!(steps.len(), 8);
+    for (i, step) in steps.iter().enumerate() {
+        let (dataset, own) = if i % 2 == 0 { ("cocokp", 0..6) } else { ("animal", 6..12) };
+        assert_eq!(step["dataset"], dataset, "{step}");
+        assert_eq!(step["batch"], i % 4);
+        assert_eq!(step["optimizer_step"], i % 2 == 0, "{step}");
+        assert!(step["loss"].as_f64().is_some_and(|l| l.is_finite() && l > 0.0), "{step}");
+        let losses = step["head_losses"].as_array().unwrap();
+        assert_eq!(losses.len(), 12, "{step}");
+        for (k, loss) in losses.iter().enumerate() {
+            assert_eq!(own.contains(&k), loss.as_f64().is_some_and(f64::is_finite), "{k}: {step}");
+        }
+    }
+    // the schedule counts batches: warm-up over the 4 batches of the first epoch
+    let rates: Vec<f64> = steps.iter().map(|s| s["lr"].as_f64().unwrap()).collect();
+    assert!(rates.windows(2).take(4).all(|w| w[1] > w[0]) && (rates[4] - 0.001).abs() < 1e-12, "{rates:?}");
+    let val: Vec<Value> = log(&out).into_iter().filter(|l| l["type"] == "val-epoch").collect();
+    assert_eq!(val.len(), 2);
+    let val_losses = val[0]["head_losses"].as_array().unwrap();
+    assert!(val_losses[..6].iter().all(|l| l.as_f64().unwrap() > 0.0), "{}", val[0]);
+
+    // both datasets' heads, and both changed between the epochs
+    let epoch = |n: usize| SavedModel::open(Path::new(&format!("{}.epoch00{n}", out.display()))).unwrap();
+    let (mut first, mut second) = (epoch(1), epoch(2));
+    let datasets: Vec<String> =
+        first.heads().unwrap().iter().map(|h| format!("{}.{}", h.dataset(), h.name())).collect();
+    assert_eq!(datasets, ["cocokp.cif", "cocokp.caf", "animal.cif", "animal.caf"]);
+    for head in 0..4 {
+        let name = format!("head_nets.{head}.conv.bias");
+        assert!(first.read_f32(&name).unwrap() != second.read_f32(&name).unwrap(), "{name} did not train");
+    }
+
+    // predict decodes the first CIF and CAF: the people
+    let image = shared().join("data/coco-mini/train2017/000000000790.jpg").display().to_string();
+    let (checkpoint, json) = (out.display().to_string(), dir.join("predictions"));
+    std::fs::create_dir_all(&json).unwrap();
+    let json = json.display().to_string();
+    let run = pifpaf(&[
+        "predict",
+        &image,
+        "--checkpoint",
+        &checkpoint,
+        "--json-output",
+        &json,
+        "--long-edge",
+        "161",
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+
+    // resuming after the first epoch gives the network of the uninterrupted run
+    // (validating as it did: validation updates the BatchNorm statistics, as openpifpaf's)
+    let resumed = dir.join("resumed.pt");
+    let mut first_epoch = extra.to_vec();
+    first_epoch[1] = "1";
+    train_people_and_animals(&dir, &resumed, &first_epoch);
+    let mut again = extra.to_vec();
+    again.push("--resume");
+    let all = train_people_and_animals(&dir, &resumed, &again);
+    assert_eq!(all.len(), 8, "the log goes on");
+    let mut resumed = SavedModel::open(&resumed).unwrap();
+    let mut whole = SavedModel::open(&out).unwrap();
+    let names: Vec<String> = whole.tensors().iter().map(|(n, _)| n.to_string()).collect();
+    for name in names {
+        assert!(whole.read_f32(&name).unwrap() == resumed.read_f32(&name).unwrap(), "{name} differs after resuming");
+    }
+}
+
+#[test]
+fn bad_dataset_combinations_fail_with_one_line() {
+    let dir = temp_dir("train-multi-bad");
+    let people = subset(&dir, 2).display().to_string();
+    let images = shared().join("data/coco-mini/train2017").display().to_string();
+    let out = dir.join("x.pt").display().to_string();
+    let base =
+        ["train", "--basenet", "shufflenetv2k-mini", "--out", &out, "--quiet", "--cocokp-train-image-dir", &images];
+    for (extra, needle) in [
+        (&["--dataset", "cocokp-foo"][..], "`foo` is not one of"),
+        (&["--dataset", "animal-cocokp-animal"][..], "animal is given twice"),
+        (
+            &["--dataset", "cocokp-crowdpose", "--cocokp-train-annotations", &people][..],
+            "set it with --crowdpose-image-dir",
+        ),
+        (&["--dataset", "cocokp-animal", "--train-annotations", &people][..], "give each its own"),
+        (&["--dataset", "cocokp", "--animal-square-edge", "161"][..], "a flag of animal, which --dataset cocokp"),
+        (&["--dataset", "cocokp-animal", "--dataset-weights", "1", "2", "3"][..], "--dataset-weights"),
+        (&["--dataset", "posetrack2018-cocokpst"][..], "several datasets is not supported yet"),
+    ] {
+        let mut args = base.to_vec();
+        args.extend(extra);
+        let run = pifpaf(&args);
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success(), "{extra:?}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(needle), "{needle}: {stderr}");
+    }
+}

@@ -70,20 +70,33 @@ impl Shell {
     }
 
     /// Every head's raw output as in training (`[batch, fields, components, h, w]`, see
-    /// [`CompositeField4::forward_raw`]). A tracking network takes frame pairs, each sample's
-    /// frames A and B in a row (`x` of `2 batch` images): its single-image heads read the A
-    /// frames (openpifpaf `TBaseSingleImage` in training), its TCAF head both.
-    pub fn forward_raw(&self, x: Tensor<4>) -> Vec<Tensor<5>> {
+    /// [`CompositeField4::forward_raw`]), of the heads `head_mask` selects (all without one):
+    /// openpifpaf's `Shell.forward(image_batch, head_mask)`, which a multi-dataset run masks
+    /// with the heads of the batch's dataset. A tracking network takes frame pairs, each
+    /// sample's frames A and B in a row (`x` of `2 batch` images): its single-image heads read
+    /// the A frames (openpifpaf `TBaseSingleImage` in training), its TCAF head both.
+    pub fn forward_raw(&self, x: Tensor<4>, head_mask: Option<&[bool]>) -> Vec<Option<Tensor<5>>> {
+        let wanted = |i: usize| head_mask.is_none_or(|mask| mask.get(i).copied().unwrap_or(false));
         let features = self.base_net.forward(x);
         let Some(tcaf) = &self.tcaf else {
-            return self.head_nets.iter().map(|head| head.forward_raw(features.clone())).collect();
+            return self
+                .head_nets
+                .iter()
+                .enumerate()
+                .map(|(i, head)| wanted(i).then(|| head.forward_raw(features.clone())))
+                .collect();
         };
         let [n, c, h, w] = features.dims();
         let pairs = features.reshape([n / 2, 2, c, h, w]);
         let frame = |k: usize| pairs.clone().narrow(1, k, 1).reshape([n / 2, c, h, w]);
         let (current, previous) = (frame(0), frame(1));
-        let mut fields: Vec<_> = self.head_nets.iter().map(|head| head.forward_raw(current.clone())).collect();
-        fields.push(tcaf.forward_raw(current, previous));
+        let mut fields: Vec<_> = self
+            .head_nets
+            .iter()
+            .enumerate()
+            .map(|(i, head)| wanted(i).then(|| head.forward_raw(current.clone())))
+            .collect();
+        fields.push(wanted(self.head_nets.len()).then(|| tcaf.forward_raw(current, previous)));
         fields
     }
 }

@@ -83,11 +83,12 @@ fn losses_and_gradients_equal_openpifpafs() {
                 .autodiff()
                 .require_grad();
             inputs.push(x);
-            head_targets.push(HeadTargets::new(layout, targets(sources, name, crop).view(), &device).unwrap());
+            head_targets.push(Some(HeadTargets::new(layout, targets(sources, name, crop).view(), &device).unwrap()));
         }
-        let out = loss.forward(inputs.clone(), &head_targets).unwrap();
+        let out = loss.forward(inputs.iter().cloned().map(Some).collect(), &head_targets).unwrap();
 
         for (name, ours) in loss.names().iter().zip(&out.values) {
+            let ours = &ours.unwrap();
             let theirs = fixture["losses"][name].as_f64().unwrap();
             assert!(close(*ours, theirs, theirs, 1e-4), "{}: {name}: {ours} vs {theirs}", case.display());
         }

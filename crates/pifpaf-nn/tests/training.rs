@@ -54,7 +54,7 @@ fn a_network_from_scratch_saves_and_loads_as_it_was() {
 }
 
 /// The targets of the encoder fixture `139-321` (`[1, fields, components, 29, 41]`).
-fn fixture_targets(device: &Device) -> Vec<HeadTargets> {
+fn fixture_targets(device: &Device) -> Vec<Option<HeadTargets>> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/encoder/139-321.npz");
     let mut npz = NpzReader::new(std::fs::File::open(path).unwrap()).unwrap();
     heads()
@@ -62,7 +62,7 @@ fn fixture_targets(device: &Device) -> Vec<HeadTargets> {
         .zip(["cif", "caf"])
         .map(|(meta, name)| {
             let t: Array4<f32> = npz.by_name(name).unwrap();
-            HeadTargets::new(meta.layout(), t.insert_axis(Axis(0)).view(), device).unwrap()
+            Some(HeadTargets::new(meta.layout(), t.insert_axis(Axis(0)).view(), device).unwrap())
         })
         .collect()
 }
@@ -126,4 +126,111 @@ fn the_average_moves_by_its_decay() {
     let expected = 0.75 * head_bias(&a.shell) + 0.25 * head_bias(&b.shell);
     assert!((head_bias(&averaged) - expected).abs() < 1e-6);
     assert!((head_bias(&a.shell) - head_bias(&b.shell)).abs() > 1e-4);
+}
+
+/// The CIF head's first bias and the sum of its convolution's weights, of head `i`.
+fn head_params(network: &pifpaf_nn::Shell, i: usize) -> (f32, f32) {
+    let conv = &network.head_nets[i].conv;
+    let bias = conv.bias.as_ref().unwrap().val().narrow(0, 0, 1).into_scalar();
+    (bias, conv.weight.val().sum().into_scalar())
+}
+
+fn close(a: (f32, f32), b: (f32, f32)) -> bool {
+    (a.0 - b.0).abs() <= 1e-5 * a.0.abs().max(1.0) && (a.1 - b.1).abs() <= 1e-4 * a.1.abs().max(1.0)
+}
+
+/// A trainer of plain SGD (no momentum, no average) over `heads` with `schedule`.
+fn sgd(heads: &[HeadMeta], schedule: LrSchedule, stride_apply: usize, steps_per_epoch: usize) -> Trainer {
+    let path = temp("sgd").join("x.safetensors");
+    let saved = factory::from_scratch("shufflenetv2k-mini", heads, 3, &path).unwrap();
+    let network = Network::from_saved(saved, &Device::default().autodiff(), LoadOptions { fold_batchnorm: false });
+    let losses = heads.iter().map(|m| CompositeLoss::new(m, None).unwrap()).collect();
+    let loss = MultiHeadLoss::new(LossConfig::default(), losses, None).unwrap();
+    let optimizer = pifpaf_nn::train::OptimizerConfig { momentum: 0.0, ..Default::default() };
+    let config = TrainConfig { optimizer, schedule, ema_decay: 0.0, stride_apply };
+    Trainer::new(network.unwrap(), loss, config, steps_per_epoch).unwrap()
+}
+
+#[test]
+fn stride_apply_steps_once_every_n_batches_on_the_summed_gradients() {
+    // openpifpaf `Trainer.train`: `apply_gradients = batch_idx % stride_apply == 0`, the
+    // gradients of the batches between summed by `backward`
+    let targets = fixture_targets(&Device::default());
+    let x = input(225, 321, &Device::default());
+    let constant = LrSchedule { lr: 0.01, warm_up_epochs: 0.0, warm_up_start_epoch: -1.0, ..Default::default() };
+    let mut strided = sgd(&heads(), constant, 2, 10);
+    let start = head_params(&strided.network().shell, 0);
+    let mut after = Vec::new();
+    let mut applied = Vec::new();
+    for _ in 0..5 {
+        let report = strided.train_step(x.clone(), &targets).unwrap();
+        assert!((report.lr - 0.01).abs() < 1e-12);
+        applied.push(report.applied);
+        after.push(head_params(&strided.network().shell, 0));
+    }
+    assert_eq!(applied, [true, false, true, false, true]);
+    assert_eq!(strided.step(), 5, "the schedule counts batches");
+    assert!(!close(start, after[0]));
+    assert_eq!(after[0], after[1], "no step after the second batch");
+    // two equal batches summed at 0.01 are one batch at 0.02 (the second step's scheduled rate)
+    let doubling = LrSchedule {
+        lr: 0.02,
+        warm_up_start_epoch: 0.5,
+        warm_up_epochs: 0.0,
+        warm_up_factor: 0.5,
+        ..Default::default()
+    };
+    let mut plain = sgd(&heads(), doubling, 1, 1);
+    assert_eq!(head_params(&plain.network().shell, 0), start);
+    let rates: Vec<f64> = (0..2).map(|_| plain.train_step(x.clone(), &targets).unwrap().lr).collect();
+    assert!((rates[0] - 0.01).abs() < 1e-12 && (rates[1] - 0.02).abs() < 1e-12, "{rates:?}");
+    assert!(
+        close(head_params(&plain.network().shell, 0), after[2]),
+        "{:?} {:?}",
+        plain.network().shell.head_nets.len(),
+        after
+    );
+    // a new epoch drops what was not applied and steps at its first batch
+    strided.start_epoch();
+    assert!(strided.train_step(x.clone(), &targets).unwrap().applied);
+}
+
+#[test]
+fn a_batch_of_one_dataset_trains_its_heads_only() {
+    let strides = Strides::new(16, 2).unwrap();
+    let animal = PoseHeads::new(Dataset::AnimalPose, strides, false).unwrap();
+    let all: Vec<HeadMeta> =
+        heads().into_iter().chain([HeadMeta::Cif(animal.cif), HeadMeta::Caf(animal.caf)]).collect();
+    let schedule = LrSchedule { lr: 0.01, warm_up_epochs: 0.0, warm_up_start_epoch: -1.0, ..Default::default() };
+    let mut trainer = sgd(&all, schedule, 1, 10);
+    let device = Device::default();
+    let x = input(225, 321, &device);
+    // people: the fixture's targets; animals: all background
+    let people: Vec<Option<HeadTargets>> = fixture_targets(&device).into_iter().chain([None, None]).collect();
+    let background = |meta: &HeadMeta| {
+        let layout = meta.layout();
+        let mut t =
+            ndarray::Array5::<f32>::from_elem((1, layout.n_fields, layout.target_components(), 29, 41), f32::NAN);
+        t.index_axis_mut(Axis(2), layout.target_intensity()).fill(0.0);
+        Some(HeadTargets::new(layout, t.view(), &device).unwrap())
+    };
+    let animals: Vec<Option<HeadTargets>> = vec![None, None, background(&all[2]), background(&all[3])];
+    let params = |t: &Trainer| [0, 2].map(|i| head_params(&t.network().shell, i));
+    let start = params(&trainer);
+    let report = trainer.train_step(x.clone(), &people).unwrap();
+    assert!(report.head_losses[..6].iter().all(|l| l.is_some_and(f64::is_finite)), "{report:?}");
+    assert!(report.head_losses[6..].iter().all(Option::is_none), "{report:?}");
+    let after_people = params(&trainer);
+    assert!(!close(start[0], after_people[0]) && after_people[1] == start[1], "{start:?} {after_people:?}");
+    let report = trainer.train_step(x.clone(), &animals).unwrap();
+    assert!(report.head_losses[..6].iter().all(Option::is_none) && report.loss.is_finite(), "{report:?}");
+    let after_animals = params(&trainer);
+    assert!(after_animals[0] == after_people[0] && !close(after_animals[1], after_people[1]));
+
+    // the saved network has both datasets' heads, and loads for inference
+    let path = temp("two-datasets").join("both.safetensors");
+    trainer.save(&path).unwrap();
+    let loaded = Network::from_checkpoint(&path, &Device::default(), LoadOptions::default()).unwrap();
+    assert_eq!(loaded.heads, all);
+    assert_eq!(loaded.shell.forward(x).len(), 4);
 }

@@ -174,12 +174,13 @@ pub struct MultiHeadLoss {
 
 /// What [`MultiHeadLoss::forward`] computes.
 pub struct Losses {
-    /// The weighted total, to back-propagate.
+    /// The weighted total of the losses computed, to back-propagate.
     pub total: Tensor<1>,
     /// Its value.
     pub total_value: f64,
-    /// Every head's losses by name, as [`MultiHeadLoss::names`] lists them.
-    pub values: Vec<f64>,
+    /// Every head's losses by name, as [`MultiHeadLoss::names`] lists them; `None` for the
+    /// heads without targets.
+    pub values: Vec<Option<f64>>,
 }
 
 impl MultiHeadLoss {
@@ -200,9 +201,14 @@ impl MultiHeadLoss {
         self.heads.iter().flat_map(CompositeLoss::names).collect()
     }
 
-    /// The losses of the raw head outputs `outputs` against `targets`, one per head; an error
-    /// when a loss is not finite (openpifpaf raises there too).
-    pub fn forward(&self, outputs: Vec<Tensor<5>>, targets: &[HeadTargets]) -> Result<Losses> {
+    /// The losses of the raw head outputs `outputs` against `targets`, one of each per head; an
+    /// error when a loss is not finite (openpifpaf raises there too).
+    ///
+    /// A head without targets (a batch of another dataset of a multi-dataset run) has no loss
+    /// and adds nothing to the total, whether its output was computed or not (openpifpaf
+    /// `MultiHeadLoss` and `CompositeLoss` skip `None` targets); the total needs one head with
+    /// targets.
+    pub fn forward(&self, outputs: Vec<Option<Tensor<5>>>, targets: &[Option<HeadTargets>]) -> Result<Losses> {
         if outputs.len() != self.heads.len() || targets.len() != self.heads.len() {
             return Err(Error::Training(format!(
                 "{} heads, {} outputs and {} targets",
@@ -211,27 +217,100 @@ impl MultiHeadLoss {
                 targets.len()
             )));
         }
-        let mut parts = Vec::with_capacity(self.lambdas.len());
-        for ((head, x), t) in self.heads.iter().zip(outputs).zip(targets) {
-            parts.extend(head.forward(&self.config, x, t)?);
+        // per head with targets: its index and its three losses
+        let mut parts: Vec<(usize, [Tensor<1>; 3])> = Vec::new();
+        for (i, ((head, x), t)) in self.heads.iter().zip(outputs).zip(targets).enumerate() {
+            match (x, t) {
+                (Some(x), Some(t)) => parts.push((i, head.forward(&self.config, x, t)?)),
+                (None, Some(_)) => {
+                    return Err(Error::Training(format!("{}: targets for a head not computed", head.prefix)));
+                }
+                (_, None) => {}
+            }
         }
-        let values = Tensor::cat(parts.iter().map(|p| p.clone().detach()).collect(), 0);
-        let values: Vec<f64> = values
+        let computed: Vec<Tensor<1>> = parts.iter().flat_map(|(_, l)| l.iter().map(|p| p.clone().detach())).collect();
+        if computed.is_empty() {
+            return Err(Error::Training("no head has targets: nothing to train".into()));
+        }
+        let computed: Vec<f64> = Tensor::cat(computed, 0)
             .into_data()
             .convert::<f64>()
             .try_into_vec()
             .map_err(|e| Error::Training(format!("reading the losses: {e:?}")))?;
+        let mut values = vec![None; self.lambdas.len()];
+        for ((i, _), three) in parts.iter().zip(computed.chunks(3)) {
+            values[3 * i..3 * i + 3].iter_mut().zip(three).for_each(|(v, l)| *v = Some(*l));
+        }
         let names = self.names();
-        if let Some((name, value)) = names.iter().zip(&values).find(|(_, v)| !v.is_finite()) {
+        if let Some((name, value)) =
+            names.iter().zip(&values).find_map(|(n, v)| v.filter(|v| !v.is_finite()).map(|v| (n, v)))
+        {
             return Err(Error::Training(format!("loss {name} is not finite ({value})")));
         }
-        let total_value = values.iter().zip(&self.lambdas).map(|(v, l)| v * l).sum();
+        let total_value = values.iter().zip(&self.lambdas).filter_map(|(v, l)| v.map(|v| v * l)).sum();
         let total = parts
             .into_iter()
-            .zip(&self.lambdas)
+            .flat_map(|(i, three)| three.into_iter().zip(&self.lambdas[3 * i..3 * i + 3]))
             .map(|(l, &lambda)| l * lambda)
             .reduce(|a, b| a + b)
             .ok_or_else(|| Error::Training("no heads to train".into()))?;
         Ok(Losses { total, total_value, values })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::tensor::{Device, TensorData};
+    use ndarray::Array5;
+    use pifpaf::headmeta::{PoseHeads, Strides};
+    use pifpaf::metadata::Dataset;
+
+    use super::*;
+
+    /// Every head of `dataset` at stride 16, with its loss.
+    fn heads(dataset: Dataset) -> Vec<(HeadMeta, CompositeLoss)> {
+        let heads = PoseHeads::new(dataset, Strides::new(16, 1).unwrap(), false).unwrap();
+        [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)]
+            .into_iter()
+            .map(|meta| {
+                let loss = CompositeLoss::new(&meta, None).unwrap();
+                (meta, loss)
+            })
+            .collect()
+    }
+
+    /// Zero outputs and targets of one image of 3 x 4 cells, all background.
+    fn output_and_targets(meta: &HeadMeta, device: &Device) -> (Tensor<5>, HeadTargets) {
+        let layout = meta.layout();
+        let shape = [1, layout.n_fields, layout.n_components(), 3, 4];
+        let x = Tensor::<5>::from_data(TensorData::new(vec![0.0f32; shape.iter().product()], shape), device);
+        let mut t = Array5::<f32>::from_elem((1, layout.n_fields, layout.target_components(), 3, 4), f32::NAN);
+        t.index_axis_mut(ndarray::Axis(2), layout.target_intensity()).fill(0.0);
+        (x, HeadTargets::new(layout, t.view(), device).unwrap())
+    }
+
+    #[test]
+    fn heads_without_targets_have_no_loss() {
+        let device = Device::default();
+        let all: Vec<_> = heads(Dataset::CocoKp).into_iter().chain(heads(Dataset::AnimalPose)).collect();
+        let loss =
+            MultiHeadLoss::new(LossConfig::default(), all.iter().map(|(_, l)| l.clone()).collect(), None).unwrap();
+        let (mut outputs, mut targets) = (Vec::new(), Vec::new());
+        for (i, (meta, _)) in all.iter().enumerate() {
+            let (x, t) = output_and_targets(meta, &device);
+            // the animal heads: a batch of people; the person CAF output not computed
+            outputs.push((i != 1).then_some(x));
+            targets.push((i < 2).then_some(t));
+        }
+        assert!(loss.forward(outputs.clone(), &targets).is_err(), "targets of a head not computed");
+        outputs[1] = Some(output_and_targets(&all[1].0, &device).0);
+        let out = loss.forward(outputs.clone(), &targets).unwrap();
+        assert_eq!(out.values.len(), 12);
+        assert!(out.values[..6].iter().all(|v| v.is_some_and(f64::is_finite)), "{:?}", out.values);
+        assert!(out.values[6..].iter().all(Option::is_none), "{:?}", out.values);
+        let sum: f64 = out.values.iter().flatten().sum();
+        assert!((out.total_value - sum).abs() < 1e-9);
+        let none: Vec<Option<HeadTargets>> = (0..4).map(|_| None).collect();
+        assert!(loss.forward(outputs, &none).is_err(), "no targets at all");
     }
 }

@@ -1,0 +1,262 @@
+//! The datasets of a `pifpaf train` run (openpifpaf `MultiDataModule`): each one's heads, as
+//! its data module builds them, at its place in the network's heads, and its training and
+//! validation data encoded for those heads only.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result, bail};
+use pifpaf::augment::pair::PairConfig;
+use pifpaf::dataset::coco::CocoKeypoints;
+use pifpaf::dataset::multi::TrainingSet;
+use pifpaf::dataset::posetrack::PoseTrackPairs;
+use pifpaf::dataset::training::{Batch, Loader, TrainingData, Transforms};
+use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides, TrackingHeads};
+use pifpaf::metadata::Dataset;
+use pifpaf_nn::loss::{CompositeLoss, HeadTargets};
+use pifpaf_nn::{Device, Tensor, TensorData};
+
+use crate::train_data::DataSettings;
+
+/// One dataset of a run.
+#[derive(Debug)]
+pub struct Part {
+    /// The dataset.
+    pub set: TrainingSet,
+    /// Its data settings.
+    pub data: DataSettings,
+    /// Where its heads are among the network's.
+    pub heads: Range<usize>,
+    /// Its training data.
+    pub train: Arc<TrainingData>,
+    /// Its validation data, when validating.
+    pub val: Option<Arc<TrainingData>>,
+}
+
+/// The heads `set`'s data module builds (openpifpaf's `head_metas`): CIF, CAF, the dense CAF
+/// when asked for, and for frame pairs a TCAF.
+pub fn head_metas(set: TrainingSet, data: &DataSettings) -> Result<Vec<HeadMeta>> {
+    let strides = Strides::new(16, data.upsample)?;
+    let dataset = set.dataset();
+    Ok(match set.pairs() {
+        true if data.dense => bail!("--with-dense: not with frame pairs yet"),
+        true => {
+            let heads = TrackingHeads::for_pose(set.headmeta_dataset(), dataset.pose(), strides);
+            vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf), HeadMeta::Tcaf(heads.tcaf)]
+        }
+        false => {
+            let heads = PoseHeads::new(dataset, strides, data.dense)?;
+            let mut metas = vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
+            metas.extend(heads.dense.map(HeadMeta::Caf));
+            metas
+        }
+    })
+}
+
+/// Where each dataset's heads are among `heads` (a network's): all of them for one dataset; for
+/// several, the datasets' heads in `--dataset` order, each a run of heads with the dataset's
+/// head-meta name, as openpifpaf's `MultiDataModule` concatenates them.
+pub fn head_ranges(heads: &[HeadMeta], sets: &[TrainingSet]) -> Result<Vec<Range<usize>>> {
+    if let [set] = sets {
+        check_heads(heads, *set)?;
+        return Ok(vec![0..heads.len()]);
+    }
+    let mut ranges = Vec::with_capacity(sets.len());
+    let mut start = 0;
+    for &set in sets {
+        let n = heads[start..].iter().take_while(|h| h.dataset() == set.headmeta_dataset()).count();
+        if n == 0 {
+            let found: Vec<String> = heads.iter().map(|h| format!("{}.{}", h.dataset(), h.name())).collect();
+            bail!("the network's heads ({}) have none of {set} at head {start}", found.join(", "));
+        }
+        check_heads(&heads[start..start + n], set)?;
+        ranges.push(start..start + n);
+        start += n;
+    }
+    if start != heads.len() {
+        bail!("the network has {} heads after those of --dataset's datasets", heads.len() - start);
+    }
+    Ok(ranges)
+}
+
+/// Fails unless the CIF and CAF heads are the dataset's keypoints and skeleton (a checkpoint
+/// of another dataset would need new heads, which fine-tuning does not make yet).
+fn check_heads(heads: &[HeadMeta], set: TrainingSet) -> Result<()> {
+    let pose = set.dataset().pose();
+    for head in heads {
+        let fits = match head {
+            HeadMeta::Cif(m) => m.keypoints.iter().eq(pose.keypoints),
+            HeadMeta::Caf(m) if m.name == "caf" => m.keypoints.iter().eq(pose.keypoints) && m.skeleton == pose.skeleton,
+            _ => true,
+        };
+        if !fits {
+            bail!(
+                "the network's head {} is for {} ({} fields), not for --dataset {set}",
+                head.name(),
+                head.dataset(),
+                head.layout().n_fields
+            );
+        }
+    }
+    Ok(())
+}
+
+impl Part {
+    /// `set`'s training (and validation) data for its `heads` at `range` of the network.
+    pub fn open(
+        set: TrainingSet,
+        data: DataSettings,
+        heads: &[HeadMeta],
+        range: Range<usize>,
+        max_shift: f64,
+    ) -> Result<Self> {
+        let own = &heads[range.clone()];
+        // a tracking network trains on pairs, and openpifpaf validates it on augmented pairs too
+        let pairs = set.pairs() || own.iter().any(|h| matches!(h, HeadMeta::Tcaf(_)));
+        let edge = data.square_edge;
+        let (transforms, val_transforms) = match (pairs, data.augment.clone()) {
+            (true, None) => bail!("--no-augmentation: not for frame pairs yet"),
+            (true, Some(augment)) => {
+                let pairs = Transforms::Pairs(PairConfig { augment, max_shift, ..Default::default() });
+                (pairs.clone(), pairs)
+            }
+            (false, None) => (Transforms::Eval(edge), Transforms::Eval(edge)),
+            (false, Some(augment)) => (Transforms::Train(augment), Transforms::Eval(edge)),
+        };
+        let train = open(set, &data, &data.train, own, transforms)?;
+        let val = data.val.as_ref().map(|val| open(set, &data, val, own, val_transforms)).transpose()?;
+        Ok(Self { set, data, heads: range, train, val })
+    }
+
+    /// The losses of this dataset's heads, with its fields' training weights.
+    pub fn losses(&self, heads: &[HeadMeta]) -> pifpaf_nn::Result<Vec<CompositeLoss>> {
+        heads[self.heads.clone()]
+            .iter()
+            .map(|meta| {
+                let weights = self.data.training_weights.as_ref().and_then(|(cif, caf)| match meta {
+                    HeadMeta::Cif(_) => Some(cif.clone()),
+                    HeadMeta::Caf(m) if m.name == "caf" => Some(caf.clone()),
+                    _ => None,
+                });
+                CompositeLoss::new(meta, weights)
+            })
+            .collect()
+    }
+
+    /// A batch of this dataset as tensors: the images on the training device, and per head of
+    /// the network (`heads`) its targets, `None` for the other datasets' heads (openpifpaf's
+    /// `MultiLoader` leaves them `None`).
+    pub fn tensors(
+        &self,
+        batch: &Batch,
+        heads: &[HeadMeta],
+        device: &Device,
+    ) -> Result<(Tensor<4>, Vec<Option<HeadTargets>>)> {
+        let images = Tensor::<4>::from_data(TensorData::new(batch.images.clone(), batch.shape), device);
+        let mut targets: Vec<Option<HeadTargets>> = (0..heads.len()).map(|_| None).collect();
+        for ((slot, meta), t) in
+            targets[self.heads.clone()].iter_mut().zip(&heads[self.heads.clone()]).zip(&batch.targets)
+        {
+            *slot = Some(HeadTargets::new(meta.layout(), t.view(), device)?);
+        }
+        Ok((images, targets))
+    }
+}
+
+/// Every dataset's batches of `epoch` (of the data `data` picks), `batch_size` a batch, as many
+/// as `order` takes of it; each dataset's order shuffled from `seed` and its place in
+/// `--dataset` (the first's from `seed` itself, as a run on one dataset).
+pub fn loaders<'a>(
+    parts: &'a [Part],
+    order: &[usize],
+    data: impl Fn(&'a Part) -> Option<&'a Arc<TrainingData>>,
+    (batch_size, seed): (usize, u64),
+    epoch: usize,
+    shuffle: bool,
+) -> Vec<Option<Loader>> {
+    parts
+        .iter()
+        .enumerate()
+        .map(|(i, part)| {
+            let n = order.iter().filter(|&&d| d == i).count();
+            let seed = seed.wrapping_add((i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            data(part).map(|data| data.batches(batch_size, seed, epoch, shuffle, Some(n)))
+        })
+        .collect()
+}
+
+/// The next batch of `part`'s loader.
+pub fn next_batch(loader: &mut Option<Loader>, part: &Part) -> Result<Batch> {
+    match loader.as_mut().and_then(Iterator::next) {
+        Some(batch) => Ok(batch?),
+        None => bail!("{}: the data loader ended early", part.set),
+    }
+}
+
+/// The data of `set` at `paths` (annotations, images), encoded for its heads `heads`.
+fn open(
+    set: TrainingSet,
+    data: &DataSettings,
+    (annotations, images): &(PathBuf, PathBuf),
+    heads: &[HeadMeta],
+    transforms: Transforms,
+) -> Result<Arc<TrainingData>> {
+    let pose = set.dataset().pose();
+    let training = match (set.dataset(), transforms) {
+        // PoseTrack: the sequence files (a folder of them, or one) and the data root
+        (Dataset::PoseTrack, Transforms::Pairs(config)) => {
+            let files = sequence_files(annotations)?;
+            let pairs = PoseTrackPairs::open(&files, images, pose.n_keypoints())?;
+            TrainingData::posetrack(pairs, pose, heads, config)?
+        }
+        (Dataset::PoseTrack, _) => bail!("--dataset posetrack2018 trains a tracking network on frame pairs"),
+        (_, transforms) => {
+            let coco = CocoKeypoints::open(annotations, data.defaults.category_id, pose.n_keypoints())?;
+            TrainingData::new(coco, images, pose, heads, transforms, data.min_kp_anns)?
+        }
+    };
+    Ok(Arc::new(training.with_bmin(data.bmin)))
+}
+
+/// The PoseTrack sequence files of `path`: its `*.json` files in name order when it is a
+/// folder (openpifpaf's `annotations/train/*.json`), else the file itself.
+fn sequence_files(path: &Path) -> Result<Vec<PathBuf>> {
+    if !path.is_dir() {
+        return Ok(vec![path.to_owned()]);
+    }
+    let entries = std::fs::read_dir(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("{}: no .json sequence files", path.display());
+    }
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn metas(dataset: Dataset) -> Vec<HeadMeta> {
+        let heads = PoseHeads::new(dataset, Strides::new(16, 1).unwrap(), false).unwrap();
+        vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)]
+    }
+
+    #[test]
+    fn each_dataset_finds_its_heads_in_order() {
+        let (coco, animal) = (TrainingSet::Dataset(Dataset::CocoKp), TrainingSet::Dataset(Dataset::AnimalPose));
+        let heads: Vec<HeadMeta> = metas(Dataset::CocoKp).into_iter().chain(metas(Dataset::AnimalPose)).collect();
+        assert_eq!(head_ranges(&heads, &[coco, animal]).unwrap(), [0..2, 2..4]);
+        let err = head_ranges(&heads, &[animal, coco]).unwrap_err().to_string();
+        assert!(err.contains("none of animal at head 0"), "{err}");
+        let err = head_ranges(&heads[..2], &[coco, animal]).unwrap_err().to_string();
+        assert!(err.contains("none of animal at head 2"), "{err}");
+        let crowd = TrainingSet::Dataset(Dataset::CrowdPose);
+        let err = head_ranges(&heads[..2], &[crowd]).unwrap_err().to_string();
+        assert!(err.contains("not for --dataset crowdpose"), "{err}");
+    }
+}
