@@ -269,8 +269,12 @@ impl clap::Args for DataArgs {
                 cmd = cmd.arg(arg(flag.field, generic, help));
             }
             for (module, long) in flag.modules {
-                let hide = flag.generic.is_some();
-                cmd = cmd.arg(arg(flag.field, long, format!("{} ({module})", flag.help)).hide(hide));
+                // a module's spelling of a generic flag: listed in the generic flag's help
+                let help = match flag.generic {
+                    Some(_) => format!("{} ({module})", flag.help),
+                    None => flag.help.to_owned(),
+                };
+                cmd = cmd.arg(arg(flag.field, long, help).hide(flag.generic.is_some()));
             }
         }
         cmd

@@ -60,7 +60,7 @@ pub fn head_metas(set: TrainingSet, data: &DataSettings) -> Result<Vec<HeadMeta>
 pub fn head_ranges(heads: &[HeadMeta], sets: &[TrainingSet]) -> Result<Vec<Range<usize>>> {
     if let [set] = sets {
         check_heads(heads, *set)?;
-        return Ok(vec![0..heads.len()]);
+        return Ok(std::iter::once(0..heads.len()).collect());
     }
     let mut ranges = Vec::with_capacity(sets.len());
     let mut start = 0;
