@@ -7,6 +7,7 @@ Written to OUT/:
   input.npy, head<i>.npy  a 1x3x65x97 input and the eval-mode head outputs
   shape-mismatch.pkl    one conv weight of the wrong shape
   missing-tensor.pkl    one BatchNorm without its running variance
+  channel-mismatch.pkl  a 1x1 conv that expects one channel more than the block before makes
   nan-weight.pkl        a NaN in a conv weight
   process-input.pkl     an input module (openpifpaf CrossTalk) the network does not support
   extra-tensor.pkl      a parameter no module of the network reads
@@ -68,6 +69,11 @@ def main():
     conv = broken.base_net.stage3[0].branch2[0]
     conv.weight = torch.nn.Parameter(torch.zeros(conv.weight.shape[0], conv.weight.shape[1] + 1, 1, 1))
     save(broken, out('shape-mismatch.pkl'))
+
+    broken = tiny()
+    conv = broken.base_net.stage3[0].branch2[0]
+    broken.base_net.stage3[0].branch2[0] = torch.nn.Conv2d(conv.in_channels + 1, conv.out_channels, 1, bias=False)
+    save(broken, out('channel-mismatch.pkl'))
 
     broken = tiny()
     del broken.base_net.conv5[1]._buffers['running_var']

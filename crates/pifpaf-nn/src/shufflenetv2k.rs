@@ -7,9 +7,11 @@
 
 use burn::module::Module;
 use burn::tensor::Tensor;
+use rayon::prelude::*;
 
 use crate::Result;
-use crate::layers::{ConvBn, forward_chain};
+use crate::layers::cpu::{Channels, Placement, Planes, Pool, apply_chain};
+use crate::layers::{ConvBn, chain_channels, chain_size, cpu_chain, forward_chain};
 use crate::loader::Loader;
 
 /// An inverted-residual block with a `k x k` depth-wise convolution (`InvertedResidualK`).
@@ -43,6 +45,48 @@ impl InvertedResidualK {
         };
         let [n, c, h, w] = a.dims();
         Tensor::stack::<5>(vec![a, b], 2).reshape([n, 2 * c, h, w])
+    }
+
+    /// [`InvertedResidualK::forward`] on [`Planes`] where every convolution has a
+    /// [`CpuConv`](crate::layers::CpuConv) (else `None`): each branch's last convolution writes its
+    /// channels straight to their places after the shuffle, and the pass-through half is copied
+    /// to the even planes, so nothing is concatenated or shuffled. Buffers come from `pool`.
+    pub fn forward_planes(&self, x: &Planes, pool: &mut Pool) -> Option<Planes> {
+        let branch2 = cpu_chain(&self.branch2)?;
+        let branch1 = cpu_chain(&self.branch1)?;
+        let [n, c, h, w] = x.shape;
+        let (oh, ow) = chain_size(&self.branch2, (h, w));
+        let half = branch2.last()?.channels_out();
+        let mut out = pool.planes([n, 2 * half, oh, ow]);
+        let (even, odd) = (Placement { first: 0, stride: 2 }, Placement { first: 1, stride: 2 });
+        if branch1.is_empty() {
+            let plane = h * w;
+            out.data.par_chunks_mut(2 * plane).enumerate().for_each(|(index, pair)| {
+                let (image, channel) = (index / half, index % half);
+                pair[..plane].copy_from_slice(&x.data[(image * c + channel) * plane..][..plane]);
+            });
+            apply_chain(&branch2, x, Channels { first: c / 2, channels: c - c / 2 }, &mut out, odd, pool);
+        } else {
+            let all = Channels { first: 0, channels: c };
+            apply_chain(&branch1, x, all, &mut out, even, pool);
+            apply_chain(&branch2, x, all, &mut out, odd, pool);
+        }
+        Some(out)
+    }
+
+    /// The output channels for `channels` in, if the branches fit together (their outputs
+    /// have equal channels, and equal sizes for every input size up to 256).
+    fn output_channels(&self, channels: usize) -> Option<usize> {
+        let (a, b, same_size) = if self.branch1.is_empty() {
+            let half = channels / 2;
+            let b = chain_channels(&self.branch2, channels - half)?;
+            (half, b, (1..=256).all(|d| chain_size(&self.branch2, (d, d)) == (d, d)))
+        } else {
+            let (a, b) = (chain_channels(&self.branch1, channels)?, chain_channels(&self.branch2, channels)?);
+            let same = (1..=256).all(|d| chain_size(&self.branch1, (d, d)) == chain_size(&self.branch2, (d, d)));
+            (a, b, same)
+        };
+        (a == b && same_size).then_some(2 * a)
     }
 
     fn load(loader: &mut Loader, path: &str) -> Result<Self> {
@@ -85,9 +129,53 @@ impl ShuffleNetV2K {
     /// - output: `[batch, features, ceil(height / 16), ceil(width / 16)]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = forward_chain(&self.input_block, x);
+        if self.runs_on_planes() {
+            let device = x.device();
+            let mut pool = Pool::default();
+            let planes = self.blocks().fold(Planes::from_tensor(x), |x, block| {
+                let out = block.forward_planes(&x, &mut pool).expect("runs_on_planes: every block has CPU kernels");
+                pool.recycle(x);
+                out
+            });
+            return match cpu_chain(&self.conv5) {
+                Some(conv5) if !conv5.is_empty() => {
+                    let [n, c, h, w] = planes.shape;
+                    let out_channels = conv5.last().map_or(c, |unit| unit.channels_out());
+                    let mut out = pool.planes([n, out_channels, h, w]);
+                    let all = Channels { first: 0, channels: c };
+                    apply_chain(&conv5, &planes, all, &mut out, Placement::DENSE, &mut pool);
+                    out.into_tensor(&device)
+                }
+                _ => planes.into_tensor(&device),
+            };
+        }
         let x = [&self.stage2, &self.stage3, &self.stage4].into_iter().flatten().fold(x, |x, block| block.forward(x));
         let x = forward_chain(&self.conv5, x);
         self.conv5_stage.iter().fold(x, |x, block| block.forward(x))
+    }
+
+    /// The inverted-residual blocks in order; `conv5` comes between stage 4 and `conv5_stage`,
+    /// one of which is empty.
+    fn blocks(&self) -> impl Iterator<Item = &InvertedResidualK> {
+        [&self.stage2, &self.stage3, &self.stage4, &self.conv5_stage].into_iter().flatten()
+    }
+
+    /// Whether every convolution after the input block has a CPU kernel (folded for
+    /// inference on the CPU), so that the blocks run on [`Planes`].
+    fn runs_on_planes(&self) -> bool {
+        self.blocks().all(|block| cpu_chain(&block.branch1).is_some() && cpu_chain(&block.branch2).is_some())
+            && cpu_chain(&self.conv5).is_some()
+    }
+
+    /// Checks that the channels of consecutive modules fit, from the 3 image channels on.
+    fn check_channels(&self) -> Option<usize> {
+        let c = chain_channels(&self.input_block, 3)?;
+        let c = [&self.stage2, &self.stage3, &self.stage4]
+            .into_iter()
+            .flatten()
+            .try_fold(c, |c, block| block.output_channels(c))?;
+        let c = chain_channels(&self.conv5, c)?;
+        self.conv5_stage.iter().try_fold(c, |c, block| block.output_channels(c))
     }
 
     pub(crate) fn load(loader: &mut Loader, path: &str) -> Result<Self> {
@@ -113,6 +201,10 @@ impl ShuffleNetV2K {
             true => (Vec::new(), stage(loader, "conv5")?),
             false => (ConvBn::load_sequential(loader, &conv5_path)?, Vec::new()),
         };
-        Ok(Self { input_block, stage2, stage3, stage4, conv5, conv5_stage })
+        let net = Self { input_block, stage2, stage3, stage4, conv5, conv5_stage };
+        if net.check_channels().is_none() {
+            return Err(loader.fail(path, "the channels or sizes of its modules do not fit together"));
+        }
+        Ok(net)
     }
 }

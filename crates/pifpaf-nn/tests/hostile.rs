@@ -44,6 +44,7 @@ fn broken_checkpoints_are_refused_with_the_module_named() {
             "base_net.stage3.0.branch2.0.weight: tensor has shape [8, 17, 1, 1], the network needs [8, 16, 1, 1]",
         ),
         ("missing-tensor.pkl", "base_net.conv5.1.running_var: missing tensor"),
+        ("channel-mismatch.pkl", "base_net: the channels or sizes of its modules do not fit together"),
         ("nan-weight.pkl", "base_net.input_block.0.0.weight: non-finite value NaN"),
         ("process-input.pkl", "process_input: input and head post-processing modules are not supported"),
         ("extra-tensor.pkl", "model: tensors the network does not use: base_net.extra"),

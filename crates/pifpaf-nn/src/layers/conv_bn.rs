@@ -7,7 +7,7 @@ use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
-use super::DepthwiseStride2;
+use super::CpuConv;
 use crate::Result;
 use crate::loader::Loader;
 
@@ -20,10 +20,10 @@ pub struct ConvBn {
     pub bn: Option<BatchNorm>,
     /// Whether a ReLU follows.
     pub relu: bool,
-    /// For inference on the CPU, a depth-wise convolution with stride 2 (BatchNorm folded) runs
-    /// as [`DepthwiseStride2`] instead of burn's convolution.
+    /// For inference on the CPU with the BatchNorm folded: the 1x1 or depth-wise convolution
+    /// (with its ReLU) as a [`CpuConv`], which runs instead of burn's convolution.
     #[module(skip)]
-    pub depthwise: Option<DepthwiseStride2>,
+    pub cpu: Option<CpuConv>,
 }
 
 impl ConvBn {
@@ -33,8 +33,8 @@ impl ConvBn {
     /// - `x`: `[batch, channels_in, height, width]`
     /// - output: `[batch, channels_out, height_out, width_out]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        if let Some(depthwise) = &self.depthwise {
-            return depthwise.forward(x);
+        if let Some(cpu) = &self.cpu {
+            return cpu.forward(x);
         }
         let mut x = self.conv.forward(x);
         if let Some(bn) = &self.bn {
@@ -115,17 +115,13 @@ impl ConvBn {
                 }
             }
         };
-        let depthwise = (bn.is_none()
-            && loader.fold_batchnorm
-            && groups == in_channels
-            && groups == out_channels
-            && stride == [2, 2]
-            && dilation == [1, 1]
-            && *loader.device() == Device::flex())
-        .then(|| {
-            let bias = bias.clone().unwrap_or_else(|| vec![0.0; out_channels]);
-            DepthwiseStride2::new(weight.clone(), bias, kernel_size, padding, relu)
-        });
+        let cpu = (bn.is_none() && loader.fold_batchnorm && *loader.device() == Device::flex())
+            .then(|| {
+                let bias = bias.clone().unwrap_or_else(|| vec![0.0; out_channels]);
+                let sizes = [out_channels, in_channels, groups];
+                CpuConv::new(&weight, &bias, sizes, [kernel_size, stride, padding, dilation], relu)
+            })
+            .flatten();
         let conv = Conv2d {
             weight: loader.param(&format!("{conv}.weight"), weight, shape),
             bias: bias.map(|b| loader.param(&bias_name, b, [out_channels])),
@@ -135,7 +131,7 @@ impl ConvBn {
             groups,
             padding: PaddingConfig2d::Explicit(padding[0], padding[1], padding[0], padding[1]),
         };
-        Ok(Self { conv, bn, relu, depthwise })
+        Ok(Self { conv, bn, relu, cpu })
     }
 
     /// Loads a PyTorch `Sequential` of `Conv2d`, `BatchNorm2d` and `ReLU` modules (nested
@@ -174,6 +170,40 @@ pub(crate) fn leaves(loader: &Loader, path: &str) -> Result<Vec<(String, String)
         }
     }
     Ok(out)
+}
+
+impl ConvBn {
+    /// `(input, output)` channels.
+    pub fn channels(&self) -> (usize, usize) {
+        let [out, per_group, _, _] = self.conv.weight.dims();
+        (per_group * self.conv.groups, out)
+    }
+
+    /// The output size for an input of `(height, width)` (zero where the kernel does not fit).
+    pub fn output_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
+        let PaddingConfig2d::Explicit(top, left, bottom, right) = self.conv.padding else { return (0, 0) };
+        let size = |d: usize, before: usize, after: usize, i: usize| {
+            let reach = self.conv.dilation[i] * (self.conv.kernel_size[i] - 1) + 1;
+            (d + before + after).checked_sub(reach).map_or(0, |d| d / self.conv.stride[i] + 1)
+        };
+        (size(h, top, bottom, 0), size(w, left, right, 1))
+    }
+}
+
+/// The output channels of a chain of units fed `channels`, `None` where a unit expects other
+/// input.
+pub(crate) fn chain_channels(units: &[ConvBn], channels: usize) -> Option<usize> {
+    units.iter().try_fold(channels, |c, unit| (unit.channels().0 == c).then_some(unit.channels().1))
+}
+
+/// The output size of a chain of units.
+pub(crate) fn chain_size(units: &[ConvBn], size: (usize, usize)) -> (usize, usize) {
+    units.iter().fold(size, |size, unit| unit.output_size(size))
+}
+
+/// The chain's [`CpuConv`]s, if every unit has one.
+pub(crate) fn cpu_chain(units: &[ConvBn]) -> Option<Vec<&CpuConv>> {
+    units.iter().map(|unit| unit.cpu.as_ref()).collect()
 }
 
 /// Applies a chain of units.

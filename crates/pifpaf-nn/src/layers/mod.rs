@@ -1,8 +1,8 @@
 //! Building blocks shared by the base networks.
 
 mod conv_bn;
-mod depthwise;
+pub mod cpu;
 
-pub(crate) use conv_bn::leaves;
 pub use conv_bn::{ConvBn, forward_chain};
-pub use depthwise::DepthwiseStride2;
+pub(crate) use conv_bn::{chain_channels, chain_size, cpu_chain, leaves};
+pub use cpu::CpuConv;
