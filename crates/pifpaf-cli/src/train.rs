@@ -173,9 +173,6 @@ fn suffixed(path: &Path, suffix: &str) -> PathBuf {
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let sets = TrainingSet::parse_combination(&args.dataset)?;
-    if sets.iter().filter(|set| set.pairs()).count() > 1 {
-        bail!("--dataset {}: a network with the TCAF heads of several datasets is not supported yet", args.dataset);
-    }
     if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 || args.stride_apply == 0 {
         bail!("--batch-size, --epochs, --val-interval and --stride-apply must be at least 1");
     }
@@ -427,7 +424,7 @@ fn val_coco_ap(
     data: &DataSettings,
 ) -> Result<crate::evaluate::Evaluated> {
     let network = Network::from_checkpoint(checkpoint, &Device::default(), LoadOptions::default())?;
-    if network.shell.tcaf.is_some() {
+    if network.shell.tcaf().is_some() {
         bail!("--val-coco-ap: for single-image networks (a tracking network is evaluated on sequences)");
     }
     let (_, _, long_edge) = crate::evaluate::defaults(dataset)?;

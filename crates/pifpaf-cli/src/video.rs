@@ -132,7 +132,7 @@ impl Tracker {
             multi_pose_n: args.tr_multi_pose_n,
             minimum_threshold: args.tr_minimum_threshold,
         };
-        let kind = args.tracker.unwrap_or(match network.shell.tcaf {
+        let kind = args.tracker.unwrap_or(match network.shell.tcaf() {
             Some(_) => Decoder::Trackingpose,
             None => Decoder::Posesimilarity,
         });

@@ -684,6 +684,113 @@ fn two_datasets_train_one_network_in_alternating_batches() {
     }
 }
 
+/// Paper Sec. V-C: a tracking network on PoseTrack pairs and COCO pairs, batches alternating,
+/// one optimizer step per two batches; the network holds both datasets' CIF, CAF and TCAF heads
+/// (openpifpaf `MultiDataModule.head_metas`), the TCAF heads sharing their features.
+#[test]
+fn posetrack_and_coco_pairs_train_one_tracking_network() {
+    let dir = temp_dir("train-posetrack-cocokpst");
+    let posetrack = posetrack_sequence(&dir).display().to_string();
+    let people = subset(&dir, 2).display().to_string();
+    let images = shared().join("data/coco-mini/train2017").display().to_string();
+    let (root, out) = (dir.display().to_string(), dir.join("both"));
+    let out_arg = out.display().to_string();
+    let run = pifpaf(&[
+        "train",
+        "--dataset",
+        "posetrack2018-cocokpst",
+        "--posetrack2018-train-annotations",
+        &posetrack,
+        "--posetrack2018-data-root",
+        &root,
+        "--cocokp-train-annotations",
+        &people,
+        "--cocokp-train-image-dir",
+        &images,
+        "--basenet",
+        "tshufflenetv2k-mini",
+        "--square-edge",
+        "161",
+        "--batch-size",
+        "1",
+        "--epochs",
+        "2",
+        "--train-batches",
+        "4",
+        "--stride-apply",
+        "2",
+        "--adam",
+        "--lr",
+        "0.001",
+        "--out",
+        &out_arg,
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let steps: Vec<Value> = log(&out).into_iter().filter(|l| l["type"] == "train").collect();
+    // the datasets alternate, PoseTrack first; --stride-apply 2: optimizer steps at batches 0
+    // and 2 of each epoch, the second with the COCO pairs of batch 1
+    assert_eq!(steps.len(), 8);
+    for (i, step) in steps.iter().enumerate() {
+        let (dataset, own) = if i % 2 == 0 { ("posetrack2018", 0..9) } else { ("cocokpst", 9..18) };
+        assert_eq!(step["dataset"], dataset, "{step}");
+        assert_eq!(step["batch"], i % 4, "{step}");
+        assert_eq!(step["optimizer_step"], i % 2 == 0, "{step}");
+        // confidence, vector and scale losses of each dataset's cif, caf and tcaf
+        let losses = step["head_losses"].as_array().unwrap();
+        assert_eq!(losses.len(), 18, "{step}");
+        for (k, loss) in losses.iter().enumerate() {
+            assert_eq!(own.contains(&k), loss.as_f64().is_some_and(f64::is_finite), "{k}: {step}");
+        }
+    }
+
+    let epoch = |n: usize| SavedModel::open(Path::new(&format!("{out_arg}.epoch00{n}"))).unwrap();
+    let (mut first, mut second) = (epoch(1), epoch(2));
+    let heads: Vec<String> = first.heads().unwrap().iter().map(|h| format!("{}.{}", h.dataset(), h.name())).collect();
+    let expected = ["cif", "caf", "tcaf"];
+    let expected: Vec<String> =
+        ["posetrack2018", "cocokpst"].iter().flat_map(|d| expected.map(|h| format!("{d}.{h}"))).collect();
+    assert_eq!(heads, expected);
+    // every head trained, the TCAF heads' shared features too, saved under both heads
+    for head in 0..6 {
+        let name = format!("head_nets.{head}.head.conv.bias");
+        assert!(first.read_f32(&name).unwrap() != second.read_f32(&name).unwrap(), "{name} did not train");
+    }
+    let shared_weight = |saved: &mut SavedModel, head: usize| {
+        saved.read_f32(&format!("head_nets.{head}.feature_compute.0.weight")).unwrap()
+    };
+    assert!(shared_weight(&mut first, 2) != shared_weight(&mut second, 2), "the TCAF features did not train");
+    assert!(shared_weight(&mut second, 2) == shared_weight(&mut second, 5), "the TCAF heads share their features");
+
+    // all six heads' fields, in head order
+    let checkpoint = format!("{out_arg}.epoch002");
+    let input = dir.join("input.npy");
+    ndarray_npy::write_npy(&input, &ndarray::Array4::<f32>::zeros((1, 3, 65, 97))).unwrap();
+    let fields = dir.join("fields.npz");
+    let (input, fields_arg) = (input.display().to_string(), fields.display().to_string());
+    let run = pifpaf(&["fields", "--checkpoint", &checkpoint, "--input", &input, "--output", &fields_arg]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let mut npz = ndarray_npy::NpzReader::new(std::fs::File::open(&fields).unwrap()).unwrap();
+    let shapes: Vec<Vec<usize>> = (0..6)
+        .map(|i| npz.by_name::<ndarray::OwnedRepr<f32>, ndarray::IxDyn>(&format!("head{i}")).unwrap().shape().to_vec())
+        .collect();
+    // PoseTrack's 17 keypoints and 18 connections (COCO: 19), TCAF 17 associations
+    let fields: Vec<[usize; 2]> = shapes.iter().map(|s| [s[1], s[2]]).collect();
+    assert_eq!(fields, [[17, 5], [18, 8], [17, 8], [17, 5], [19, 8], [17, 8]], "{shapes:?}");
+
+    // the first CIF, CAF and TCAF track in `pifpaf video`
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    let image = shared().join("data/coco-mini/train2017/000000000790.jpg");
+    for k in 0..2 {
+        std::fs::copy(&image, frames.join(format!("{k}.jpg"))).unwrap();
+    }
+    let frames = frames.display().to_string();
+    let run = pifpaf(&["video", "--source", &frames, "--checkpoint", &checkpoint, "--long-edge", "161", "--quiet"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert_eq!(String::from_utf8_lossy(&run.stdout).lines().count(), 2);
+}
+
 #[test]
 fn bad_dataset_combinations_fail_with_one_line() {
     let dir = temp_dir("train-multi-bad");
@@ -702,7 +809,7 @@ fn bad_dataset_combinations_fail_with_one_line() {
         (&["--dataset", "cocokp-animal", "--train-annotations", &people][..], "give each its own"),
         (&["--dataset", "cocokp", "--animal-square-edge", "161"][..], "a flag of animal, which --dataset cocokp"),
         (&["--dataset", "cocokp-animal", "--dataset-weights", "1", "2", "3"][..], "--dataset-weights"),
-        (&["--dataset", "posetrack2018-cocokpst"][..], "several datasets is not supported yet"),
+        (&["--dataset", "cocokpst-cocokp"][..], "one or the other"),
     ] {
         let mut args = base.to_vec();
         args.extend(extra);

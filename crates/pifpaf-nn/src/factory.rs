@@ -7,6 +7,7 @@
 //! `±1 / sqrt(fan_in)` (`kaiming_uniform_(a = sqrt(5))`), BatchNorm `γ = 1, β = 0`, running
 //! mean 0 and variance 1; with openpifpaf's `model_defaults` (BatchNorm eps 1e-3).
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use pifpaf::checkpoint::heads::untyped;
@@ -63,7 +64,9 @@ const KERNEL: usize = 5;
 /// base stride must be the network's, 16), weights drawn from `seed`; `path` is where it will
 /// be saved. A `t` before a base network's name (`tshufflenetv2k16`, `tshufflenetv2k-mini`)
 /// makes a tracking network (openpifpaf `TrackingBase`): its single-image heads wrapped as
-/// `TBaseSingleImage`, and a TCAF head, which must be the last head.
+/// `TBaseSingleImage`, its TCAF heads (one per tracking dataset, where the head metas put them)
+/// sharing their feature reduction and computation, as openpifpaf's `Tcaf` heads share their
+/// class-level modules (`network/tracking_heads.py:50-67`).
 pub fn from_scratch(basenet: &str, heads: &[HeadMeta], seed: u64, path: &Path) -> Result<SavedModel> {
     let (single, tracking) = match basenet.strip_prefix('t') {
         Some(single) if base_network(single).is_some() => (single, true),
@@ -82,11 +85,15 @@ pub fn from_scratch(basenet: &str, heads: &[HeadMeta], seed: u64, path: &Path) -
             head.strides().base()
         )));
     }
-    let tcaf_heads = heads.iter().filter(|h| matches!(h, HeadMeta::Tcaf(_))).count();
-    if tcaf_heads > usize::from(tracking) || (tcaf_heads == 1 && !matches!(heads.last(), Some(HeadMeta::Tcaf(_)))) {
-        return Err(Error::Training(format!("{basenet}: a TCAF head needs a tracking network, as its last head")));
+    if !tracking && heads.iter().any(|h| matches!(h, HeadMeta::Tcaf(_))) {
+        return Err(Error::Training(format!("{basenet}: a TCAF head needs a tracking network (t{basenet})")));
     }
-    let mut b = Builder { tree: ModuleTree::default(), tensors: Vec::new(), rng: StdRng::seed_from_u64(seed) };
+    let mut b = Builder {
+        tree: ModuleTree::default(),
+        tensors: Vec::new(),
+        rng: StdRng::seed_from_u64(seed),
+        first_tcaf: None,
+    };
     let features = match tracking {
         true => {
             b.module("base_net", "TrackingBase", &["single_image_backbone".into()], json!({}));
@@ -120,6 +127,8 @@ struct Builder {
     tree: ModuleTree,
     tensors: Vec<(String, Vec<usize>, Vec<f32>)>,
     rng: StdRng,
+    /// The path of the first TCAF head, whose features the others share.
+    first_tcaf: Option<String>,
 }
 
 impl Builder {
@@ -236,9 +245,10 @@ impl Builder {
         c[4]
     }
 
-    /// openpifpaf's `CompositeField4`: dropout (p 0), 1x1 convolution with bias, pixel shuffle.
     /// openpifpaf's `Tcaf` head: `feature_reduction` and `feature_compute` (1x1 convolution
-    /// and ReLU each) and the composite field over both frames' reduced features.
+    /// and ReLU each) and the composite field over both frames' reduced features. The first
+    /// TCAF head draws the first two; the others hold copies, as a pickled network lists a
+    /// shared module under every path it is registered at.
     fn tcaf(&mut self, path: &str, meta: &HeadMeta, features: usize) {
         for (part, inp, out) in
             [("feature_reduction", features, TCAF_REDUCED), ("feature_compute", 2 * TCAF_REDUCED, 2 * TCAF_REDUCED)]
@@ -248,11 +258,30 @@ impl Builder {
             self.relu(&format!("{part}.1"));
             self.sequential(&part, 2);
         }
+        match &self.first_tcaf {
+            None => self.first_tcaf = Some(path.to_owned()),
+            Some(first) => {
+                let shared: HashMap<String, Vec<f32>> = self
+                    .tensors
+                    .iter()
+                    .filter_map(|(name, _, values)| {
+                        Some((name.strip_prefix(first.as_str())?.to_owned(), values.clone()))
+                    })
+                    .filter(|(rest, _)| rest.starts_with(".feature_"))
+                    .collect();
+                for (name, _, values) in &mut self.tensors {
+                    if let Some(copy) = name.strip_prefix(path).and_then(|rest| shared.get(rest)) {
+                        values.clone_from(copy);
+                    }
+                }
+            }
+        }
         self.head(&format!("{path}.head"), meta, 2 * TCAF_REDUCED);
         let children = ["feature_reduction", "feature_compute", "head"].map(String::from);
         self.module(path, "Tcaf", &children, json!({}));
     }
 
+    /// openpifpaf's `CompositeField4`: dropout (p 0), 1x1 convolution with bias, pixel shuffle.
     fn head(&mut self, path: &str, meta: &HeadMeta, features: usize) {
         let layout = meta.layout();
         let upsample = meta.strides().upsample();

@@ -22,4 +22,4 @@ pub mod zoo;
 
 pub use burn::tensor::{Device, Tensor, TensorData};
 pub use error::{Error, Result};
-pub use model::{LoadOptions, Network, Shell};
+pub use model::{Head, LoadOptions, Network, Shell};

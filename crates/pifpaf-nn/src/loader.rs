@@ -22,11 +22,12 @@ pub(crate) struct Loader<'a> {
     /// Fold each BatchNorm into the convolution before it (inference).
     pub fold_batchnorm: bool,
     unread: BTreeSet<String>,
-    names: HashMap<ParamId, String>,
+    names: ParamNames,
 }
 
-/// The PyTorch name of every parameter and running statistic of a loaded (unfolded) network.
-pub(crate) type ParamNames = HashMap<ParamId, String>;
+/// The PyTorch names of every parameter and running statistic of a loaded (unfolded) network:
+/// several for a module openpifpaf shares between heads, which `state_dict` lists under each.
+pub(crate) type ParamNames = HashMap<ParamId, Vec<String>>;
 
 impl<'a> Loader<'a> {
     pub fn new(saved: &'a mut SavedModel, device: &Device, fold_batchnorm: bool) -> Self {
@@ -177,12 +178,38 @@ impl<'a> Loader<'a> {
         RunningState::with_id(id, self.tensor(values, shape))
     }
 
-    /// Records `name` under its id, the first 8 bytes of its SHA-256.
+    /// Records `name` under its id.
     fn name(&mut self, name: &str) -> ParamId {
-        let digest = Sha256::digest(name.as_bytes());
-        let id = ParamId::from(u64::from_le_bytes(digest[..8].try_into().unwrap_or_default()));
-        self.names.insert(id, name.to_owned());
+        let id = id_of(name);
+        self.names.insert(id, vec![name.to_owned()]);
         id
+    }
+
+    /// Reads the tensors of module `path`, the same module as `first` (already built) shared
+    /// by two parents: a pickled PyTorch model holds a shared module once, and lists its tensors
+    /// under each path it is registered at, as `state_dict` does. Each tensor must equal
+    /// `first`'s, and is saved again under both names.
+    pub fn shared(&mut self, first: &str, path: &str) -> Result<()> {
+        let tensors_under = |prefix: &str| -> Vec<String> {
+            let prefix = format!("{prefix}.");
+            let tensors = self.saved.tensors();
+            tensors.iter().filter_map(|(name, _)| name.strip_prefix(&prefix)).map(str::to_owned).collect()
+        };
+        let (own, theirs) = (tensors_under(path), tensors_under(first));
+        if own != theirs {
+            return Err(self.fail(path, format!("is not the module {first} it shares: other tensors")));
+        }
+        for suffix in own {
+            let (original, name) = (format!("{first}.{suffix}"), format!("{path}.{suffix}"));
+            let shape = self.saved.shape(&original).map(<[usize]>::to_vec).unwrap_or_default();
+            if self.values(&original, &shape)? != self.values(&name, &shape)? {
+                return Err(self.fail(&name, format!("differs from {original}, which it shares")));
+            }
+            if let Some(names) = self.names.get_mut(&id_of(&original)) {
+                names.push(name);
+            }
+        }
+        Ok(())
     }
 
     /// The names of the parameters built; fails if the saved network has float tensors no module
@@ -196,4 +223,10 @@ impl<'a> Loader<'a> {
         let more = if more > 0 { format!(" and {more} more") } else { String::new() };
         Err(self.fail("model", format!("tensors the network does not use: {}{more}", names.join(", "))))
     }
+}
+
+/// The id of the parameter saved as `name`: the first 8 bytes of its SHA-256.
+fn id_of(name: &str) -> ParamId {
+    let digest = Sha256::digest(name.as_bytes());
+    ParamId::from(u64::from_le_bytes(digest[..8].try_into().unwrap_or_default()))
 }

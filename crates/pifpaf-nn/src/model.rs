@@ -14,7 +14,7 @@ use crate::head::CompositeField4;
 use crate::loader::{Loader, ParamNames};
 use crate::resnet::Resnet;
 use crate::shufflenetv2k::ShuffleNetV2K;
-use crate::tracking::{FeatureCache, Tcaf};
+use crate::tracking::{FeatureCache, TcafFeatures};
 use crate::{Error, Result};
 
 /// The base networks.
@@ -38,35 +38,95 @@ impl BaseNetwork {
     }
 }
 
-/// openpifpaf's `Shell`: base network and heads.
+/// A head of a [`Shell`], in openpifpaf's head order.
+#[derive(Module, Debug)]
+pub enum Head {
+    /// A single-image head (openpifpaf `CompositeField4`; of a tracking network, the one a
+    /// `TBaseSingleImage` wraps, which reads the current frame A).
+    Field(CompositeField4),
+    /// A TCAF head's composite field (openpifpaf `Tcaf.head`) over the network's
+    /// [`TcafFeatures`] of both frames.
+    Tcaf(CompositeField4),
+}
+
+impl Head {
+    /// The head's composite field.
+    pub fn field(&self) -> &CompositeField4 {
+        match self {
+            Self::Field(field) | Self::Tcaf(field) => field,
+        }
+    }
+}
+
+/// openpifpaf's `Shell`: base network and heads. The heads are evaluated in order on the base
+/// network's features (`Shell.forward`, `network/nets.py:35-48`); a tracking network's TCAF
+/// heads, one per tracking dataset it was trained on, sit among the single-image heads where
+/// their dataset's head metas put them (e.g. posetrack2018-cocokpst: cif, caf, tcaf, cif, caf,
+/// tcaf) and share one [`TcafFeatures`].
 #[derive(Module, Debug)]
 pub struct Shell {
     /// The base network (of a tracking network: its single-image backbone).
-    pub base_net: BaseNetwork,
-    /// The single-image heads, one per head meta, in head order.
-    pub head_nets: Vec<CompositeField4>,
-    /// A tracking network's TCAF head, the last head.
-    pub tcaf: Option<Tcaf>,
+    base_net: BaseNetwork,
+    /// The heads, one per head meta, in head order.
+    head_nets: Vec<Head>,
+    /// The features all TCAF heads share: those of a tracking network (openpifpaf
+    /// `TrackingBase`) with a TCAF head.
+    tcaf: Option<TcafFeatures>,
 }
 
 impl Shell {
-    /// Every head's fields in eval layout (`[batch, fields, components, h, w]`); a TCAF head
-    /// pairs the image with itself, as on the first frame of a sequence.
+    /// A network of `base_net` and `head_nets`, with `tcaf` the features of its TCAF heads;
+    /// fails unless there is a TCAF head exactly when there are TCAF features.
+    pub fn new(base_net: BaseNetwork, head_nets: Vec<Head>, tcaf: Option<TcafFeatures>) -> Result<Self> {
+        let tcaf_heads = head_nets.iter().any(|h| matches!(h, Head::Tcaf(_)));
+        if tcaf_heads != tcaf.is_some() {
+            let reason = match tcaf_heads {
+                true => "TCAF heads without the TCAF features they read",
+                false => "TCAF features without a TCAF head",
+            };
+            return Err(Error::Input { what: "network".into(), reason: reason.into() });
+        }
+        Ok(Self { base_net, head_nets, tcaf })
+    }
+
+    /// The base network.
+    pub fn base_net(&self) -> &BaseNetwork {
+        &self.base_net
+    }
+
+    /// The heads, in head order.
+    pub fn head_nets(&self) -> &[Head] {
+        &self.head_nets
+    }
+
+    /// The features the TCAF heads share; `None` but for a tracking network, which takes
+    /// frame pairs in training.
+    pub fn tcaf(&self) -> Option<&TcafFeatures> {
+        self.tcaf.as_ref()
+    }
+
+    /// Every head's fields in eval layout (`[batch, fields, components, h, w]`); the TCAF
+    /// heads pair the image with itself, as on the first frame of a sequence.
     pub fn forward(&self, x: Tensor<4>) -> Vec<Tensor<5>> {
         self.forward_frame(x, &mut FeatureCache::new())
     }
 
-    /// [`Shell::forward`] for the next frame of a sequence: the TCAF head pairs this frame's
+    /// [`Shell::forward`] for the next frame of a sequence: every TCAF head pairs this frame's
     /// features with the previous frame's from `cache`, which then keeps this frame's
     /// (openpifpaf `TrackingBase` in evaluation).
     pub fn forward_frame(&self, x: Tensor<4>, cache: &mut FeatureCache) -> Vec<Tensor<5>> {
         let features = self.base_net.forward(x);
-        let mut fields: Vec<_> = self.head_nets.iter().map(|head| head.forward(features.clone())).collect();
-        if let Some(tcaf) = &self.tcaf {
+        let temporal = self.tcaf.as_ref().map(|tcaf| {
             let previous = cache.exchange(&features);
-            fields.push(tcaf.forward(features, previous));
-        }
-        fields
+            tcaf.forward(features.clone(), previous)
+        });
+        self.head_nets
+            .iter()
+            .map(|head| match (head, &temporal) {
+                (Head::Tcaf(field), Some(temporal)) => field.forward(temporal.clone()),
+                (head, _) => head.field().forward(features.clone()),
+            })
+            .collect()
     }
 
     /// Every head's raw output as in training (`[batch, fields, components, h, w]`, see
@@ -74,7 +134,7 @@ impl Shell {
     /// openpifpaf's `Shell.forward(image_batch, head_mask)`, which a multi-dataset run masks
     /// with the heads of the batch's dataset. A tracking network takes frame pairs, each
     /// sample's frames A and B in a row (`x` of `2 batch` images): its single-image heads read
-    /// the A frames (openpifpaf `TBaseSingleImage` in training), its TCAF head both.
+    /// the A frames (openpifpaf `TBaseSingleImage` in training), its TCAF heads both.
     pub fn forward_raw(&self, x: Tensor<4>, head_mask: Option<&[bool]>) -> Vec<Option<Tensor<5>>> {
         let wanted = |i: usize| head_mask.is_none_or(|mask| mask.get(i).copied().unwrap_or(false));
         let features = self.base_net.forward(x);
@@ -83,21 +143,26 @@ impl Shell {
                 .head_nets
                 .iter()
                 .enumerate()
-                .map(|(i, head)| wanted(i).then(|| head.forward_raw(features.clone())))
+                .map(|(i, head)| wanted(i).then(|| head.field().forward_raw(features.clone())))
                 .collect();
         };
         let [n, c, h, w] = features.dims();
         let pairs = features.reshape([n / 2, 2, c, h, w]);
         let frame = |k: usize| pairs.clone().narrow(1, k, 1).reshape([n / 2, c, h, w]);
-        let (current, previous) = (frame(0), frame(1));
-        let mut fields: Vec<_> = self
-            .head_nets
+        let current = frame(0);
+        // the shared features, once for all TCAF heads the mask selects
+        let any_tcaf = self.head_nets.iter().enumerate().any(|(i, head)| wanted(i) && matches!(head, Head::Tcaf(_)));
+        let temporal = any_tcaf.then(|| tcaf.forward(current.clone(), frame(1)));
+        self.head_nets
             .iter()
             .enumerate()
-            .map(|(i, head)| wanted(i).then(|| head.forward_raw(current.clone())))
-            .collect();
-        fields.push(wanted(self.head_nets.len()).then(|| tcaf.forward_raw(current, previous)));
-        fields
+            .map(|(i, head)| {
+                wanted(i).then(|| match (head, &temporal) {
+                    (Head::Tcaf(field), Some(temporal)) => field.forward_raw(temporal.clone()),
+                    (head, _) => head.field().forward_raw(current.clone()),
+                })
+            })
+            .collect()
     }
 }
 
@@ -169,25 +234,38 @@ impl Network {
         if head_paths.len() != heads.len() {
             return Err(loader.fail("head_nets", format!("{} heads for {} head metas", head_paths.len(), heads.len())));
         }
-        let (mut head_nets, mut tcaf) = (Vec::new(), None);
-        for (i, (path, meta)) in head_paths.iter().zip(&heads).enumerate() {
+        // openpifpaf's `Tcaf` heads share their features (`network/tracking_heads.py:50-67`):
+        // built from the first TCAF head, the others' copies checked against it
+        let (mut head_nets, mut tcaf, mut first_tcaf) = (Vec::new(), None, None::<String>);
+        for (path, meta) in head_paths.iter().zip(&heads) {
             match (loader.class(path)?.as_str(), meta) {
-                ("Tcaf", HeadMeta::Tcaf(_)) if tracking && i + 1 == heads.len() => {
-                    tcaf = Some(Tcaf::load(&mut loader, path, meta)?);
+                ("Tcaf", HeadMeta::Tcaf(_)) if tracking => {
+                    match &first_tcaf {
+                        None => {
+                            tcaf = Some(TcafFeatures::load(&mut loader, path)?);
+                            first_tcaf = Some(path.clone());
+                        }
+                        Some(first) => {
+                            for part in TcafFeatures::PARTS {
+                                loader.shared(&format!("{first}.{part}"), &format!("{path}.{part}"))?;
+                            }
+                        }
+                    }
+                    head_nets.push(Head::Tcaf(CompositeField4::load(&mut loader, &format!("{path}.head"), meta)?));
                 }
                 ("Tcaf", _) | (_, HeadMeta::Tcaf(_)) => {
-                    return Err(loader.fail(path, "a TCAF head must be the last head of a tracking network"));
+                    return Err(loader.fail(path, "a TCAF head needs a TCAF head meta and a tracking network"));
                 }
                 // The single-image heads of a tracking network wrap a CompositeField4.
                 ("TBaseSingleImage", _) => {
-                    head_nets.push(CompositeField4::load(&mut loader, &format!("{path}.head"), meta)?)
+                    head_nets.push(Head::Field(CompositeField4::load(&mut loader, &format!("{path}.head"), meta)?))
                 }
-                _ => head_nets.push(CompositeField4::load(&mut loader, path, meta)?),
+                _ => head_nets.push(Head::Field(CompositeField4::load(&mut loader, path, meta)?)),
             }
         }
         let names = loader.finish()?;
         Ok(Self {
-            shell: Shell { base_net, head_nets, tcaf },
+            shell: Shell::new(base_net, head_nets, tcaf)?,
             heads,
             device: device.clone(),
             tree,
@@ -236,7 +314,7 @@ struct Collector<'a> {
 
 impl ModuleVisitor for Collector<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        let Some(name) = self.names.get(&param.id) else {
+        let Some(names) = self.names.get(&param.id) else {
             self.unnamed += 1;
             return;
         };
@@ -245,9 +323,12 @@ impl ModuleVisitor for Collector<'_> {
         match tensor.into_data().convert::<f32>().try_into_vec::<f32>() {
             Ok(values) => {
                 if self.non_finite.is_none() && values.iter().any(|v| !v.is_finite()) {
-                    self.non_finite = Some(name.clone());
+                    self.non_finite = names.first().cloned();
                 }
-                self.tensors.push((name.clone(), shape, values));
+                // a shared module's tensor under each of its names
+                for name in names {
+                    self.tensors.push((name.clone(), shape.clone(), values.clone()));
+                }
             }
             Err(_) => self.unnamed += 1,
         }

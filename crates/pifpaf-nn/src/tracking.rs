@@ -5,56 +5,44 @@
 //! A tracking network runs its base network once per frame. Its single-image heads read the
 //! current frame's features; the TCAF head reduces both frames' features to 512 channels each,
 //! concatenates them (current first) and maps them through one more 1x1 convolution to the
-//! composite field.
+//! composite field. The reduction and that convolution are shared by all TCAF heads of a
+//! network (one per tracking dataset it was trained on), each with its own composite field.
 
 use burn::module::Module;
 use burn::tensor::Tensor;
-use pifpaf::headmeta::HeadMeta;
 
 use crate::Result;
-use crate::head::CompositeField4;
 use crate::layers::ConvBn;
 use crate::loader::Loader;
 
-/// openpifpaf's `Tcaf` head.
+/// The features of openpifpaf's `Tcaf` heads: `feature_reduction` and `feature_compute`, which
+/// every TCAF head of a network shares (the class attributes `_global_feature_reduction` and
+/// `_global_feature_compute`, `network/tracking_heads.py:50-67`), each head adding its own
+/// composite field (`Tcaf.head`) over them.
 #[derive(Module, Debug)]
-pub struct Tcaf {
+pub struct TcafFeatures {
     /// `feature_reduction`: 1x1 convolution to 512 channels and ReLU, applied to each frame.
     pub feature_reduction: ConvBn,
     /// `feature_compute`: 1x1 convolution over both frames' reduced features and ReLU.
     pub feature_compute: ConvBn,
-    /// The composite field of the temporal associations.
-    pub head: CompositeField4,
 }
 
-impl Tcaf {
-    /// The TCAF fields in eval layout, joint 1 of each association in the current frame and
-    /// joint 2 in the previous one.
+impl TcafFeatures {
+    /// Both frames reduced, concatenated (current first) and computed on: the input of every
+    /// TCAF head's composite field, whose joint 1 is in the current frame and joint 2 in the
+    /// previous one.
     ///
     /// # Shapes
     /// - `current`, `previous`: `[batch, features, height, width]`
-    /// - output: `[batch, keypoints, 8, height', width']`
-    pub fn forward(&self, current: Tensor<4>, previous: Tensor<4>) -> Tensor<5> {
-        self.head.forward(self.features(current, previous))
-    }
-
-    /// The raw TCAF output as in training ([`CompositeField4::forward_raw`]).
-    ///
-    /// # Shapes
-    /// - `current`, `previous`: `[batch, features, height, width]`
-    /// - output: `[batch, keypoints, 8, height', width']`
-    pub fn forward_raw(&self, current: Tensor<4>, previous: Tensor<4>) -> Tensor<5> {
-        self.head.forward_raw(self.features(current, previous))
-    }
-
-    /// Both frames reduced, concatenated (current first) and computed on.
-    fn features(&self, current: Tensor<4>, previous: Tensor<4>) -> Tensor<4> {
+    /// - output: `[batch, 2 reduced, height, width]`
+    pub fn forward(&self, current: Tensor<4>, previous: Tensor<4>) -> Tensor<4> {
         let reduced =
             Tensor::cat(vec![self.feature_reduction.forward(current), self.feature_reduction.forward(previous)], 1);
         self.feature_compute.forward(reduced)
     }
 
-    pub(crate) fn load(loader: &mut Loader, path: &str, meta: &HeadMeta) -> Result<Self> {
+    /// The features of the TCAF head at `path`.
+    pub(crate) fn load(loader: &mut Loader, path: &str) -> Result<Self> {
         let mut single = |part: &str, in_channels: Option<usize>| -> Result<ConvBn> {
             let part_path = format!("{path}.{part}");
             let mut units = ConvBn::load_sequential(loader, &part_path)?;
@@ -75,9 +63,11 @@ impl Tcaf {
         let feature_reduction = single("feature_reduction", None)?;
         let [reduced, ..] = feature_reduction.conv.weight.dims();
         let feature_compute = single("feature_compute", Some(2 * reduced))?;
-        let head = CompositeField4::load(loader, &format!("{path}.head"), meta)?;
-        Ok(Self { feature_reduction, feature_compute, head })
+        Ok(Self { feature_reduction, feature_compute })
     }
+
+    /// The parts a TCAF head shares with the others.
+    pub(crate) const PARTS: [&str; 2] = ["feature_reduction", "feature_compute"];
 }
 
 /// The previous frame's base-network features: openpifpaf's `RunningCache` with

@@ -7,11 +7,12 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{Array4, Axis};
 use ndarray_npy::NpzReader;
-use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides};
+use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides, TrackingHeads};
 use pifpaf::metadata::Dataset;
 use pifpaf_nn::loss::{CompositeLoss, HeadTargets, LossConfig, MultiHeadLoss};
+use pifpaf_nn::tracking::FeatureCache;
 use pifpaf_nn::train::{Ema, LrSchedule, TrainConfig, Trainer};
-use pifpaf_nn::{LoadOptions, Network, factory};
+use pifpaf_nn::{Head, LoadOptions, Network, factory};
 
 fn heads() -> Vec<HeadMeta> {
     let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
@@ -106,7 +107,7 @@ fn trainers_refuse_networks_without_autodiff() {
 
 /// The first bias of the CIF head's convolution.
 fn head_bias(network: &pifpaf_nn::Shell) -> f32 {
-    let bias = network.head_nets[0].conv.bias.as_ref().unwrap().val();
+    let bias = network.head_nets()[0].field().conv.bias.as_ref().unwrap().val();
     bias.narrow(0, 0, 1).into_scalar()
 }
 
@@ -130,7 +131,7 @@ fn the_average_moves_by_its_decay() {
 
 /// The CIF head's first bias and the sum of its convolution's weights, of head `i`.
 fn head_params(network: &pifpaf_nn::Shell, i: usize) -> (f32, f32) {
-    let conv = &network.head_nets[i].conv;
+    let conv = &network.head_nets()[i].field().conv;
     let bias = conv.bias.as_ref().unwrap().val().narrow(0, 0, 1).into_scalar();
     (bias, conv.weight.val().sum().into_scalar())
 }
@@ -187,7 +188,7 @@ fn stride_apply_steps_once_every_n_batches_on_the_summed_gradients() {
     assert!(
         close(head_params(&plain.network().shell, 0), after[2]),
         "{:?} {:?}",
-        plain.network().shell.head_nets.len(),
+        plain.network().shell.head_nets().len(),
         after
     );
     // a new epoch drops what was not applied and steps at its first batch
@@ -233,4 +234,95 @@ fn a_batch_of_one_dataset_trains_its_heads_only() {
     let loaded = Network::from_checkpoint(&path, &Device::default(), LoadOptions::default()).unwrap();
     assert_eq!(loaded.heads, all);
     assert_eq!(loaded.shell.forward(x).len(), 4);
+}
+
+/// The heads of `--dataset posetrack2018-cocokpst` (openpifpaf `MultiDataModule.head_metas`):
+/// each dataset's CIF, CAF and TCAF.
+fn two_tracking_datasets() -> Vec<HeadMeta> {
+    let strides = Strides::new(16, 1).unwrap();
+    let coco = Dataset::CocoKp.pose();
+    [TrackingHeads::new(Dataset::PoseTrack, strides), TrackingHeads::for_pose("cocokpst", coco, strides)]
+        .into_iter()
+        .flat_map(|h| [HeadMeta::Cif(h.cif), HeadMeta::Caf(h.caf), HeadMeta::Tcaf(h.tcaf)])
+        .collect()
+}
+
+/// A tracking network with two TCAF heads: each evaluates where its head meta is, both on the
+/// shared features of the current and the previous frame; saved and loaded, it computes the same.
+#[test]
+fn a_shell_with_two_tcaf_heads_runs_each_where_its_meta_is() {
+    let path = temp("two-tcaf").join("two.safetensors");
+    let device = Device::default();
+    let metas = two_tracking_datasets();
+    let saved = factory::from_scratch("tshufflenetv2k-mini", &metas, 3, &path).unwrap();
+    let network = Network::from_saved(saved, &device, LoadOptions { fold_batchnorm: false }).unwrap();
+    let kinds: Vec<bool> = network.shell.head_nets().iter().map(|h| matches!(h, Head::Tcaf(_))).collect();
+    assert_eq!(kinds, [false, false, true, false, false, true]);
+    assert!(network.shell.tcaf().is_some());
+
+    let (a, b) = (input(65, 97, &device), input(65, 97, &device).neg());
+    let mut cache = FeatureCache::new();
+    let first = network.shell.forward_frame(a.clone(), &mut cache);
+    let second = network.shell.forward_frame(b.clone(), &mut cache);
+    let shapes: Vec<[usize; 5]> = second.iter().map(Tensor::dims).collect();
+    assert_eq!(
+        shapes,
+        [[1, 17, 5, 5, 7], [1, 18, 8, 5, 7], [1, 17, 8, 5, 7], [1, 17, 5, 5, 7], [1, 19, 8, 5, 7], [1, 17, 8, 5, 7]]
+    );
+    // the single-image heads read the current frame only; the TCAF heads the previous one too
+    let alone = network.shell.forward(b.clone());
+    for i in [0, 1, 3, 4] {
+        assert!(max_diff(second[i].clone(), alone[i].clone()) < 1e-6, "head {i}");
+    }
+    for i in [2, 5] {
+        // (an untrained network's fields hardly move: 8e-5 here, where the single-image heads
+        // agree to 1e-6)
+        assert!(max_diff(second[i].clone(), alone[i].clone()) > 1e-5, "head {i} ignores the previous frame");
+    }
+    assert_eq!(first.len(), 6);
+
+    // training: frame pairs in a row, only the heads of the mask
+    let pair = Tensor::cat(vec![b, a], 0);
+    let mask = [false, false, false, true, true, true];
+    let raw = network.shell.forward_raw(pair.clone(), Some(&mask));
+    let present: Vec<bool> = raw.iter().map(Option::is_some).collect();
+    assert_eq!(present, mask);
+    let all = network.shell.forward_raw(pair, None);
+    assert!(all.iter().all(Option::is_some));
+    for i in 3..6 {
+        let (masked, all) = (raw[i].clone().unwrap(), all[i].clone().unwrap());
+        assert_eq!(masked.dims()[0], 1);
+        assert!(max_diff(masked, all) < 1e-6);
+    }
+
+    // the shared features are saved under both TCAF heads and load again
+    network.to_saved(&network.shell, &path).unwrap().save_safetensors(&path).unwrap();
+    let mut saved = pifpaf::checkpoint::saved::SavedModel::open(&path).unwrap();
+    let shared = |saved: &mut pifpaf::checkpoint::saved::SavedModel, head: usize| {
+        saved.read_f32(&format!("head_nets.{head}.feature_reduction.0.weight")).unwrap()
+    };
+    assert!(shared(&mut saved, 2) == shared(&mut saved, 5));
+    let loaded = Network::from_checkpoint(&path, &device, LoadOptions::default()).unwrap();
+    assert_eq!(loaded.heads, metas);
+    let again = loaded.shell.forward(input(65, 97, &device));
+    for (x, y) in again.into_iter().zip(network.shell.forward(input(65, 97, &device))) {
+        assert!(max_diff(x, y) < 1e-4);
+    }
+    // a non-tracking network has no TCAF head
+    assert!(factory::from_scratch("shufflenetv2k-mini", &metas, 3, &path).is_err());
+
+    // TCAF heads whose features differ are not openpifpaf's shared modules
+    let names: Vec<(String, Vec<usize>)> = saved.tensors().iter().map(|(n, s)| (n.to_string(), s.to_vec())).collect();
+    let mut tensors = Vec::new();
+    for (name, shape) in names {
+        let mut values = saved.read_f32(&name).unwrap();
+        if name == "head_nets.5.feature_compute.0.bias" {
+            values[0] += 1.0;
+        }
+        tensors.push((name, shape, values));
+    }
+    let (tree, heads, source) = (saved.tree().clone(), saved.head_metas().to_vec(), saved.source().to_owned());
+    let differing = pifpaf::checkpoint::saved::SavedModel::from_parts(&path, source, tree, heads, tensors).unwrap();
+    let error = Network::from_saved(differing, &device, LoadOptions::default()).unwrap_err().to_string();
+    assert!(error.contains("head_nets.5.feature_compute.0.bias: differs from head_nets.2"), "{error}");
 }

@@ -245,7 +245,7 @@ impl Trainer {
 
     /// Images for the targets' batch: as many, or twice as many frames for a tracking network.
     fn check_batch(&self, images: &Tensor<4>, targets: &[Option<HeadTargets>]) -> Result<()> {
-        let frames = if self.network.shell.tcaf.is_some() { 2 } else { 1 };
+        let frames = if self.network.shell.tcaf().is_some() { 2 } else { 1 };
         let [n, ..] = images.dims();
         match targets.iter().flatten().next() {
             Some(t) if t.batch_size() * frames != n => Err(Error::Training(format!(
