@@ -94,6 +94,51 @@ fn fields_match_the_network_fixture() {
     }
 }
 
+/// Two frames of the tracking fixture in order (frame 1 in the feature cache): the heads of
+/// frame 2 as openpifpaf's; frame 2 alone (paired with itself) gives another TCAF head.
+#[test]
+fn fields_of_a_frame_sequence_match_the_tracking_fixture() {
+    let fixture = shared().join("reference/fixtures/network/tshufflenetv2k16");
+    let out = temp_dir("fields-frames").join("fields.npz");
+    let path = |name: &str| fixture.join(name).to_string_lossy().into_owned();
+    let (checkpoint, frame1, frame2) =
+        (path("tshufflenetv2k16.pkl"), path("input_frame1.npy"), path("input_frame2.npy"));
+    let diffs = |inputs: &[&str]| -> Vec<f32> {
+        let mut args = vec!["fields", "--checkpoint", &checkpoint];
+        inputs.iter().for_each(|input| args.extend(["--input", input]));
+        args.extend(["--output", out.to_str().unwrap()]);
+        let output = pifpaf(&args);
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        let mut npz = ndarray_npy::NpzReader::new(std::fs::File::open(&out).unwrap()).unwrap();
+        (0..3)
+            .map(|i| {
+                let ours: ndarray::ArrayD<f32> = npz.by_name(&format!("head{i}")).unwrap();
+                let expected: ndarray::ArrayD<f32> =
+                    ndarray_npy::read_npy(fixture.join(format!("head{i}_frame2.npy"))).unwrap();
+                assert_eq!(ours.shape(), expected.shape());
+                ours.iter().zip(&expected).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max)
+            })
+            .collect()
+    };
+    let sequence = diffs(&[&frame1, &frame2]);
+    assert!(sequence.iter().all(|&d| d < 1e-3), "frames 1, 2: max |diff| per head {sequence:?}");
+    let alone = diffs(&[&frame2]);
+    assert!(alone[0] < 1e-3 && alone[1] < 1e-3 && alone[2] > 1e-2, "frame 2 alone: {alone:?}");
+    let bad = pifpaf(&[
+        "fields",
+        "--checkpoint",
+        &checkpoint,
+        "--input",
+        &frame1,
+        "--input",
+        "absent.npy",
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && stderr.contains("absent.npy") && !stderr.contains("panicked"), "{stderr}");
+}
+
 /// One bad image among good ones: reported by name, the others written, exit status 1; alone,
 /// a one-line error.
 #[test]

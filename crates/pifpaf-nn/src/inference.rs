@@ -28,16 +28,8 @@ impl Network {
 
     /// [`Network::fields`] for a raw input tensor `(batch, 3, h, w)`, e.g. an `input.npy`.
     pub fn fields_of(&self, values: Vec<f32>, shape: [usize; 4]) -> Result<Vec<Vec<Array4<f32>>>> {
-        let [n, c, h, w] = shape;
-        if c != 3 || h < 2 || w < 2 || values.len() != n * c * h * w {
-            return Err(Error::Input {
-                what: "input".into(),
-                reason: format!(
-                    "{} values of shape {shape:?}; expected (batch, 3, height >= 2, width >= 2)",
-                    values.len()
-                ),
-            });
-        }
+        check_input(&values, shape)?;
+        let n = shape[0];
         let device = self.device();
         let x = Tensor::<4>::from_data(TensorData::new(values, shape), &device);
         arrays(self.shell.forward(x), n)
@@ -48,8 +40,24 @@ impl Network {
     ///
     /// [`Shell::forward_frame`]: crate::Shell::forward_frame
     pub fn frame_fields(&self, frame: &Prepared, cache: &mut FeatureCache) -> Result<Vec<Array4<f32>>> {
-        let shape = [1, 3, frame.height, frame.width];
-        let x = Tensor::<4>::from_data(TensorData::new(frame.values.clone(), shape), &self.device());
+        self.frame_fields_of(frame.values.clone(), [1, 3, frame.height, frame.width], cache)
+    }
+
+    /// [`Network::frame_fields`] for a raw input tensor `(1, 3, h, w)`, e.g. an `input.npy`.
+    pub fn frame_fields_of(
+        &self,
+        values: Vec<f32>,
+        shape: [usize; 4],
+        cache: &mut FeatureCache,
+    ) -> Result<Vec<Array4<f32>>> {
+        check_input(&values, shape)?;
+        if shape[0] != 1 {
+            return Err(Error::Input {
+                what: "frame".into(),
+                reason: format!("shape {shape:?}: a frame of a sequence is a batch of one"),
+            });
+        }
+        let x = Tensor::<4>::from_data(TensorData::new(values, shape), &self.device());
         arrays(self.shell.forward_frame(x, cache), 1)?
             .pop()
             .ok_or_else(|| Error::Input { what: "frame".into(), reason: "the network returned no fields".into() })
@@ -117,6 +125,18 @@ impl Network {
         let (i, cif, caf) = self.cif_caf()?;
         Ok((PoseSimilarity::new(cif, caf, config)?, [i, i + 1]))
     }
+}
+
+/// Checks that `values` fill an input tensor of `shape` `(batch, 3, height >= 2, width >= 2)`.
+fn check_input(values: &[f32], shape: [usize; 4]) -> Result<()> {
+    let [n, c, h, w] = shape;
+    if c != 3 || h < 2 || w < 2 || values.len() != n * c * h * w {
+        return Err(Error::Input {
+            what: "input".into(),
+            reason: format!("{} values of shape {shape:?}; expected (batch, 3, height >= 2, width >= 2)", values.len()),
+        });
+    }
+    Ok(())
 }
 
 fn missing_head(reason: &str) -> Error {
