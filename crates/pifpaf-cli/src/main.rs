@@ -4,6 +4,7 @@
 mod bench;
 mod checkpoint;
 mod convert;
+mod convert_dataset;
 mod decode;
 mod decoder_args;
 mod encode;
@@ -65,6 +66,10 @@ enum Command {
     CheckpointInfo(checkpoint::Args),
     /// Convert a checkpoint to pifpaf's safetensors format (no pickle; standard tooling).
     Convert(convert::Args),
+    /// Convert the raw Animal-Pose download into COCO keypoint files (openpifpaf's voc_to_coco.py).
+    ConvertAnimalpose(convert_dataset::AnimalPoseArgs),
+    /// Convert the raw ApolloCar3D keypoint files into COCO keypoint files (apollo_to_coco.py).
+    ConvertApollo(convert_dataset::ApolloArgs),
     /// Time parts of the pipeline.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -127,6 +132,8 @@ fn main() -> ExitCode {
         Command::EvalApollo(args) => eval_apollo::run(&args),
         Command::CheckpointInfo(args) => checkpoint::run(&args),
         Command::Convert(args) => convert::run(&args, cli.quiet),
+        Command::ConvertAnimalpose(args) => convert_dataset::run_animalpose(&args, cli.quiet),
+        Command::ConvertApollo(args) => convert_dataset::run_apollo(&args, cli.quiet),
         Command::Bench(command) => bench::run(&command),
     };
     match result {

@@ -82,6 +82,15 @@ pub enum Error {
         /// What went wrong, with ffmpeg's own message where it gave one.
         reason: String,
     },
+    /// A raw dataset file (an XML or keypoint text annotation, a split list) is missing a part or
+    /// has a value that a dataset conversion cannot use.
+    #[error("{path}: {reason}")]
+    Dataset {
+        /// The file or directory.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// The COCO evaluation could not run.
     #[error("COCO evaluation: {0}")]
     Eval(String),
@@ -99,6 +108,11 @@ impl Error {
     /// A JSON error on `path`.
     pub fn json(path: impl Into<PathBuf>, error: serde_json::Error) -> Self {
         Self::Json { path: path.into(), error }
+    }
+
+    /// A raw dataset error on `path`.
+    pub fn dataset(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
+        Self::Dataset { path: path.into(), reason: reason.into() }
     }
 
     /// A video error on `path`.
