@@ -75,6 +75,15 @@ fn train_args(annotations: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
     args
 }
 
+/// Runs `pifpaf` with `args` and `extra` (a training of `what` writing `out`), which must
+/// succeed; the log's train lines.
+fn train_lines<'a>(mut args: Vec<&'a str>, extra: &[&'a str], out: &Path, what: &str) -> Vec<Value> {
+    args.extend(extra);
+    let run = pifpaf(&args);
+    assert!(run.status.success(), "{what}: {}", String::from_utf8_lossy(&run.stderr));
+    log(out).into_iter().filter(|l| l["type"] == "train").collect()
+}
+
 fn log(out: &Path) -> Vec<Value> {
     let text = std::fs::read_to_string(format!("{}.log", out.display())).unwrap();
     text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
@@ -327,7 +336,7 @@ fn train_two_steps(
         (annotations.display().to_string(), images.1.display().to_string(), out.display().to_string());
     let flags =
         [format!("--{module}-train-annotations"), format!("--{module}-square-edge"), format!("--{module}-upsample")];
-    let mut args = vec![
+    let args = vec![
         "train",
         "--dataset",
         dataset,
@@ -349,10 +358,7 @@ fn train_two_steps(
         &out_path,
         "--quiet",
     ];
-    args.extend(extra);
-    let run = pifpaf(&args);
-    assert!(run.status.success(), "{dataset}: {}", String::from_utf8_lossy(&run.stderr));
-    log(out).into_iter().filter(|l| l["type"] == "train").collect()
+    train_lines(args, extra, out, dataset)
 }
 
 /// The checks every dataset's run passes: two finite steps of a CIF and a CAF head (three
@@ -573,7 +579,7 @@ fn train_people_and_animals(dir: &Path, out: &Path, extra: &[&str]) -> Vec<Value
     let images = shared().join("data/coco-mini/train2017").display().to_string();
     let (people, animals, out_path) =
         (people.display().to_string(), animals.display().to_string(), out.display().to_string());
-    let mut args = vec![
+    let args = vec![
         "train",
         "--dataset",
         "cocokp-animal",
@@ -599,10 +605,7 @@ fn train_people_and_animals(dir: &Path, out: &Path, extra: &[&str]) -> Vec<Value
         &out_path,
         "--quiet",
     ];
-    args.extend(extra);
-    let run = pifpaf(&args);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    log(out).into_iter().filter(|l| l["type"] == "train").collect()
+    train_lines(args, extra, out, "cocokp-animal")
 }
 
 #[test]
