@@ -84,6 +84,18 @@ fn train_lines<'a>(mut args: Vec<&'a str>, extra: &[&'a str], out: &Path, what: 
     log(out).into_iter().filter(|l| l["type"] == "train").collect()
 }
 
+/// `pifpaf predict` of coco-mini train image 790 at `--long-edge 161` with `checkpoint` (of
+/// `what`) into `json`, which must succeed.
+fn predict_790(checkpoint: &Path, json: &Path, what: &str) {
+    std::fs::create_dir_all(json).unwrap();
+    let image = shared().join("data/coco-mini/train2017/000000000790.jpg").display().to_string();
+    let (checkpoint, json) = (checkpoint.display().to_string(), json.display().to_string());
+    let args =
+        ["predict", &image, "--checkpoint", &checkpoint, "--json-output", &json, "--long-edge", "161", "--quiet"];
+    let run = pifpaf(&args);
+    assert!(run.status.success(), "{what}: {}", String::from_utf8_lossy(&run.stderr));
+}
+
 fn log(out: &Path) -> Vec<Value> {
     let text = std::fs::read_to_string(format!("{}.log", out.display())).unwrap();
     text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
@@ -382,22 +394,8 @@ fn check_run(steps: &[Value], out: &Path, headmeta_dataset: &str, n_keypoints: u
         other => panic!("{headmeta_dataset}: heads {other:?}"),
     }
 
-    let image = shared().join("data/coco-mini/train2017/000000000790.jpg");
     let predictions = out.with_extension("predictions");
-    std::fs::create_dir_all(&predictions).unwrap();
-    let (checkpoint, json) = (checkpoint.display().to_string(), predictions.display().to_string());
-    let run = pifpaf(&[
-        "predict",
-        &image.display().to_string(),
-        "--checkpoint",
-        &checkpoint,
-        "--json-output",
-        &json,
-        "--long-edge",
-        "161",
-        "--quiet",
-    ]);
-    assert!(run.status.success(), "{headmeta_dataset}: {}", String::from_utf8_lossy(&run.stderr));
+    predict_790(&checkpoint, &predictions, headmeta_dataset);
     let poses: Value =
         serde_json::from_slice(&std::fs::read(predictions.join("000000000790.jpg.predictions.json")).unwrap()).unwrap();
     assert!(poses.is_array());
@@ -652,22 +650,7 @@ fn two_datasets_train_one_network_in_alternating_batches() {
     }
 
     // predict decodes the first CIF and CAF: the people
-    let image = shared().join("data/coco-mini/train2017/000000000790.jpg").display().to_string();
-    let (checkpoint, json) = (out.display().to_string(), dir.join("predictions"));
-    std::fs::create_dir_all(&json).unwrap();
-    let json = json.display().to_string();
-    let run = pifpaf(&[
-        "predict",
-        &image,
-        "--checkpoint",
-        &checkpoint,
-        "--json-output",
-        &json,
-        "--long-edge",
-        "161",
-        "--quiet",
-    ]);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    predict_790(&out, &dir.join("predictions"), "cocokp-animal");
 
     // resuming after the first epoch gives the network of the uninterrupted run
     // (validating as it did: validation updates the BatchNorm statistics, as openpifpaf's)
