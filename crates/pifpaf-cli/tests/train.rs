@@ -529,7 +529,7 @@ fn a_tracking_network_trains_on_posetrack_pairs() {
     let out = dir.join("posetrack");
     let out_arg = out.display().to_string();
     let (annotations, root) = (annotations.display().to_string(), dir.display().to_string());
-    let args = [
+    let args = vec![
         "train",
         "--dataset",
         "posetrack2018",
@@ -554,9 +554,7 @@ fn a_tracking_network_trains_on_posetrack_pairs() {
         &out_arg,
         "--quiet",
     ];
-    let run = pifpaf(&args);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let steps: Vec<Value> = log(&out).into_iter().filter(|l| l["type"] == "train").collect();
+    let steps = train_lines(args, &[], &out, "posetrack2018");
     assert_eq!(steps.len(), 2);
     for step in &steps {
         let heads = step["head_losses"].as_array().unwrap();
@@ -681,7 +679,7 @@ fn posetrack_and_coco_pairs_train_one_tracking_network() {
     let images = shared().join("data/coco-mini/train2017").display().to_string();
     let (root, out) = (dir.display().to_string(), dir.join("both"));
     let out_arg = out.display().to_string();
-    let run = pifpaf(&[
+    let args = vec![
         "train",
         "--dataset",
         "posetrack2018-cocokpst",
@@ -711,9 +709,8 @@ fn posetrack_and_coco_pairs_train_one_tracking_network() {
         "--out",
         &out_arg,
         "--quiet",
-    ]);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let steps: Vec<Value> = log(&out).into_iter().filter(|l| l["type"] == "train").collect();
+    ];
+    let steps = train_lines(args, &[], &out, "posetrack2018-cocokpst");
     // the datasets alternate, PoseTrack first; --stride-apply 2: optimizer steps at batches 0
     // and 2 of each epoch, the second with the COCO pairs of batch 1
     assert_eq!(steps.len(), 8);
