@@ -182,12 +182,19 @@ impl ConvBn {
     /// The output size for an input of `(height, width)` (zero where the kernel does not fit).
     pub fn output_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
         let PaddingConfig2d::Explicit(top, left, bottom, right) = self.conv.padding else { return (0, 0) };
-        let size = |d: usize, before: usize, after: usize, i: usize| {
-            let reach = self.conv.dilation[i] * (self.conv.kernel_size[i] - 1) + 1;
-            (d + before + after).checked_sub(reach).map_or(0, |d| d / self.conv.stride[i] + 1)
-        };
-        (size(h, top, bottom, 0), size(w, left, right, 1))
+        let (kernel, stride, dilation) = (self.conv.kernel_size, self.conv.stride, self.conv.dilation);
+        (
+            output_length(h, kernel[0], stride[0], top + bottom, dilation[0]),
+            output_length(w, kernel[1], stride[1], left + right, dilation[1]),
+        )
     }
+}
+
+/// A convolution's output length along one axis for an input of `length`, with `padding` in
+/// all (both sides); zero where the kernel does not fit.
+pub(crate) fn output_length(length: usize, kernel: usize, stride: usize, padding: usize, dilation: usize) -> usize {
+    let reach = dilation * (kernel.max(1) - 1) + 1;
+    (length + padding).checked_sub(reach).map_or(0, |d| d / stride.max(1) + 1)
 }
 
 /// The output channels of a chain of units fed `channels`, `None` where a unit expects other

@@ -15,6 +15,8 @@ use burn::tensor::{Device, Tensor, TensorData};
 use multiversion::multiversion;
 use rayon::prelude::*;
 
+use super::conv_bn::output_length;
+
 /// A batch of feature maps `[batch, channels, height, width]` in one row-major buffer.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Planes {
@@ -163,7 +165,7 @@ impl CpuConv {
             Self::Pointwise(_) => (h, w),
             Self::Depthwise(conv) => {
                 let size =
-                    |i: usize, d: usize| (d + 2 * conv.padding[i]).saturating_sub(conv.kernel[i]) / conv.stride[i] + 1;
+                    |i: usize, d: usize| output_length(d, conv.kernel[i], conv.stride[i], 2 * conv.padding[i], 1);
                 (size(0, h), size(1, w))
             }
         }
@@ -216,10 +218,16 @@ pub fn apply_chain(
     pool: &mut Pool,
 ) {
     let Some((last, first)) = units.split_last() else { return };
+    // the given channels of the input, then all of each intermediate output
+    fn source<'a>(current: &'a Option<Planes>, input: &'a Planes, channels: Channels) -> (&'a Planes, Channels) {
+        match current {
+            Some(planes) => (planes, Channels { first: 0, channels: planes.shape[1] }),
+            None => (input, channels),
+        }
+    }
     let mut current: Option<Planes> = None;
-    for (i, unit) in first.iter().enumerate() {
-        let source = current.as_ref().unwrap_or(input);
-        let read = if i == 0 { channels } else { Channels { first: 0, channels: source.shape[1] } };
+    for unit in first {
+        let (source, read) = source(&current, input, channels);
         let [n, _, h, w] = source.shape;
         let (oh, ow) = unit.output_size((h, w));
         let mut next = pool.planes([n, unit.channels_out(), oh, ow]);
@@ -228,8 +236,7 @@ pub fn apply_chain(
             pool.recycle(done);
         }
     }
-    let source = current.as_ref().unwrap_or(input);
-    let read = if first.is_empty() { channels } else { Channels { first: 0, channels: source.shape[1] } };
+    let (source, read) = source(&current, input, channels);
     last.apply(source, read, output, placement);
     if let Some(done) = current {
         pool.recycle(done);
@@ -241,6 +248,9 @@ impl Pointwise {
         let (n, c_in, plane) = (input.shape[0], input.shape[1], input.plane());
         let (m, k) = (self.bias.len(), channels.channels);
         assert_eq!(self.weight.len(), m * k, "1x1 weights for {k} -> {m} channels");
+        if m == 0 || plane == 0 {
+            return;
+        }
         // As burn-flex: split the product over threads when it is large.
         let parallelism =
             if m * plane * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
