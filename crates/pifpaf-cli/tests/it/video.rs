@@ -4,9 +4,7 @@
 //! pose-similarity tracker; the tracking network fixture through the TCAF tracker. Needs the
 //! `ffmpeg` program (`.ci/run` installs it).
 
-mod common;
-
-use common::{pifpaf, shared, temp_dir};
+use crate::common::{pifpaf, shared, temp_dir};
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -2,9 +2,7 @@
 //! learning run): the loss is finite and falls over a few steps on the same batch, every epoch
 //! writes a checkpoint that `pifpaf predict` loads, and bad inputs fail with one-line errors.
 
-mod common;
-
-use common::{pifpaf, shared, temp_dir};
+use crate::common::{pifpaf, shared, temp_dir};
 
 use std::path::{Path, PathBuf};
 

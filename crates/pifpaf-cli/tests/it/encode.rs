@@ -2,9 +2,7 @@
 //! without `--long-edge` (`reference/fixtures/encoder`, made by `reference/encoder_fixture.py`),
 //! and its errors on bad input.
 
-mod common;
-
-use common::{pifpaf, shared, temp_dir};
+use crate::common::{pifpaf, shared, temp_dir};
 
 use std::path::{Path, PathBuf};
 

@@ -1,5 +1,4 @@
 //! Helpers shared by the integration tests of the `pifpaf` binary.
-#![allow(dead_code)] // each test binary uses its own subset
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

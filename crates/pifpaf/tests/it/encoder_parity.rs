@@ -3,9 +3,7 @@
 //! with self-hidden keypoints, and plain ones, with and without a rescale; the same targets
 //! (CIF, CAF and the dense CAF), NaN where openpifpaf has NaN.
 
-mod common;
-
-use common::{assert_targets, ground_truth};
+use crate::common::{assert_targets, ground_truth};
 
 use std::path::{Path, PathBuf};
 

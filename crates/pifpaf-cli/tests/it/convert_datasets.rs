@@ -3,12 +3,10 @@
 //! input, field by field; the files load with pifpaf's COCO keypoint reader; bad input is a
 //! one-line error naming the file.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-use common::{pifpaf, temp_dir};
+use crate::common::{pifpaf, temp_dir};
 use pifpaf::dataset::coco::CocoKeypoints;
 use serde_json::Value;
 

@@ -1,9 +1,7 @@
 //! The `pifpaf` binary end to end: outputs on the reference fixtures, and a one-line error with
 //! a non-zero exit status, never a panic, for every bad input.
 
-mod common;
-
-use common::{pifpaf, shared, temp_dir};
+use crate::common::{pifpaf, shared, temp_dir};
 
 use std::path::{Path, PathBuf};
 use std::process::Output;

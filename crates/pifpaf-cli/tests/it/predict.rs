@@ -3,9 +3,7 @@
 //! coco-mini train images, and `openpifpaf.Predictor`'s predictions at `--long-edge 321`), and
 //! the network fixture's head outputs.
 
-mod common;
-
-use common::{pifpaf, shared, temp_dir, tiny};
+use crate::common::{pifpaf, shared, temp_dir, tiny};
 
 use std::path::Path;
 

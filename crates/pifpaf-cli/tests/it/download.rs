@@ -2,9 +2,7 @@
 //! tiny fixture checkpoint: download into torch hub's cache (`TORCH_HOME`), the hash check of
 //! the file name's SHA-256 prefix, reuse of the cached file, and the message when offline.
 
-mod common;
-
-use common::{temp_dir, tiny};
+use crate::common::{temp_dir, tiny};
 
 use std::path::Path;
 use std::process::{Command, Output};

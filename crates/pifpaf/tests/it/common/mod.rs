@@ -1,5 +1,4 @@
 //! Helpers shared by the integration tests of the core crate.
-#![allow(dead_code)] // each test binary uses its own subset
 
 use ndarray::Array4;
 use pifpaf::encoder::GroundTruth;

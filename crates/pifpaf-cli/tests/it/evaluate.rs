@@ -3,9 +3,7 @@
 //! fixture's checkpoint): the same images, the same number of predictions, and all ten COCO
 //! stats within 0.005.
 
-mod common;
-
-use common::{pifpaf, shared, temp_dir};
+use crate::common::{pifpaf, shared, temp_dir};
 
 use std::path::{Path, PathBuf};
 

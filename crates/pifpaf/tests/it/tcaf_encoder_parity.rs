@@ -4,9 +4,7 @@
 //! hidden keypoints, a rescaled pair, people missing from one frame, keypoint-less people, and a
 //! crowd with a wide pad; the same targets, NaN where openpifpaf has NaN.
 
-mod common;
-
-use common::{assert_targets, ground_truth};
+use crate::common::{assert_targets, ground_truth};
 
 use std::path::{Path, PathBuf};
 
