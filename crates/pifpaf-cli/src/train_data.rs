@@ -9,7 +9,7 @@ use anyhow::{Result, bail};
 use clap::{Arg, ArgAction, ArgMatches, Command, value_parser};
 use pifpaf::augment::AugmentConfig;
 use pifpaf::dataset::multi::TrainingSet;
-use pifpaf::metadata::TrainingDefaults;
+use pifpaf::metadata::{Dataset, TrainingDefaults};
 
 /// One data setting.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,6 +27,8 @@ enum Field {
     Bmin,
     WithDense,
     LocalCentralityWeights,
+    OrientationInvariant,
+    Blur,
 }
 
 /// A data flag: its generic name (`None`: only a data module's), its help, and the data
@@ -164,6 +166,23 @@ const FLAGS: &[Flag] = &[
         modules: &[("cocokp", "cocokp-with-dense")],
     },
     Flag {
+        field: Field::OrientationInvariant,
+        generic: Some("orientation-invariant"),
+        help: "Probability of a rotation by a multiple of 90 degrees (RotateBy90; not for posetrack2018, whose pairs turn as openpifpaf's) [default: 0]",
+        modules: &[
+            ("cocokp", "cocokp-orientation-invariant"),
+            ("crowdpose", "crowdpose-orientation-invariant"),
+            ("apollo", "apollo-orientation-invariant"),
+            ("animal", "animal-orientation-invariant"),
+        ],
+    },
+    Flag {
+        field: Field::Blur,
+        generic: Some("blur"),
+        help: "Probability of a Gaussian blur of up to 5 pixels (for cocokpst pairs half of it horizontal only) [default: 0]",
+        modules: &[("cocokp", "cocokp-blur"), ("apollo", "apollo-blur"), ("animal", "animal-blur")],
+    },
+    Flag {
         field: Field::LocalCentralityWeights,
         generic: None,
         help: "Weigh the CIF and CAF fields by the cars' local centrality (apollo-66)",
@@ -187,6 +206,8 @@ struct Values {
     bmin: Option<f64>,
     with_dense: bool,
     local_centrality_weights: bool,
+    orientation_invariant: Option<f64>,
+    blur: Option<f64>,
 }
 
 impl Values {
@@ -208,6 +229,8 @@ impl Values {
             Field::Bmin => self.bmin = matches.get_one(id).copied(),
             Field::WithDense => self.with_dense = flag(),
             Field::LocalCentralityWeights => self.local_centrality_weights = flag(),
+            Field::OrientationInvariant => self.orientation_invariant = matches.get_one(id).copied(),
+            Field::Blur => self.blur = matches.get_one(id).copied(),
         }
     }
 
@@ -227,6 +250,8 @@ impl Values {
             bmin: self.bmin.or(fallback.bmin),
             with_dense: self.with_dense || fallback.with_dense,
             local_centrality_weights: self.local_centrality_weights || fallback.local_centrality_weights,
+            orientation_invariant: self.orientation_invariant.or(fallback.orientation_invariant),
+            blur: self.blur.or(fallback.blur),
         }
     }
 }
@@ -253,6 +278,7 @@ fn arg(field: Field, id: &'static str, help: String) -> Arg {
         Field::SquareEdge => arg.value_parser(value_parser!(u32)).value_name("PIXELS"),
         Field::Upsample | Field::MinKpAnns => arg.value_parser(value_parser!(usize)).value_name("N"),
         Field::RescaleImages | Field::Bmin => arg.value_parser(value_parser!(f64)).value_name("VALUE"),
+        Field::OrientationInvariant | Field::Blur => arg.value_parser(value_parser!(f64)).value_name("P"),
         Field::ExtendedScale | Field::NoAugmentation | Field::WithDense | Field::LocalCentralityWeights => {
             arg.action(ArgAction::SetTrue)
         }
@@ -399,9 +425,20 @@ impl DataArgs {
         if !(rescale_images.is_finite() && rescale_images > 0.0) {
             bail!("--rescale-images {rescale_images}: must be positive");
         }
+        let probability = |value: Option<f64>, field: Field| match value.unwrap_or(0.0) {
+            p if (0.0..=1.0).contains(&p) => Ok(p),
+            p => Err(anyhow::anyhow!("{} {p}: not a probability (from 0 to 1)", display(field, defaults.module))),
+        };
+        let mut rotations = defaults.rotations;
+        if defaults.dataset != Dataset::PoseTrack {
+            rotations.by90 = probability(values.orientation_invariant, Field::OrientationInvariant)?;
+        }
+        let blur = probability(values.blur, Field::Blur)?;
         let augment = (!values.no_augmentation).then(|| AugmentConfig {
             square_edge,
             scale_range: defaults.scale_range(values.extended_scale, rescale_images),
+            rotations,
+            blur,
             ..AugmentConfig::for_dataset(defaults)
         });
         let training_weights = match values.local_centrality_weights {

@@ -7,13 +7,14 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
+use pifpaf::augment::AugmentConfig;
 use pifpaf::augment::pair::PairConfig;
 use pifpaf::dataset::coco::CocoKeypoints;
 use pifpaf::dataset::multi::TrainingSet;
 use pifpaf::dataset::posetrack::PoseTrackPairs;
 use pifpaf::dataset::training::{Batch, Loader, TrainingData, Transforms};
 use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides, TrackingHeads};
-use pifpaf::metadata::Dataset;
+use pifpaf::metadata::{Dataset, Rotations};
 use pifpaf_nn::loss::{CompositeLoss, HeadTargets};
 use pifpaf_nn::{Device, Tensor, TensorData};
 
@@ -118,7 +119,16 @@ impl Part {
         let (transforms, val_transforms) = match (pairs, data.augment.clone()) {
             (true, None) => bail!("--no-augmentation: not for frame pairs yet"),
             (true, Some(augment)) => {
-                let pairs = Transforms::Pairs(PairConfig { augment, max_shift, ..Default::default() });
+                // single images turn as CocoKpSt's and blur after the pad; PoseTrack's pairs
+                // keep their data module's rotations and have no blur
+                let single_images = set.dataset() != Dataset::PoseTrack;
+                let blur = if single_images { augment.blur } else { 0.0 };
+                let rotations = match single_images {
+                    true => Rotations::single_image_pairs(augment.rotations.by90),
+                    false => augment.rotations,
+                };
+                let augment = AugmentConfig { rotations, blur: 0.0, ..augment };
+                let pairs = Transforms::Pairs(PairConfig { augment, max_shift, blur, ..Default::default() });
                 (pairs.clone(), pairs)
             }
             (false, None) => (Transforms::Eval(edge), Transforms::Eval(edge)),

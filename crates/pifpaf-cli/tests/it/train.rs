@@ -188,6 +188,8 @@ fn bad_training_inputs_fail_with_one_line() {
         (&broken, &[][..], "broken.json"),
         (&empty, &["--basenet", "vgg16"][..], "unknown base network"),
         (&empty, &["--batch-size", "0"][..], "batch-size"),
+        (&empty, &["--cocokp-blur", "2"][..], "--cocokp-blur 2: not a probability"),
+        (&empty, &["--orientation-invariant", "1.5"][..], "not a probability"),
     ] {
         let args = train_args(annotations, &out, extra);
         let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
@@ -437,7 +439,17 @@ fn animals_train_and_validate() {
     let images = shared().join("data/coco-mini/train2017");
     let out = dir.join("animal.pt");
     let (val, val_images) = (annotations.display().to_string(), images.display().to_string());
-    let extra = ["--animal-val-annotations", &val, "--animal-val-image-dir", &val_images];
+    // with every rotation by multiples of 90 degrees and every image blurred
+    let extra = [
+        "--animal-val-annotations",
+        &val,
+        "--animal-val-image-dir",
+        &val_images,
+        "--animal-orientation-invariant",
+        "1",
+        "--animal-blur",
+        "1",
+    ];
     let steps = train_two_steps("animal", "animal", &annotations, ("--animal-train-image-dir", &images), &out, &extra);
     check_run(&steps, &out, "animal", 20, 20);
     let val_epochs = log(&out).into_iter().filter(|l| l["type"] == "val-epoch").count();
@@ -689,6 +701,11 @@ fn posetrack_and_coco_pairs_train_one_tracking_network() {
         &people,
         "--cocokp-train-image-dir",
         &images,
+        // the single-image pairs all turn by multiples of 90 degrees and blur
+        "--cocokp-orientation-invariant",
+        "1",
+        "--cocokp-blur",
+        "1",
         "--basenet",
         "tshufflenetv2k-mini",
         "--square-edge",

@@ -113,8 +113,26 @@ fn shufflenetv2k30_matches_openpifpaf() {
 /// TCAF head without the cache (paired with itself) is not.
 #[test]
 fn tshufflenetv2k16_tracks_two_frames_as_openpifpaf() {
+    assert_tracking_parity(&fixtures().join("tshufflenetv2k16"), "tshufflenetv2k16");
+}
+
+#[test]
+fn tresnet50_tracks_two_frames_as_openpifpaf() {
+    if let Some(dir) = generated("tresnet50") {
+        assert_tracking_parity(&dir, "tresnet50");
+    }
+}
+
+#[test]
+fn tshufflenetv2k30_tracks_two_frames_as_openpifpaf() {
+    if let Some(dir) = generated("tshufflenetv2k30") {
+        assert_tracking_parity(&dir, "tshufflenetv2k30");
+    }
+}
+
+/// The two-frame check of the tracking network `basenet`'s fixture in `dir`.
+fn assert_tracking_parity(dir: &Path, basenet: &str) {
     use pifpaf_nn::tracking::FeatureCache;
-    let dir = fixtures().join("tshufflenetv2k16");
     let device = Device::default();
     let input = |k: usize| {
         let input = read(&dir.join(format!("input_frame{k}.npy")));
@@ -131,7 +149,7 @@ fn tshufflenetv2k16_tracks_two_frames_as_openpifpaf() {
     };
     for fold_batchnorm in [false, true] {
         let options = LoadOptions { fold_batchnorm };
-        let network = Network::from_checkpoint(&dir.join("tshufflenetv2k16.pkl"), &device, options).unwrap();
+        let network = Network::from_checkpoint(&dir.join(format!("{basenet}.pkl")), &device, options).unwrap();
         assert_eq!(network.heads.iter().map(|h| h.name()).collect::<Vec<_>>(), ["cif", "caf", "tcaf"]);
         let mut cache = FeatureCache::new();
         for k in [1, 2] {
@@ -139,7 +157,7 @@ fn tshufflenetv2k16_tracks_two_frames_as_openpifpaf() {
             assert_eq!(outputs.len(), 3);
             for (i, out) in outputs.into_iter().enumerate() {
                 let (ok, diff) = within(out, &read(&dir.join(format!("head{i}_frame{k}.npy"))));
-                println!("tshufflenetv2k16 frame {k} head {i}: max |diff| {diff:.3e} ({options:?})");
+                println!("{basenet} frame {k} head {i}: max |diff| {diff:.3e} ({options:?})");
                 assert!(ok, "frame {k} head {i}: max |diff| {diff}");
             }
         }

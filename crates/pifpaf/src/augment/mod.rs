@@ -1,26 +1,29 @@
 //! Training augmentations (paper Sec. V-C; openpifpaf's keypoint data modules' training
 //! transforms, in their order): `NormalizeAnnotations`, `AnnotationJitter` (CrowdPose only),
 //! `HFlip` (p 0.5, keypoints swapped by the pose's flip pairs), `RescaleRelative` (scale
-//! 2^U(log2 lo, log2 hi), CocoKp's 0.4 to 2, with a horizontal stretch U(0.75, 1.33)), `Crop` to
+//! 2^U(log2 lo, log2 hi), CocoKp's 0.4 to 2, with a horizontal stretch U(0.75, 1.33)), `Blur`
+//! (`--*-blur`, off by default), the rotations (`RotateBy90` with `--*-orientation-invariant`,
+//! `RotateUniform(30)` with the data module's probability, [`Rotations`]), `Crop` to
 //! the square edge around the annotations' area of interest, `CenterPad` with a random grey,
 //! `MinSize` (ApolloCar3D only: small annotations become crowds), then colour jitter
 //! (brightness and saturation ±40%, contrast ±10%, hue ±0.1), JPEG artefacts (p 0.1, quality 50)
 //! and grayscale (p 0.01). Every random choice comes from the generator passed in, so a sample
 //! is reproducible from its seed. [`AugmentConfig::for_dataset`] takes a dataset's settings
 //! from [`TrainingDefaults`].
-//!
-//! Not yet here: `RotateUniform(30)` (p 0.4 in CocoKp and AnimalKp, 0.2 in ApolloKp, none in
-//! CrowdPose), `RotateBy90` and `Blur` (both off by default in every data module).
 
 use image::RgbImage;
 use rand::{Rng, RngExt};
 
 use crate::encoder::rescaler::GroundTruth;
-use crate::metadata::{PoseMeta, TrainingDefaults};
+use crate::metadata::{PoseMeta, Rotations, TrainingDefaults};
 use crate::preprocess::{Geometry, Padding, Preprocess};
 use crate::{Error, Result};
 
+mod blur;
+#[cfg(test)]
+mod fixtures;
 pub mod pair;
+mod rotate;
 
 /// The augmentation settings, with openpifpaf's CocoKp defaults.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,6 +47,11 @@ pub struct AugmentConfig {
     /// `RescaleRelative(absolute_reference)`: the rescale is relative to the image resized to
     /// this long edge, not to the image (PoseTrack's 801); `None`: to the image.
     pub absolute_reference: Option<u32>,
+    /// The rotations after the rescale.
+    pub rotations: Rotations,
+    /// Probability of `Blur` (sigma `5 U` pixels) before the rotations (single images; frame
+    /// pairs blur after the pad, see [`pair::PairConfig::blur`]).
+    pub blur: f64,
 }
 
 impl Default for AugmentConfig {
@@ -57,6 +65,8 @@ impl Default for AugmentConfig {
             annotation_jitter: 0.0,
             min_size: None,
             absolute_reference: None,
+            rotations: Rotations { uniform: 0.4, ..Rotations::NONE },
+            blur: 0.0,
         }
     }
 }
@@ -73,6 +83,8 @@ impl AugmentConfig {
             annotation_jitter: defaults.annotation_jitter,
             min_size: defaults.min_size,
             absolute_reference: defaults.absolute_reference,
+            rotations: defaults.rotations,
+            blur: 0.0,
         }
     }
 }
@@ -237,15 +249,21 @@ impl Sample {
 
     /// `CenterPad(edge)`: pads to at least `edge` a side, centred, with colour `fill`.
     fn center_pad(self, edge: u32, fill: [u8; 3]) -> Self {
-        let (w, h) = self.image.dimensions();
-        let (left, top) = (edge.saturating_sub(w) / 2, edge.saturating_sub(h) / 2);
-        self.pad_at(edge, [left, top], fill)
+        self.center_pad_to([edge, edge], fill)
     }
 
-    /// Pads to at least `edge` a side with the image at `[left, top]`.
-    fn pad_at(mut self, edge: u32, [left, top]: [u32; 2], fill: [u8; 3]) -> Self {
+    /// `CenterPad((width, height))`: pads to at least `width x height`, centred, with colour
+    /// `fill`.
+    fn center_pad_to(self, size: [u32; 2], fill: [u8; 3]) -> Self {
         let (w, h) = self.image.dimensions();
-        let mut padded = RgbImage::from_pixel(w.max(edge), h.max(edge), image::Rgb(fill));
+        let (left, top) = (size[0].saturating_sub(w) / 2, size[1].saturating_sub(h) / 2);
+        self.pad_at(size, [left, top], fill)
+    }
+
+    /// Pads to at least `width x height` with the image at `[left, top]`.
+    fn pad_at(mut self, [width, height]: [u32; 2], [left, top]: [u32; 2], fill: [u8; 3]) -> Self {
+        let (w, h) = self.image.dimensions();
+        let mut padded = RgbImage::from_pixel(w.max(width), h.max(height), image::Rgb(fill));
         image::imageops::replace(&mut padded, &self.image, i64::from(left), i64::from(top));
         self.image = padded;
         for ann in &mut self.annotations {
@@ -268,7 +286,11 @@ pub fn train(sample: Sample, pose: &PoseMeta, config: &AugmentConfig, rng: &mut 
         epsilon if epsilon > 0.0 => sample.jitter(epsilon, rng),
         _ => sample,
     };
-    let sample = flip_and_rescale(sample, pose, config, rng)?;
+    let mut sample = flip_and_rescale(sample, pose, config, rng)?;
+    if rng.random_bool(config.blur.clamp(0.0, 1.0)) {
+        blur::blur(&mut sample.image, blur::BLUR_MAX_SIGMA * rng.random::<f64>());
+    }
+    let sample = sample.rotations(&config.rotations, rng);
     let sample = sample.crop(config.square_edge, rng);
     let grey = rng.random_range(0..255u8);
     let mut sample = sample.center_pad(config.square_edge, [grey; 3]);
@@ -524,8 +546,13 @@ mod tests {
     fn augmented_keypoints_follow_the_image() {
         let pose = Dataset::CocoKp.pose();
         let people = vec![person(150.0, 200.0), person(420.0, 260.0)];
-        let config = AugmentConfig { colour: false, ..Default::default() };
-        for seed in 0..20 {
+        let by90 = Rotations { by90: 1.0, by90_perturbation: 30.0, by90_prepad: true, uniform: 0.0 };
+        let turning = [Rotations { uniform: 1.0, ..Rotations::NONE }, by90];
+        let configs = [AugmentConfig::default()]
+            .into_iter()
+            .chain(turning.map(|rotations| AugmentConfig { rotations, ..Default::default() }));
+        for (seed, config) in (0..30).zip(configs.cycle()) {
+            let config = AugmentConfig { colour: false, ..config };
             let mut rng = StdRng::seed_from_u64(seed);
             let sample = Sample::new(marked(640, 480, &people), people.clone());
             let out = train(sample, pose, &config, &mut rng).unwrap();

@@ -4,17 +4,19 @@
 //! `RandomizeOneFrame` (p 0.2: one frame replaced by another image, whose people get other
 //! tracks, a negative pair), `HFlip` and `RescaleRelative` applied alike to both frames, the pair
 //! `Crop` (one window for both, the second frame's shifted by up to `max_shift` pixels a side, a
-//! synthetic camera move), the pair `Pad` (shifted alike), then the colour transforms, alike.
+//! synthetic camera move), the pair `Pad` (shifted alike), then a blur (`Blur` or
+//! `HorizontalBlur`, [`PairConfig::blur`]) and the colour transforms, alike. The rotations
+//! come after the rescale, alike: the data module's [`crate::metadata::Rotations`] (PoseTrack
+//! 2018's, or for single images [`crate::metadata::Rotations::single_image_pairs`]).
 //!
 //! Two differences from openpifpaf, both for reproducibility: its `RandomizeOneFrame` uses the
 //! image its data-loader worker read before, here the replacing image is given (the data loader
 //! picks a random other image from the sample's seed); and "alike" means drawn from copies of
 //! one random generator, as openpifpaf restores its generators' states between the frames.
-//! Not yet here, as in [`super::train`]: the rotations and the blur.
 
 use rand::{Rng, RngExt, SeedableRng};
 
-use super::{AugmentConfig, Sample, Window, area_of_interest, flip_and_rescale, photometric};
+use super::{AugmentConfig, Sample, Window, area_of_interest, blur, flip_and_rescale, photometric};
 use crate::Result;
 use crate::metadata::PoseMeta;
 use crate::preprocess::PAD_FILL;
@@ -32,11 +34,14 @@ pub struct PairConfig {
     pub randomize_one_frame: f64,
     /// The largest synthetic camera shift per axis, in pixels (`--cocokpst-max-shift`, 30).
     pub max_shift: f64,
+    /// Probability of a blur after the pad, half `Blur`, half `HorizontalBlur` (CocoKpSt's
+    /// `--cocokp-blur`; PoseTrack 2018 has none).
+    pub blur: f64,
 }
 
 impl Default for PairConfig {
     fn default() -> Self {
-        Self { augment: AugmentConfig::default(), randomize_one_frame: 0.2, max_shift: 30.0 }
+        Self { augment: AugmentConfig::default(), randomize_one_frame: 0.2, max_shift: 30.0, blur: 0.0 }
     }
 }
 
@@ -83,9 +88,13 @@ pub fn frame_pair(
         frames[rng.random_range(0..2usize)] = other()?;
     }
 
-    // HFlip and RescaleRelative: the same draws for both frames
+    // HFlip, RescaleRelative and the rotations: the same draws for both frames
     let seed = rng.random::<u64>();
-    let frames = frames.map(|frame| flip_and_rescale(frame, pose, &config.augment, &mut fork(seed)));
+    let frames = frames.map(|frame| {
+        let mut rng = fork(seed);
+        flip_and_rescale(frame, pose, &config.augment, &mut rng)
+            .map(|f| f.rotations(&config.augment.rotations, &mut rng))
+    });
     let [a, b] = frames;
     let (a, b) = (a?, b?);
 
@@ -108,13 +117,23 @@ pub fn frame_pair(
             _ => 0,
         };
         let at = [offset(w, shift[0]), offset(h, shift[1])];
-        frame.pad_at(edge, at, PAD_FILL)
+        frame.pad_at([edge, edge], at, PAD_FILL)
     };
     let (mut a, mut b) = (pad(a, 0.0), pad(b, 1.0));
 
+    // Blur or HorizontalBlur (p blur / 2 each), then the colours, alike
     let seed = rng.random::<u64>();
-    photometric(&mut a.image, &config.augment, &mut fork(seed))?;
-    photometric(&mut b.image, &config.augment, &mut fork(seed))?;
+    for frame in [&mut a, &mut b] {
+        let mut rng = fork(seed);
+        let choice = rng.random::<f64>();
+        let sigma = rng.random::<f64>();
+        if choice < config.blur / 2.0 {
+            blur::blur(&mut frame.image, blur::BLUR_MAX_SIGMA * sigma);
+        } else if choice < config.blur {
+            blur::horizontal_blur(&mut frame.image, blur::HORIZONTAL_BLUR_SIGMA * (0.8 + 0.4 * sigma));
+        }
+        photometric(&mut frame.image, &config.augment, &mut rng)?;
+    }
     Ok([a, b])
 }
 
@@ -152,9 +171,15 @@ mod tests {
     #[test]
     fn both_frames_show_the_same_people_shifted_by_at_most_twice_the_camera_move() {
         let pose = crate::metadata::Dataset::CocoKp.pose();
-        for seed in 0..20 {
+        // PoseTrack's rotations: every pair turns, a quarter of them by multiples of 90 degrees
+        let posetrack = crate::metadata::TrainingDefaults::of(crate::metadata::Dataset::PoseTrack).unwrap();
+        let turning = config();
+        let turning =
+            PairConfig { augment: AugmentConfig { rotations: posetrack.rotations, ..turning.augment }, ..turning };
+        for seed in 0..40 {
             let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-            let [a, b] = single_image_pair(sample(640, 480), None, pose, &config(), &mut rng).unwrap();
+            let config = if seed % 2 == 0 { config() } else { turning.clone() };
+            let [a, b] = single_image_pair(sample(640, 480), None, pose, &config, &mut rng).unwrap();
             assert_eq!(a.image.dimensions(), (385, 385));
             assert_eq!(b.image.dimensions(), (385, 385));
             assert_eq!(a.track_ids.len(), a.annotations.len());

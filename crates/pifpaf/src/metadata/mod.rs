@@ -17,7 +17,7 @@ mod crowdpose;
 mod posetrack;
 mod training;
 
-pub use training::TrainingDefaults;
+pub use training::{Rotations, TrainingDefaults};
 
 use std::fmt;
 use std::str::FromStr;

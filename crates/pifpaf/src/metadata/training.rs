@@ -3,6 +3,36 @@
 
 use super::{Dataset, PoseMeta, apollocar};
 
+/// A data module's choice of rotation (`RandomChoice([RotateBy90(..), RotateUniform(30)],
+/// [by90, uniform])`: one uniform draw picks `RotateBy90` below `by90`, `RotateUniform` below
+/// `by90 + uniform`, no rotation above). [`crate::augment`] applies it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rotations {
+    /// Probability of `RotateBy90` (`--*-orientation-invariant`; PoseTrack's 0.25).
+    pub by90: f64,
+    /// `RotateBy90(angle_perturbation)`: up to this many degrees added either way to the
+    /// multiple of 90 (30 for tracking pairs, else 0).
+    pub by90_perturbation: f64,
+    /// `RotateBy90(prepad)` (tracking pairs).
+    pub by90_prepad: bool,
+    /// Probability of `RotateUniform(30)` (with `prepad`).
+    pub uniform: f64,
+}
+
+impl Rotations {
+    /// No rotation.
+    pub const NONE: Self = Self { by90: 0.0, by90_perturbation: 0.0, by90_prepad: false, uniform: 0.0 };
+
+    /// The largest angle of `RotateUniform`, either way, in degrees.
+    pub const UNIFORM_MAX: f64 = 30.0;
+
+    /// CocoKpSt's rotations of single-image pairs with `orientation_invariant`:
+    /// `RotateBy90(30, prepad)` with that probability, `RotateUniform(30)` with 0.4.
+    pub fn single_image_pairs(orientation_invariant: f64) -> Self {
+        Self { by90: orientation_invariant, by90_perturbation: 30.0, by90_prepad: true, uniform: 0.4 }
+    }
+}
+
 /// Each dataset's training settings as openpifpaf 0.13.11's data modules default them: their
 /// class attributes and what their `_preprocess` and `train_loader` build from them
 /// (`plugins/coco/cocokp.py`, `plugins/crowdpose/module.py`, `plugins/apollocar3d/apollo_kp.py`,
@@ -18,6 +48,7 @@ use super::{Dataset, PoseMeta, apollocar};
 /// | hflip probability        | 0.5         | 0.5         | 0.5            | 0.5         |
 /// | `AnnotationJitter`       | —           | 0.5 px      | —              | —           |
 /// | `RotateUniform(30)` p    | 0.4         | —           | 0.2            | 0.4         |
+/// | `RotateBy90` p (`--*-orientation-invariant`) | 0 | 0 | 0 | 0            |
 /// | `MinSize` (to crowd)     | —           | —           | 32 px          | —           |
 /// | min_kp_anns              | 1           | 1           | 1              | 1           |
 /// | bmin (CIF, CAF encoders) | 0.1 px      | 0.1 px      | 1 px           | 1 px        |
@@ -30,10 +61,9 @@ use super::{Dataset, PoseMeta, apollocar};
 /// `--*-rescale-images`; without augmentation (`--*-no-augmentation`) all of them only rescale
 /// the long edge to the square edge and pad.
 ///
-/// Settings that are off by default everywhere and not in this table: `Blur`
-/// (`--cocokp-blur`, `--apollo-blur`, `--animal-blur`, 0; CrowdPose has none) and `RotateBy90`
-/// (`--*-orientation-invariant`, 0). The rotation column is openpifpaf's default that
-/// [`crate::augment`] does not apply yet.
+/// `Blur` (`--cocokp-blur`, `--apollo-blur`, `--animal-blur`; CrowdPose has none) is off by
+/// default everywhere and not in this table. PoseTrack 2018's frame pairs always turn:
+/// `RotateBy90` with up to 30 degrees more either way (p 0.25), else `RotateUniform(30)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrainingDefaults {
     /// The dataset.
@@ -67,8 +97,8 @@ pub struct TrainingDefaults {
     pub hflip: f64,
     /// `AnnotationJitter`'s epsilon in pixels, before the flip; 0: none.
     pub annotation_jitter: f64,
-    /// Probability of `RotateUniform(30.0)` (not applied by [`crate::augment`] yet).
-    pub rotate_uniform: f64,
+    /// The rotations (`RotateBy90` and `RotateUniform(30)`).
+    pub rotations: Rotations,
     /// `MinSize(min_side)` after the pad: smaller annotations become crowds.
     pub min_size: Option<f32>,
     /// Images need this many annotated people (`--*-min-kp-anns`).
@@ -97,7 +127,7 @@ const COCOKP: TrainingDefaults = TrainingDefaults {
     stretch_range: (0.75, 1.33),
     hflip: 0.5,
     annotation_jitter: 0.0,
-    rotate_uniform: 0.4,
+    rotations: Rotations { uniform: 0.4, ..Rotations::NONE },
     min_size: None,
     min_kp_anns: 1,
     bmin: 0.1,
@@ -114,7 +144,7 @@ const APOLLO_66: TrainingDefaults = TrainingDefaults {
     square_edge: 513,
     scale_range: (0.33, 1.33),
     extended_scale_range: (0.2, 2.0),
-    rotate_uniform: 0.2,
+    rotations: Rotations { uniform: 0.2, ..Rotations::NONE },
     min_size: Some(32.0),
     bmin: 1.0,
     local_centrality_weights: Some(apollocar::LOCAL_CENTRALITY_WEIGHTS_66),
@@ -131,7 +161,7 @@ const TABLE: &[TrainingDefaults] = &[
         train_image_dir: "data-crowdpose/images/",
         val_image_dir: None,
         annotation_jitter: 0.5,
-        rotate_uniform: 0.0,
+        rotations: Rotations::NONE,
         ..COCOKP
     },
     // `--apollo-use-24-kps` changes the constants, not the paths: openpifpaf asks for the
@@ -156,7 +186,7 @@ const TABLE: &[TrainingDefaults] = &[
         ..COCOKP
     },
     // plugins/posetrack/posetrack2018.py: frame pairs of annotation files (one JSON per
-    // sequence) under its data root; its `RotateBy90(30)` / `RotateUniform(30)` choice 0.25
+    // sequence) under its data root
     TrainingDefaults {
         dataset: Dataset::PoseTrack,
         module: "posetrack2018",
@@ -166,7 +196,7 @@ const TABLE: &[TrainingDefaults] = &[
         scale_range: (0.5, 2.0),
         absolute_reference: Some(801),
         extended_scale_range: (0.5, 2.0),
-        rotate_uniform: 0.25,
+        rotations: Rotations { by90: 0.25, by90_perturbation: 30.0, by90_prepad: true, uniform: 0.75 },
         ..COCOKP
     },
 ];
@@ -210,7 +240,7 @@ mod tests {
             (row.scale_range, row.extended_scale_range, row.stretch_range),
             ((0.4, 2.0), (0.25, 2.0), (0.75, 1.33))
         );
-        assert_eq!((row.hflip, row.annotation_jitter, row.rotate_uniform, row.min_size), (0.5, 0.5, 0.0, None));
+        assert_eq!((row.hflip, row.annotation_jitter, row.rotations.uniform, row.min_size), (0.5, 0.5, 0.0, None));
         // no bmin flag: `encoder.Cif.bmin` / `encoder.Caf.bmin`, 0.1
         assert_eq!((row.bmin, row.category_id, row.val_image_dir), (0.1, 1, None));
         assert_eq!(row.train_annotations, "data-crowdpose/json/crowdpose_train.json");
@@ -224,7 +254,7 @@ mod tests {
             assert_eq!((row.module, row.square_edge, row.upsample_stride, row.min_kp_anns), ("apollo", 513, 1, 1));
             assert_eq!((row.scale_range, row.extended_scale_range), ((0.33, 1.33), (0.2, 2.0)));
             assert_eq!((row.stretch_range, row.hflip, row.annotation_jitter), ((0.75, 1.33), 0.5, 0.0));
-            assert_eq!((row.rotate_uniform, row.min_size, row.bmin, row.category_id), (0.2, Some(32.0), 1.0, 1));
+            assert_eq!((row.rotations.uniform, row.min_size, row.bmin, row.category_id), (0.2, Some(32.0), 1.0, 1));
             assert_eq!(row.val_image_dir, Some("data-apollocar3d/images/val/"));
         }
         let row = TrainingDefaults::of(Dataset::ApolloCar24).unwrap();
@@ -241,7 +271,7 @@ mod tests {
             (row.scale_range, row.extended_scale_range, row.stretch_range),
             ((0.3, 2.0), (0.2, 2.5), (0.75, 1.33))
         );
-        assert_eq!((row.hflip, row.annotation_jitter, row.rotate_uniform, row.min_size), (0.5, 0.0, 0.4, None));
+        assert_eq!((row.hflip, row.annotation_jitter, row.rotations.uniform, row.min_size), (0.5, 0.0, 0.4, None));
         // scripts/voc_to_coco.py writes every animal as category 1
         assert_eq!((row.bmin, row.category_id), (1.0, 1));
         assert_eq!(row.train_annotations, "data-animalpose/annotations/animal_keypoints_20_train.json");
@@ -253,7 +283,7 @@ mod tests {
         let row = TrainingDefaults::of(Dataset::CocoKp).unwrap();
         assert_eq!((row.square_edge, row.upsample_stride, row.min_kp_anns, row.bmin), (385, 1, 1, 0.1));
         assert_eq!((row.scale_range, row.extended_scale_range), ((0.4, 2.0), (0.25, 2.0)));
-        assert_eq!((row.hflip, row.rotate_uniform, row.annotation_jitter, row.min_size), (0.5, 0.4, 0.0, None));
+        assert_eq!((row.hflip, row.rotations.uniform, row.annotation_jitter, row.min_size), (0.5, 0.4, 0.0, None));
         let posetrack = TrainingDefaults::of(Dataset::PoseTrack).unwrap();
         assert_eq!((posetrack.scale_range, posetrack.absolute_reference), ((0.5, 2.0), Some(801)));
     }
