@@ -276,3 +276,35 @@ fn checkpoint_info_lists_tensors_and_metas() {
     std::fs::write(&text, "not a checkpoint").unwrap();
     assert_fails(&pifpaf(&["checkpoint-info", text.to_str().unwrap()]), "text.pkl");
 }
+
+/// `eval-posetrack`: poseval's AP beside its tracking metrics, in the table and the JSON.
+#[test]
+fn eval_posetrack_prints_ap_and_mota() {
+    let fixture = shared().join("reference/fixtures/posetrack");
+    let (gt, pred) = (fixture.join("gt"), fixture.join("pred"));
+    let args = ["eval-posetrack", "--gt", gt.to_str().unwrap(), "--predictions", pred.to_str().unwrap()];
+    let output = pifpaf(&args);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let text = String::from_utf8_lossy(&output.stdout);
+    let ap_table = [
+        "Average Precision (AP) metric:",
+        r"& Head & Shou & Elb  & Wri  & Hip  & Knee & Ankl & Total\\",
+        r"& 10.8 & 25.4 & 31.1 & 30.6 & 30.5 & 25.0 &  9.4 & 22.4 \\",
+    ];
+    assert!(text.contains(&ap_table.join("\n")), "{text}");
+    assert!(text.contains("Multiple Object Tracking (MOT) metrics:"), "{text}");
+
+    let output = pifpaf(&[&args[..], &["--json"]].concat());
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    for key in ["mota", "motp", "pre", "rec", "ap"] {
+        assert_eq!(json[key].as_array().map(Vec::len), Some(16), "{key}");
+    }
+    assert!((json["ap"][15].as_f64().unwrap() - 22.43163579806569).abs() < 1e-9);
+
+    let empty = temp_dir("eval-posetrack-empty");
+    assert_fails(
+        &pifpaf(&["eval-posetrack", "--gt", empty.to_str().unwrap(), "--predictions", pred.to_str().unwrap()]),
+        "no *.json files",
+    );
+}

@@ -1,9 +1,10 @@
-//! PoseTrack multi-person pose tracking evaluation: the per-joint MOTA, MOTP, precision and
-//! recall of poseval (`poseval.evaluate -t`, its Python 3 port on py-motmetrics 1.4 with
-//! scipy's assignment solver), from a directory of ground-truth and one of prediction
-//! "annolist" files, one per sequence ([`annolist`]).
+//! PoseTrack multi-person pose evaluation as poseval (its Python 3 port on py-motmetrics 1.4
+//! with scipy's assignment solver) computes it, from a directory of ground-truth and one of
+//! prediction "annolist" files, one per sequence ([`annolist`]): the per-joint AP of
+//! per-frame pose estimation (`poseval.evaluate -e`, [`ap`] documents it) and the tracking
+//! metrics MOTA, MOTP, precision and recall (`poseval.evaluate -t`).
 //!
-//! What poseval does, and this module with it:
+//! What poseval's tracking evaluation does, and this module with it:
 //!
 //! - Frames: ground-truth frames without rects are dropped with their prediction frames;
 //!   then, per sequence, the **last** remaining frame is not evaluated (poseval's
@@ -27,13 +28,15 @@
 //!
 //! ```no_run
 //! # fn main() -> pifpaf::Result<()> {
-//! let metrics = pifpaf::eval::posetrack::evaluate_tracking_dirs("gt/".as_ref(), "pred/".as_ref())?;
-//! println!("{metrics}");
+//! use pifpaf::eval::posetrack::{evaluate_ap, evaluate_tracking, load_sequences};
+//! let sequences = load_sequences("gt/".as_ref(), "pred/".as_ref())?;
+//! println!("{}\n{}", evaluate_ap(&sequences), evaluate_tracking(&sequences)?);
 //! # Ok(())
 //! # }
 //! ```
 
 pub mod annolist;
+pub mod ap;
 mod mot;
 
 use std::fmt;
@@ -41,14 +44,53 @@ use std::path::Path;
 
 use crate::Result;
 pub use annolist::{
-    AnnoFrame, AnnoPoint, AnnoPoints, AnnoRect, Annolist, FrameImage, GtPose, IgnoreRegion, JOINT_NAMES, Joints,
-    MAX_TRACK_ID, NUM_JOINTS, PredPose, RegionPoint, Scalar, Sequence, TrackFrame, load_sequence, load_sequences,
-    read_annolist,
+    AnnoFrame, AnnoPoint, AnnoPoints, AnnoRect, Annolist, FrameImage, GtPose, IgnoreRegion, JOINT_NAMES, JointScores,
+    Joints, MAX_TRACK_ID, NUM_JOINTS, PredPose, RegionPoint, Scalar, Sequence, TrackFrame, load_sequence,
+    load_sequences, read_annolist,
 };
+pub use ap::{ApMetrics, MIN_SCORE, evaluate_ap};
 pub use mot::JointCounts;
 
 /// poseval's `distThresh`: joints pair within this fraction of the head size.
 pub const DISTANCE_THRESHOLD: f64 = 0.5;
+
+/// The joints of the groups poseval's tables print (its `getCum`): head (head top, neck,
+/// nose), shoulders, elbows, wrists, hips, knees, ankles.
+const JOINT_GROUPS: [&[usize]; 7] = [&[14, 12, 13], &[8, 9], &[7, 10], &[6, 11], &[2, 3], &[1, 4], &[0, 5]];
+
+/// The plain mean of each group of [`JOINT_GROUPS`] (NaN where a member is).
+fn group_means(values: &[f64; NUM_JOINTS + 1]) -> [f64; 7] {
+    JOINT_GROUPS.map(|group| {
+        let members: Vec<f64> = group.iter().map(|&j| values[j]).collect();
+        crate::numpy::sum(&members) / members.len() as f64
+    })
+}
+
+/// The mean of the values that are not NaN (NaN if none), as poseval's totals.
+fn mean_of_defined(values: &[f64]) -> f64 {
+    let defined: Vec<f64> = values.iter().copied().filter(|v| !v.is_nan()).collect();
+    crate::numpy::sum(&defined) / defined.len() as f64
+}
+
+/// poseval's `names`: joint index (as a string) to name, `"15"` the total.
+fn joint_names_json() -> serde_json::Value {
+    let names: serde_json::Map<String, serde_json::Value> =
+        JOINT_NAMES.iter().chain(&["total"]).enumerate().map(|(j, name)| (j.to_string(), (*name).into())).collect();
+    names.into()
+}
+
+/// A table row as poseval's `getFormatRow`: `&`, then each cell as `"{:>5}".format("%1.1f")`
+/// followed by ` &`, the last by ` \\`.
+fn write_row(f: &mut fmt::Formatter<'_>, cells: &[f64]) -> fmt::Result {
+    write!(f, "&")?;
+    for (i, value) in cells.iter().enumerate() {
+        // Python's "%1.1f" writes NaN as "nan"
+        let text = if value.is_nan() { "nan".to_owned() } else { format!("{value:.1}") };
+        let end = if i + 1 == cells.len() { " \\\\" } else { " &" };
+        write!(f, "{text:>5}{end}")?;
+    }
+    Ok(())
+}
 
 /// poseval's tracking metrics, in percent: one value per joint (by [`JOINT_NAMES`] index)
 /// and the total last, as in its `total_MOT_metrics.json`.
@@ -87,8 +129,7 @@ impl TrackingMetrics {
             metrics.rec[j] = 100.0 * (detections / objects);
         }
         for values in [&mut metrics.mota, &mut metrics.motp, &mut metrics.pre, &mut metrics.rec] {
-            let defined: Vec<f64> = values[..NUM_JOINTS].iter().copied().filter(|v| !v.is_nan()).collect();
-            values[NUM_JOINTS] = crate::numpy::sum(&defined) / defined.len() as f64;
+            values[NUM_JOINTS] = mean_of_defined(&values[..NUM_JOINTS]);
         }
         metrics
     }
@@ -96,12 +137,8 @@ impl TrackingMetrics {
     /// poseval's `total_MOT_metrics.json`: `mota`, `motp`, `pre`, `rec` and `names` (`"15"`
     /// is `total`). A NaN is written `null` (Python writes the non-JSON `NaN`).
     pub fn to_json(&self) -> serde_json::Value {
-        let mut names = serde_json::Map::new();
-        for (j, name) in JOINT_NAMES.iter().chain(&["total"]).enumerate() {
-            names.insert(j.to_string(), (*name).into());
-        }
         serde_json::json!({
-            "mota": self.mota, "motp": self.motp, "pre": self.pre, "rec": self.rec, "names": names,
+            "mota": self.mota, "motp": self.motp, "pre": self.pre, "rec": self.rec, "names": joint_names_json(),
         })
     }
 
@@ -109,12 +146,8 @@ impl TrackingMetrics {
     /// nose; shoulders; elbows; wrists; hips; knees; ankles), total MOTA, MOTP, precision and
     /// recall (its `getCum`).
     pub fn summary(&self) -> [f64; 11] {
-        const GROUPS: [&[usize]; 7] = [&[14, 12, 13], &[8, 9], &[7, 10], &[6, 11], &[2, 3], &[1, 4], &[0, 5]];
         let mut cells = [0.0; 11];
-        for (cell, group) in cells.iter_mut().zip(GROUPS) {
-            let values: Vec<f64> = group.iter().map(|&j| self.mota[j]).collect();
-            *cell = crate::numpy::sum(&values) / values.len() as f64;
-        }
+        cells[..7].copy_from_slice(&group_means(&self.mota));
         cells[7..].copy_from_slice(&[
             self.mota[NUM_JOINTS],
             self.motp[NUM_JOINTS],
@@ -136,15 +169,7 @@ impl fmt::Display for TrackingMetrics {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "&{} MOTP & Prec & Rec  \\\\", " MOTA &".repeat(8))?;
         writeln!(f, "& Head & Shou & Elb  & Wri  & Hip  & Knee & Ankl & Total& Total& Total& Total\\\\")?;
-        write!(f, "&")?;
-        let cells = self.summary();
-        for (i, value) in cells.iter().enumerate() {
-            // Python's "%1.1f" writes NaN as "nan"
-            let text = if value.is_nan() { "nan".to_owned() } else { format!("{value:.1}") };
-            let end = if i + 1 == cells.len() { " \\\\" } else { " &" };
-            write!(f, "{text:>5}{end}")?;
-        }
-        Ok(())
+        write_row(f, &self.summary())
     }
 }
 
@@ -172,6 +197,11 @@ pub fn evaluate_tracking_dirs(gt_dir: &Path, pred_dir: &Path) -> Result<Tracking
     evaluate_tracking(&load_sequences(gt_dir, pred_dir)?)
 }
 
+/// The AP of the sequences in `gt_dir` against the same-named files in `pred_dir`.
+pub fn evaluate_ap_dirs(gt_dir: &Path, pred_dir: &Path) -> Result<ApMetrics> {
+    Ok(evaluate_ap(&load_sequences(gt_dir, pred_dir)?))
+}
+
 /// One joint's accumulator input for a frame (poseval's `motAll[imgidx][joint]`): the track
 /// ids of the ground-truth and the predicted poses that have the joint, and their distances
 /// over the head size, NaN beyond [`DISTANCE_THRESHOLD`]. A frame without poses on a side
@@ -180,19 +210,17 @@ fn joint_pairs(frame: &TrackFrame, joint: usize) -> (Vec<i64>, Vec<i64>, Vec<f64
     if frame.gt.is_empty() || frame.predictions.is_empty() {
         return (vec![0], vec![0], vec![f64::NAN]);
     }
-    let gt: Vec<(&GtPose, [f64; 2])> = frame.gt.iter().filter_map(|p| Some((p, p.joints[joint]?))).collect();
-    let pred: Vec<(&PredPose, [f64; 2])> =
-        frame.predictions.iter().filter_map(|p| Some((p, p.joints[joint]?))).collect();
+    let gt: Vec<&GtPose> = frame.gt.iter().filter(|p| p.joints[joint].is_some()).collect();
+    let pred: Vec<&PredPose> = frame.predictions.iter().filter(|p| p.joints[joint].is_some()).collect();
     let mut distances = Vec::with_capacity(gt.len() * pred.len());
-    for (pose, [x, y]) in &gt {
-        for (_, [px, py]) in &pred {
-            let (dx, dy) = (x - px, y - py);
-            let d = (dx * dx + dy * dy).sqrt() / pose.head_size;
+    for pose in &gt {
+        for prediction in &pred {
+            let d = pose.joint_distance(joint, prediction).unwrap_or(f64::NAN);
             distances.push(if d <= DISTANCE_THRESHOLD { d } else { f64::NAN });
         }
     }
-    let objects = gt.iter().map(|(p, _)| p.track_id).collect();
-    let hypotheses = pred.iter().map(|(p, _)| p.track_id).collect();
+    let objects = gt.iter().map(|p| p.track_id).collect();
+    let hypotheses = pred.iter().map(|p| p.track_id).collect();
     (objects, hypotheses, distances)
 }
 

@@ -1,10 +1,14 @@
-//! PoseTrack tracking metrics against poseval's on the same files:
+//! PoseTrack metrics against poseval's on the same files:
 //! `reference/fixtures/posetrack/{gt,pred}/` made by `reference/posetrack_fixture.py`, and
-//! poseval's `total_MOT_metrics.json` on them, `poseval_metrics.json`.
+//! poseval's `total_MOT_metrics.json` on them, `poseval_metrics.json`; poseval's AP (and
+//! tracking metrics) on those and on a set derived from their ground truth,
+//! `reference/fixtures/posetrack-ap/` of this repository (`reference/posetrack_ap_fixture.py`).
 
 use std::path::{Path, PathBuf};
 
-use pifpaf::eval::posetrack::{JOINT_NAMES, NUM_JOINTS, evaluate_tracking_dirs};
+use pifpaf::eval::posetrack::{
+    JOINT_NAMES, NUM_JOINTS, evaluate_ap, evaluate_ap_dirs, evaluate_tracking, evaluate_tracking_dirs, load_sequences,
+};
 
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/fixtures/posetrack")
@@ -48,4 +52,92 @@ fn table_reads_like_poseval() {
         r"&-23.0 & 26.8 & 34.2 & 31.8 & 31.7 & 11.1 &-18.2 & 11.1 & 73.3 & 71.2 & 31.3 \\",
     ];
     assert_eq!(metrics.to_string().lines().collect::<Vec<_>>(), want);
+}
+
+/// The AP fixtures of `reference/posetrack_ap_fixture.py`: `(name, gt dir, prediction dir,
+/// poseval's numbers)`, the shared set and the one derived from its ground truth.
+fn ap_fixtures() -> Vec<(&'static str, PathBuf, PathBuf, serde_json::Value)> {
+    let ap = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/posetrack-ap");
+    let read = |name: &str| serde_json::from_slice(&std::fs::read(ap.join(name)).unwrap()).unwrap();
+    vec![
+        ("shared", fixture().join("gt"), fixture().join("pred"), read("shared.json")),
+        ("derived", ap.join("derived/gt"), ap.join("derived/pred"), read("derived.json")),
+    ]
+}
+
+/// `got` against poseval's `want` (null for NaN) to `tolerance`; the largest difference.
+fn compare(what: &str, got: &serde_json::Value, want: &serde_json::Value, tolerance: f64) -> f64 {
+    let want = want.as_array().unwrap();
+    assert_eq!(want.len(), NUM_JOINTS + 1, "{what}");
+    let mut max_error: f64 = 0.0;
+    for (j, w) in want.iter().enumerate() {
+        let (g, w) = (got[j].as_f64(), w.as_f64());
+        match (g, w) {
+            (Some(g), Some(w)) => {
+                assert!((g - w).abs() <= tolerance, "{what}[{j}] ({}): {g}, poseval has {w}", JOINT_NAMES[j.min(14)]);
+                max_error = max_error.max((g - w).abs());
+            }
+            (None, None) => {}
+            _ => panic!("{what}[{j}]: {g:?}, poseval has {w:?}"),
+        }
+    }
+    max_error
+}
+
+#[test]
+fn ap_matches_poseval() {
+    for (name, gt, pred, want) in ap_fixtures() {
+        let sequences = load_sequences(&gt, &pred).unwrap();
+        let ap = evaluate_ap(&sequences).to_json();
+        let mut max_error: f64 = 0.0;
+        for key in ["ap", "pre", "rec"] {
+            max_error = max_error.max(compare(&format!("{name} {key}"), &ap[key], &want[key], 1e-9));
+        }
+        // and the tracking metrics on the same files (ignore regions, empty frames)
+        let mot = evaluate_tracking(&sequences).unwrap().to_json();
+        for key in ["mota", "motp", "pre", "rec"] {
+            max_error = max_error.max(compare(&format!("{name} {key}"), &mot[key], &want["mot"][key], 1e-6));
+        }
+        println!("{name}: AP, precision, recall, MOT metrics match poseval, largest difference {max_error:e}");
+    }
+}
+
+/// What poseval printed for the fixtures (`printTable(apAll)`).
+#[test]
+fn ap_table_reads_like_poseval() {
+    for (name, gt, pred, want) in ap_fixtures() {
+        let ap = evaluate_ap(&load_sequences(&gt, &pred).unwrap());
+        let want: Vec<&str> = want["table"].as_array().unwrap().iter().map(|l| l.as_str().unwrap()).collect();
+        assert_eq!(ap.to_string().lines().collect::<Vec<_>>(), want, "{name}");
+    }
+}
+
+#[test]
+fn ap_of_the_ground_truth_itself_is_100() {
+    // the ground truth as predictions: every annotated joint found, scores missing (poseval
+    // ranks them all at its fallback score; with all of them true, the order does not matter)
+    let (_, gt, _, _) = ap_fixtures().remove(1);
+    let sequences = load_sequences(&gt, &gt).unwrap();
+    let ap = evaluate_ap(&sequences);
+    assert!(ap.missing_scores > 0);
+    for j in 0..14 {
+        assert!((ap.ap[j] - 100.0).abs() < 1e-9, "{j}: {}", ap.ap[j]);
+        assert_eq!((ap.pre[j], ap.rec[j]), (100.0, 100.0), "{j}");
+    }
+    assert_eq!(ap.ap[14], 0.0, "no head top anywhere");
+}
+
+#[test]
+fn ap_of_hostile_folders_is_an_error_naming_them() {
+    let root = std::env::temp_dir().join(format!("pifpaf-posetrack-ap-{}", std::process::id()));
+    let (gt, pred) = (root.join("gt"), root.join("pred"));
+    std::fs::create_dir_all(&gt).unwrap();
+    std::fs::create_dir_all(&pred).unwrap();
+    let err = evaluate_ap_dirs(&gt, &pred).unwrap_err().to_string();
+    assert!(err.contains("no *.json files") && err.contains(&gt.display().to_string()), "{err}");
+    // a ground-truth sequence without its prediction file
+    std::fs::copy(fixture().join("gt/seq-val217285.json"), gt.join("seq-val217285.json")).unwrap();
+    let err = evaluate_ap_dirs(&gt, &pred).unwrap_err().to_string();
+    assert!(err.contains(&pred.join("seq-val217285.json").display().to_string()), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
 }

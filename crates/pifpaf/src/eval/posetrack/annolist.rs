@@ -1,5 +1,5 @@
-//! PoseTrack's "annolist" files, and the sequences poseval's tracking evaluation makes of
-//! them: its `load_data_dir`, `cleanupData` and `removeIgnoredPoints`.
+//! PoseTrack's "annolist" files, and the sequences poseval's evaluations (AP and tracking)
+//! make of them: its `load_data_dir`, `cleanupData` and `removeIgnoredPoints`.
 //!
 //! One file holds one video sequence, `{"annolist": [frame, ...]}`. A frame has `annorect`s
 //! (poses) whose `annopoints[0].point` are the joints, `{"id": [j], "x": [x], "y": [y]}` with
@@ -99,8 +99,8 @@ pub struct FrameImage {
     pub name: String,
 }
 
-/// One pose. poseval's tracking evaluation reads neither `score` nor the joints'
-/// `is_visible` (unknown keys are ignored here); scores only rank poses for its AP.
+/// One pose. poseval reads neither the pose's `score` nor the joints' `is_visible` (unknown
+/// keys are ignored here); its AP ranks the joints' scores.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct AnnoRect {
     /// Head box, left (ground truth).
@@ -175,7 +175,13 @@ pub fn read_annolist(path: &Path) -> Result<Annolist> {
 /// Joint positions by joint id.
 pub type Joints = [Option<[f64; 2]>; NUM_JOINTS];
 
+/// Joint scores by joint id, `None` for a joint without score (or without the joint).
+pub type JointScores = [Option<f64>; NUM_JOINTS];
+
 /// A ground-truth pose as the evaluation sees it.
+///
+/// poseval reads the track id and the head box only in frames that have predictions too:
+/// elsewhere a rect may lack them, and its `track_id` is 0 and its `head_size` NaN here.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GtPose {
     /// Its track.
@@ -186,6 +192,18 @@ pub struct GtPose {
     pub joints: Joints,
 }
 
+impl GtPose {
+    /// PCKh's measure, as poseval's `dist`: the distance between this pose's `joint` and the
+    /// prediction's over the head size; `None` where either lacks the joint. A joint pairs
+    /// within [`DISTANCE_THRESHOLD`](super::DISTANCE_THRESHOLD) (NaN for a zero head size
+    /// pairs with nothing).
+    pub fn joint_distance(&self, joint: usize, prediction: &PredPose) -> Option<f64> {
+        let ([x, y], [px, py]) = (self.joints[joint]?, prediction.joints[joint]?);
+        let (dx, dy) = (x - px, y - py);
+        Some((dx * dx + dy * dy).sqrt() / self.head_size)
+    }
+}
+
 /// A predicted pose as the evaluation sees it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PredPose {
@@ -193,13 +211,16 @@ pub struct PredPose {
     pub track_id: i64,
     /// Its joints.
     pub joints: Joints,
+    /// The scores of its joints (the AP's ranking).
+    pub scores: JointScores,
 }
 
-/// A labeled frame after poseval's clean-up.
+/// A labeled frame after poseval's clean-up, either side possibly empty.
 ///
-/// When either side has no pose left, poseval does not match anything there but scores the
-/// frame as one missed object and one false positive per joint, whatever the other side
-/// holds; such a frame is kept with both sides empty.
+/// When either side has no pose left, poseval's tracking does not match anything there but
+/// scores the frame as one missed object and one false positive per joint, whatever the other
+/// side holds; its AP counts the ground-truth joints as missed, or the predicted ones as
+/// false.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TrackFrame {
     /// The ground-truth poses.
@@ -242,6 +263,8 @@ pub fn load_sequences(gt_dir: &Path, pred_dir: &Path) -> Result<Vec<Sequence>> {
 /// and unique among a prediction frame's rects. Then ground-truth frames without rects (and
 /// their prediction frames) are dropped, then rects without `annopoints[0].point`, then
 /// joints strictly inside the frame's ignore regions, and rects whose joints were all ignored.
+/// Where both sides keep a rect, every rect needs a `track_id` and every ground-truth rect
+/// its head box (poseval fails without).
 pub fn load_sequence(gt_path: &Path, pred_path: &Path) -> Result<Sequence> {
     let gt = read_annolist(gt_path)?;
     let pred = read_annolist(pred_path)?;
@@ -273,31 +296,45 @@ pub fn load_sequence(gt_path: &Path, pred_path: &Path) -> Result<Sequence> {
             })?;
         let gt_rects = kept_rects(&gt_frame.annorect, &regions);
         let pred_rects = kept_rects(&pred_frame.annorect, &regions);
-        if gt_rects.is_empty() || pred_rects.is_empty() {
-            frames.push(TrackFrame::default());
-            continue;
-        }
+        let required = !gt_rects.is_empty() && !pred_rects.is_empty();
         let gt_poses = gt_rects
             .iter()
             .map(|(rect, points)| {
                 let context = || frame_name(index, gt_frame);
-                let track_id =
-                    rect.track_id.ok_or_else(|| invalid(gt_path, format!("{}: a rect without track_id", context())))?;
                 let head = [rect.x1, rect.y1, rect.x2, rect.y2];
-                let [Some(x1), Some(y1), Some(x2), Some(y2)] = head else {
-                    return Err(invalid(gt_path, format!("{}: a rect without head box x1, y1, x2, y2", context())));
+                let head_size = match head {
+                    [Some(x1), Some(y1), Some(x2), Some(y2)] => {
+                        let (dx, dy) = (x2.0 - x1.0, y2.0 - y1.0);
+                        0.6 * (dx * dx + dy * dy).sqrt()
+                    }
+                    _ if required => {
+                        return Err(invalid(gt_path, format!("{}: a rect without head box x1, y1, x2, y2", context())));
+                    }
+                    _ => f64::NAN,
                 };
-                let (dx, dy) = (x2.0 - x1.0, y2.0 - y1.0);
-                Ok(GtPose { track_id: track_id.0, head_size: 0.6 * (dx * dx + dy * dy).sqrt(), joints: joints(points) })
+                let track_id = match rect.track_id {
+                    Some(id) => id.0,
+                    None if required => {
+                        return Err(invalid(gt_path, format!("{}: a rect without track_id", context())));
+                    }
+                    None => 0,
+                };
+                Ok(GtPose { track_id, head_size, joints: joints(points).0 })
             })
             .collect::<Result<Vec<_>>>()?;
         let pred_poses = pred_rects
             .iter()
             .map(|(rect, points)| {
-                let track_id = rect.track_id.ok_or_else(|| {
-                    invalid(pred_path, format!("{}: a rect without track_id", frame_name(index, pred_frame)))
-                })?;
-                Ok(PredPose { track_id: track_id.0, joints: joints(points) })
+                let track_id = match rect.track_id {
+                    Some(id) => id.0,
+                    None if required => {
+                        let context = frame_name(index, pred_frame);
+                        return Err(invalid(pred_path, format!("{context}: a rect without track_id")));
+                    }
+                    None => 0,
+                };
+                let (joints, scores) = joints(points);
+                Ok(PredPose { track_id, joints, scores })
             })
             .collect::<Result<Vec<_>>>()?;
         frames.push(TrackFrame { gt: gt_poses, predictions: pred_poses });
@@ -353,16 +390,20 @@ fn kept_rects<'a>(rects: &'a [AnnoRect], regions: &[Polygon]) -> Vec<(&'a AnnoRe
         .collect()
 }
 
-/// The first point of each joint id (poseval's `getPointGTbyID`).
-fn joints(points: &[&AnnoPoint]) -> Joints {
+/// The first point of each joint id (poseval's `getPointGTbyID`), and its score.
+fn joints(points: &[&AnnoPoint]) -> (Joints, JointScores) {
     let mut joints: Joints = [None; NUM_JOINTS];
+    let mut scores: JointScores = [None; NUM_JOINTS];
     for point in points {
-        let Some(id) = point.id else { continue };
-        if let Some(slot) = usize::try_from(id.0).ok().and_then(|j| joints.get_mut(j)) {
-            slot.get_or_insert([point.x.0, point.y.0]);
+        let Some(j) = point.id.and_then(|id| usize::try_from(id.0).ok()).filter(|&j| j < NUM_JOINTS) else {
+            continue;
+        };
+        if joints[j].is_none() {
+            joints[j] = Some([point.x.0, point.y.0]);
+            scores[j] = point.score.map(|s| s.0);
         }
     }
-    joints
+    (joints, scores)
 }
 
 /// An ignore region as shapely's `Polygon` of its corners.
@@ -436,7 +477,7 @@ mod tests {
         let kept = kept_rects(&rects, &[]);
         assert_eq!(kept.len(), 2);
         assert!(kept[0].1.is_empty());
-        assert_eq!(joints(&kept[1].1)[3], Some([5.0, 5.0]), "the first point of an id counts");
+        assert_eq!(joints(&kept[1].1).0[3], Some([5.0, 5.0]), "the first point of an id counts");
         // in a frame with ignore regions a rect without points goes too
         let far = Polygon::new(&corners(&[[100.0, 100.0], [101.0, 100.0], [101.0, 101.0]])).unwrap();
         assert_eq!(kept_rects(&rects, &[far]).len(), 1);
