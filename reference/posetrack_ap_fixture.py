@@ -7,6 +7,9 @@ reference/fixtures/posetrack-ap/):
 
 - `shared`: shared/reference/fixtures/posetrack/{gt,pred} (made by posetrack_fixture.py);
   poseval's numbers in `shared.json`.
+- `derived18`: the `derived` set as PoseTrack 2018 files (OUT/derived18/{gt,pred}/,
+  `derived18.json`), which poseval converts as it reads them (as openpifpaf's evaluation
+  writes them), whose predictions' joints without score are whole people without scores.
 - `derived`: ground truth and predictions this script derives deterministically (fixed seed)
   from that ground truth, written to OUT/derived/{gt,pred}/, poseval's numbers in
   `derived.json`. The ground truth gains an ignore region (a frame's people partly or wholly
@@ -169,6 +172,53 @@ def derive(gt_dir, out_dir, seed=0):
 AVX512 = 'AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR'
 
 
+COCO_ORDER = ['nose', 'head_bottom', 'head_top', 'left_ear', 'right_ear', 'left_shoulder',
+              'right_shoulder', 'left_elbow', 'right_elbow', 'left_wrist', 'right_wrist', 'left_hip',
+              'right_hip', 'left_knee', 'right_knee', 'left_ankle', 'right_ankle']
+JOINT_NAMES = ['right_ankle', 'right_knee', 'right_hip', 'left_hip', 'left_knee', 'left_ankle',
+               'right_wrist', 'right_elbow', 'right_shoulder', 'left_shoulder', 'left_elbow',
+               'left_wrist', 'head_bottom', 'nose', 'head_top']
+
+
+def to_posetrack18(annolist_dir, out_dir):
+    """The annolist files of annolist_dir as PoseTrack 2018 files (poseval converts them back
+    when it reads them): sequence i's images named images/val/00000i_mpii_test/NNNNNN.jpg (a
+    name poseval's conversion can parse), a person's scores [] where one of its joints has none."""
+    os.makedirs(out_dir, exist_ok=True)
+    for si, path in enumerate(sorted(glob.glob(os.path.join(annolist_dir, '*.json')))):
+        frames = json.load(open(path))['annolist']
+        images, annotations = [], []
+        for k, frame in enumerate(frames):
+            image_id = 10000000000 + (si + 1) * 10000 + k
+            image = {'file_name': 'images/val/{:06d}_mpii_test/{:06d}.jpg'.format(si + 1, k),
+                     'id': image_id, 'frame_id': image_id, 'is_labeled': bool(frame['annorect'])}
+            if frame.get('ignore_regions'):
+                image['ignore_regions_x'] = [[p['x'][0] for p in r['point']] for r in frame['ignore_regions']]
+                image['ignore_regions_y'] = [[p['y'][0] for p in r['point']] for r in frame['ignore_regions']]
+            images.append(image)
+            for rect in frame['annorect']:
+                keypoints, scores = [0.0] * 51, [0.0] * 17
+                complete = True
+                for p in rect['annopoints'][0]['point']:
+                    i = COCO_ORDER.index(JOINT_NAMES[p['id'][0]])
+                    keypoints[3 * i:3 * i + 3] = [p['x'][0], p['y'][0], 1]
+                    if 'score' in p:
+                        scores[i] = p['score'][0]
+                    complete = complete and ('score' in p or 'is_visible' in p)
+                ann = {'image_id': image_id, 'track_id': rect['track_id'][0], 'keypoints': keypoints,
+                       'category_id': 1}
+                if 'x1' in rect:
+                    x1, y1 = rect['x1'][0], rect['y1'][0]
+                    ann['bbox_head'] = [x1, y1, rect['x2'][0] - x1, rect['y2'][0] - y1]
+                if 'score' in rect:
+                    ann['score'] = rect['score'][0]
+                    ann['scores'] = scores if complete else []
+                annotations.append(ann)
+        with open(os.path.join(out_dir, os.path.basename(path)), 'w') as f:
+            json.dump({'images': images, 'annotations': annotations,
+                       'categories': [{'name': 'person', 'id': 1, 'keypoints': COCO_ORDER}]}, f)
+
+
 def main():
     if os.environ.get('NPY_DISABLE_CPU_FEATURES') != AVX512:
         # numpy reads it at import: run again with it
@@ -188,6 +238,10 @@ def main():
     derived = os.path.join(args.out, 'derived')
     derive(os.path.join(args.shared, 'gt'), derived)
     sets['derived'] = (os.path.join(derived, 'gt'), os.path.join(derived, 'pred'))
+    derived18 = os.path.join(args.out, 'derived18')
+    to_posetrack18(os.path.join(derived, 'gt'), os.path.join(derived18, 'gt'))
+    to_posetrack18(os.path.join(derived, 'pred'), os.path.join(derived18, 'pred'))
+    sets['derived18'] = (os.path.join(derived18, 'gt'), os.path.join(derived18, 'pred'))
     for name, (gt, pred) in sets.items():
         result = run_poseval(gt, pred)
         with open(os.path.join(args.out, name + '.json'), 'w') as f:

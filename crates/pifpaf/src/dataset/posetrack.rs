@@ -24,32 +24,80 @@ pub const INTERVALS: [usize; 3] = [12, 8, 4];
 /// The track id of crowd regions (openpifpaf's ignore regions and incomplete heads).
 pub const CROWD_TRACK: i64 = -1;
 
-#[derive(Debug, Deserialize)]
-struct SequenceFile {
-    images: Vec<ImageEntry>,
+/// A PoseTrack 2018 sequence file, as read for training here and for evaluation
+/// ([`crate::eval::posetrack`] converts it to poseval's annolist as poseval does). Numbers are
+/// read as JSON's doubles (poseval's); training takes them as `f32`.
+#[derive(Debug, Clone, Default, Deserialize)]
+pub struct SequenceFile {
+    /// The frames, in order.
+    pub images: Vec<ImageEntry>,
+    /// The people of all frames.
     #[serde(default)]
-    annotations: Vec<RawAnnotation>,
+    pub annotations: Vec<RawAnnotation>,
+    /// The categories (one, `person`, whose `keypoints` name the keypoints in order).
+    #[serde(default)]
+    pub categories: Vec<Category>,
 }
 
-#[derive(Debug, Deserialize)]
-struct ImageEntry {
-    file_name: String,
-    frame_id: u64,
+/// A frame of a sequence file.
+#[derive(Debug, Clone, Default, Deserialize)]
+pub struct ImageEntry {
+    /// The image, relative to the data root.
+    pub file_name: String,
+    /// The frame's id, which annotations' `image_id` name (openpifpaf's reading).
+    pub frame_id: u64,
+    /// The image id, which annotations' `image_id` name (poseval's reading; equal to
+    /// `frame_id` in PoseTrack 2018).
     #[serde(default)]
-    ignore_regions_x: Vec<Vec<f32>>,
+    pub id: Option<u64>,
+    /// Ignore regions: the x coordinates of each polygon.
     #[serde(default)]
-    ignore_regions_y: Vec<Vec<f32>>,
+    pub ignore_regions_x: Vec<Vec<f64>>,
+    /// Ignore regions: the y coordinates of each polygon.
+    #[serde(default)]
+    pub ignore_regions_y: Vec<Vec<f64>>,
 }
 
-#[derive(Debug, Deserialize)]
-struct RawAnnotation {
-    image_id: u64,
+/// A person in a frame.
+#[derive(Debug, Clone, Default, Deserialize)]
+pub struct RawAnnotation {
+    /// The frame (its `frame_id`, or its `id` for poseval).
+    pub image_id: u64,
+    /// The person's track.
     #[serde(default)]
-    track_id: i64,
+    pub track_id: i64,
+    /// `x, y, v` per keypoint, `0, 0, 0` where unannotated.
     #[serde(default)]
-    keypoints: Vec<f32>,
-    bbox: Option<[f32; 4]>,
-    bbox_head: Option<[f32; 4]>,
+    pub keypoints: Vec<f64>,
+    /// The person's box `[x, y, w, h]`.
+    #[serde(default)]
+    pub bbox: Option<[f64; 4]>,
+    /// The head box `[x, y, w, h]`.
+    #[serde(default)]
+    pub bbox_head: Option<[f64; 4]>,
+    /// Per-keypoint scores (predictions).
+    #[serde(default)]
+    pub scores: Vec<f64>,
+    /// The person's score (predictions).
+    #[serde(default)]
+    pub score: Option<f64>,
+}
+
+/// A category of a sequence file.
+#[derive(Debug, Clone, Default, Deserialize)]
+pub struct Category {
+    /// Its name, `person`.
+    #[serde(default)]
+    pub name: String,
+    /// The names of its keypoints, in the order of an annotation's `keypoints`.
+    #[serde(default)]
+    pub keypoints: Vec<String>,
+}
+
+/// Reads a PoseTrack 2018 sequence file; an error names the file.
+pub fn read_sequence_file(path: &Path) -> Result<SequenceFile> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
 }
 
 /// One frame: its image file and its people (no crowds yet), with their tracks.
@@ -82,12 +130,13 @@ impl PoseTrackPairs {
     pub fn open(files: &[PathBuf], data_root: &Path, n_keypoints: usize) -> Result<Self> {
         let (mut frames, mut pairs) = (Vec::new(), Vec::new());
         for (sequence, path) in files.iter().enumerate() {
-            let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-            let file: SequenceFile = serde_json::from_str(&text).map_err(|e| Error::json(path, e))?;
+            let file = read_sequence_file(path)?;
             let mut by_frame: HashMap<u64, Vec<(i64, RawPerson)>> = HashMap::new();
             for a in file.annotations {
                 let keypoints: Vec<[f32; 3]> = match a.keypoints.len() {
-                    n if n == 3 * n_keypoints => a.keypoints.chunks_exact(3).map(|k| [k[0], k[1], k[2]]).collect(),
+                    n if n == 3 * n_keypoints => {
+                        a.keypoints.chunks_exact(3).map(|k| [k[0] as f32, k[1] as f32, k[2] as f32]).collect()
+                    }
                     n => {
                         return Err(Error::invalid(
                             format!("{}: track {} in frame {}", path.display(), a.track_id, a.image_id),
@@ -103,7 +152,8 @@ impl PoseTrackPairs {
                 if a.bbox.is_none() && keypoints.iter().any(|k| k[2] > 0.0) {
                     return Err(Error::invalid(what(), "keypoints without a bbox"));
                 }
-                let person = RawPerson { keypoints, bbox: a.bbox, bbox_head: a.bbox_head };
+                let as_f32 = |b: [f64; 4]| b.map(|v| v as f32);
+                let person = RawPerson { keypoints, bbox: a.bbox.map(as_f32), bbox_head: a.bbox_head.map(as_f32) };
                 by_frame.entry(a.image_id).or_default().push((a.track_id, person));
             }
             let first = frames.len();
@@ -185,9 +235,10 @@ impl PoseTrackPairs {
 }
 
 /// The box `[x, y, w, h]` around an ignore region's polygon; `None` for an empty one.
-fn polygon_box(xs: &[f32], ys: &[f32]) -> Option<[f32; 4]> {
-    let range = |v: &[f32]| {
-        let (lo, hi) = v.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+fn polygon_box(xs: &[f64], ys: &[f64]) -> Option<[f32; 4]> {
+    let range = |v: &[f64]| {
+        let (lo, hi) =
+            v.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &x| (lo.min(x as f32), hi.max(x as f32)));
         (lo.is_finite() && hi.is_finite()).then_some((lo, hi))
     };
     let ((x0, x1), (y0, y1)) = (range(xs)?, range(ys)?);

@@ -38,6 +38,7 @@
 pub mod annolist;
 pub mod ap;
 mod mot;
+pub mod posetrack18;
 
 use std::fmt;
 use std::path::Path;
@@ -46,10 +47,11 @@ use crate::Result;
 pub use annolist::{
     AnnoFrame, AnnoPoint, AnnoPoints, AnnoRect, Annolist, FrameImage, GtPose, IgnoreRegion, JOINT_NAMES, JointScores,
     Joints, MAX_TRACK_ID, NUM_JOINTS, PredPose, RegionPoint, Scalar, Sequence, TrackFrame, load_sequence,
-    load_sequences, read_annolist,
+    load_sequences, read_annolist, sequence_of,
 };
 pub use ap::{ApMetrics, MIN_SCORE, evaluate_ap};
 pub use mot::JointCounts;
+pub use posetrack18::{annolist_from_posetrack18, sequence_of_posetrack18};
 
 /// poseval's `distThresh`: joints pair within this fraction of the head size.
 pub const DISTANCE_THRESHOLD: f64 = 0.5;

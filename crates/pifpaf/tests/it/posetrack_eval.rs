@@ -55,13 +55,16 @@ fn table_reads_like_poseval() {
 }
 
 /// The AP fixtures of `reference/posetrack_ap_fixture.py`: `(name, gt dir, prediction dir,
-/// poseval's numbers)`, the shared set and the one derived from its ground truth.
+/// poseval's numbers)`, the shared set, the one derived from its ground truth, and that one
+/// in PoseTrack 2018's layout.
 fn ap_fixtures() -> Vec<(&'static str, PathBuf, PathBuf, serde_json::Value)> {
     let ap = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/posetrack-ap");
     let read = |name: &str| serde_json::from_slice(&std::fs::read(ap.join(name)).unwrap()).unwrap();
     vec![
         ("shared", fixture().join("gt"), fixture().join("pred"), read("shared.json")),
         ("derived", ap.join("derived/gt"), ap.join("derived/pred"), read("derived.json")),
+        // the same as PoseTrack 2018 files, converted as poseval converts them
+        ("derived18", ap.join("derived18/gt"), ap.join("derived18/pred"), read("derived18.json")),
     ]
 }
 
@@ -140,4 +143,59 @@ fn ap_of_hostile_folders_is_an_error_naming_them() {
     let err = evaluate_ap_dirs(&gt, &pred).unwrap_err().to_string();
     assert!(err.contains(&pred.join("seq-val217285.json").display().to_string()), "{err}");
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// PoseTrack 2018 ground truth and the same poses as a tracker's predictions (through
+/// openpifpaf's metric writer and poseval's conversion): AP 100, MOTA 100.
+#[test]
+fn perfect_posetrack18_predictions_score_100() {
+    use pifpaf::annotation::{Annotation, Keypoint};
+    use pifpaf::dataset::posetrack::SequenceFile;
+    use pifpaf::eval::posetrack::sequence_of_posetrack18;
+    use pifpaf::tracking::TrackedPose;
+    use pifpaf::video::{PoseTrackCategory, PoseTrackImage, PoseTrackWriter};
+
+    // two people 200 px apart over five frames, every keypoint but the ears annotated
+    let person = |track: u64, frame: u64| -> Vec<f64> {
+        (0..17)
+            .flat_map(|k| match k {
+                3 | 4 => [0.0; 3],
+                _ => [(100 + 200 * track + 3 * frame + 5 * k) as f64, (50 + 20 * k) as f64, 1.0],
+            })
+            .collect()
+    };
+    let names = PoseTrackCategory::person().keypoints;
+    let (mut images, mut annotations) = (Vec::new(), Vec::new());
+    let mut writer = PoseTrackWriter::default();
+    for frame in 0..5u64 {
+        let file_name = format!("images/val/seq/{frame:06}.jpg");
+        images.push(serde_json::json!({"file_name": file_name, "frame_id": 1000 + frame, "id": 1000 + frame}));
+        let mut poses = Vec::new();
+        for track in 0..2 {
+            let keypoints = person(track, frame);
+            let x = keypoints[0];
+            annotations.push(serde_json::json!({"image_id": 1000 + frame, "track_id": track, "keypoints": keypoints,
+                                                "bbox_head": [x - 10.0, 30.0, 40.0, 50.0]}));
+            let keypoints = keypoints
+                .chunks(3)
+                .map(|k| Keypoint { x: k[0] as f32, y: k[1] as f32, confidence: 0.9 * k[2] as f32, scale: 1.0 })
+                .collect();
+            let annotation = Annotation { keypoints, score: 0.8, category_id: 1 };
+            poses.push(TrackedPose { track_id: 10 + track, annotation });
+        }
+        writer.add_frame(PoseTrackImage::new(file_name, 1000 + frame), 1000, 800, &poses);
+    }
+    let categories = serde_json::json!([{"name": "person", "keypoints": names}]);
+    let gt: SequenceFile = serde_json::from_value(
+        serde_json::json!({"images": images, "annotations": annotations, "categories": categories}),
+    )
+    .unwrap();
+    let sequence = sequence_of_posetrack18(&gt, Path::new("seq.json"), writer.document()).unwrap();
+    assert_eq!(sequence.frames.len(), 5);
+    let ap = evaluate_ap(std::slice::from_ref(&sequence));
+    let mot = evaluate_tracking(std::slice::from_ref(&sequence)).unwrap();
+    for j in 0..=NUM_JOINTS {
+        assert!((ap.ap[j] - 100.0).abs() < 1e-9, "AP {j}: {}", ap.ap[j]);
+        assert_eq!(mot.mota[j], 100.0, "MOTA {j}");
+    }
 }

@@ -165,11 +165,17 @@ pub struct RegionPoint {
     pub y: Scalar<f64>,
 }
 
-/// Reads one annolist file. A file without `annolist` (PoseTrack 2018's COCO-like layout,
-/// which poseval converts first) is rejected.
+/// Reads one annolist file. A file without `annolist` is read as PoseTrack 2018's COCO-like
+/// layout and converted as poseval converts it ([`super::posetrack18`]).
 pub fn read_annolist(path: &Path) -> Result<Annolist> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
+    let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))?;
+    if value.get("annolist").is_some() {
+        serde_json::from_value(value).map_err(|e| Error::json(path, e))
+    } else {
+        let file = serde_json::from_value(value).map_err(|e| Error::json(path, e))?;
+        super::posetrack18::annolist_from_posetrack18(&file, path)
+    }
 }
 
 /// Joint positions by joint id.
@@ -266,8 +272,12 @@ pub fn load_sequences(gt_dir: &Path, pred_dir: &Path) -> Result<Vec<Sequence>> {
 /// Where both sides keep a rect, every rect needs a `track_id` and every ground-truth rect
 /// its head box (poseval fails without).
 pub fn load_sequence(gt_path: &Path, pred_path: &Path) -> Result<Sequence> {
-    let gt = read_annolist(gt_path)?;
-    let pred = read_annolist(pred_path)?;
+    sequence_of(&read_annolist(gt_path)?, gt_path, &read_annolist(pred_path)?, pred_path)
+}
+
+/// The sequence of a ground-truth and a prediction annolist as [`load_sequence`] makes it
+/// of their files; the paths name them in errors, and the ground truth's names the sequence.
+pub fn sequence_of(gt: &Annolist, gt_path: &Path, pred: &Annolist, pred_path: &Path) -> Result<Sequence> {
     if gt.annolist.len() != pred.annolist.len() {
         return Err(invalid(
             pred_path,
