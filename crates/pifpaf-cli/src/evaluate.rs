@@ -1,6 +1,7 @@
 //! `pifpaf eval`: a checkpoint over a dataset's validation images and the dataset's metric, as
 //! `python -m openpifpaf.eval` (its image selection, eval preprocessing, 20 poses per image,
-//! its placeholder pose for images without any, `OUT.stats.json` and `--write-predictions`).
+//! its placeholder pose for images without any, `OUT.stats.json` and `--write-predictions`);
+//! PoseTrack's sequences in [`crate::evaluate_posetrack`].
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -30,8 +31,9 @@ const MAX_PER_IMAGE: usize = 20;
 /// `nn_time`, `total_time`, `version`).
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The dataset: `cocokp`, `crowdpose` (CrowdPose's own metric), `apollo-24`, `apollo-66`
-    /// or `animal`.
+    /// The dataset: `cocokp`, `crowdpose` (CrowdPose's own metric), `apollo-24`, `apollo-66`,
+    /// `animal`, or `posetrack2018` (a tracking network over each sequence, poseval's AP and
+    /// MOTA).
     #[arg(long, default_value = "cocokp")]
     dataset: Dataset,
     #[command(flatten)]
@@ -43,9 +45,18 @@ pub struct Args {
     #[arg(long, visible_aliases = ["cocokp-val-image-dir", "crowdpose-image-dir", "apollo-val-image-dir", "animal-val-image-dir"])]
     val_image_dir: Option<PathBuf>,
     /// Rescale the long edge to this many pixels; 0 keeps the images as they are (default:
-    /// openpifpaf's for the dataset, 641 for people and 0 for cars and animals).
-    #[arg(long, visible_aliases = ["coco-eval-long-edge", "crowdpose-eval-long-edge", "apollo-eval-long-edge", "animal-eval-long-edge"])]
+    /// openpifpaf's for the dataset, 641 for people, 801 for PoseTrack and 0 for cars and
+    /// animals).
+    #[arg(long, visible_aliases = ["coco-eval-long-edge", "crowdpose-eval-long-edge", "apollo-eval-long-edge", "animal-eval-long-edge", "posetrack-eval-long-edge"])]
     eval_long_edge: Option<u32>,
+    /// PoseTrack 2018 sequence files: a folder, a file or `DIR/*.json` (posetrack2018).
+    #[arg(long, default_value = crate::evaluate_posetrack::DEFAULT_ANNOTATIONS)]
+    posetrack2018_eval_annotations: PathBuf,
+    /// The folder the sequence files' images are relative to (posetrack2018).
+    #[arg(long, default_value = crate::evaluate_posetrack::DEFAULT_DATA_ROOT)]
+    posetrack2018_data_root: PathBuf,
+    #[command(flatten)]
+    tracker: crate::video::TrackerArgs,
     /// Images per network batch (above 1 pads to a square of the long edge).
     #[arg(long, default_value_t = 1)]
     batch_size: usize,
@@ -90,7 +101,9 @@ pub fn defaults(dataset: Dataset) -> Result<(&'static str, &'static str, u32)> {
         Dataset::AnimalPose => {
             ("data-animalpose/annotations/animal_keypoints_20_val.json", "data-animalpose/images/val/", 0)
         }
-        Dataset::PoseTrack => bail!("PoseTrack is a tracking dataset: run `pifpaf video` and `pifpaf eval-posetrack`"),
+        Dataset::PoseTrack => {
+            bail!("PoseTrack is a tracking dataset, evaluated on sequences (`pifpaf eval --dataset posetrack2018`)")
+        }
     })
 }
 
@@ -225,25 +238,20 @@ pub fn evaluate(network: &Network, evaluation: &Evaluation<'_>, progress: &Progr
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
+    if args.dataset == Dataset::PoseTrack {
+        return run_posetrack(args, quiet);
+    }
     let (annotations, image_dir, long_edge) = defaults(args.dataset)?;
     let annotations = args.val_annotations.clone().unwrap_or_else(|| annotations.into());
     let image_dir = args.val_image_dir.clone().unwrap_or_else(|| image_dir.into());
     let long_edge = args.eval_long_edge.unwrap_or(long_edge);
-    let output = args
-        .output
-        .clone()
-        .unwrap_or_else(|| format!("{}.eval-{}", args.network.checkpoint, args.dataset.name()).into());
-    let stats_path = PathBuf::from(format!("{}.stats.json", output.display()));
+    let (output, stats_path) = outputs(args);
     if stats_path.exists() && !args.eval_no_skip_existing {
         println!("Output file {} exists already. Exiting.", stats_path.display());
         return Ok(());
     }
     let network = args.network.load(quiet)?;
-    let progress = match quiet {
-        true => ProgressBar::hidden(),
-        false => ProgressBar::new(0)
-            .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} images, {per_sec}, {eta} left")?),
-    };
+    let progress = progress_bar(quiet)?;
     let evaluation = Evaluation {
         dataset: args.dataset,
         annotations: &annotations,
@@ -274,6 +282,38 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             .collect();
         pifpaf::atomic::write(&path, serde_json::to_string(&predictions)?.as_bytes())?;
     }
+    let times = [decoder_time, nn_time, total_time];
+    write_stats(args, &stats_path, &stats, &names, n_images, times)
+}
+
+fn progress_bar(quiet: bool) -> Result<ProgressBar> {
+    Ok(match quiet {
+        true => ProgressBar::hidden(),
+        false => ProgressBar::new(0)
+            .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} images, {per_sec}, {eta} left")?),
+    })
+}
+
+/// The output prefix `OUT` and `OUT.stats.json`.
+fn outputs(args: &Args) -> (PathBuf, PathBuf) {
+    let output = args
+        .output
+        .clone()
+        .unwrap_or_else(|| format!("{}.eval-{}", args.network.checkpoint, args.dataset.name()).into());
+    let stats_path = PathBuf::from(format!("{}.stats.json", output.display()));
+    (output, stats_path)
+}
+
+/// `OUT.stats.json` with openpifpaf's keys (times: decoder, network, total), and with
+/// `--json` the stats on standard output.
+fn write_stats(
+    args: &Args,
+    stats_path: &Path,
+    stats: &[f64],
+    names: &[&str],
+    n_images: usize,
+    [decoder_time, nn_time, total_time]: [Duration; 3],
+) -> Result<()> {
     let summary = serde_json::json!({
         "stats": stats,
         "text_labels": names,
@@ -286,10 +326,51 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         "nn_time": nn_time.as_secs_f64(),
         "total_time": total_time.as_secs_f64(),
     });
-    pifpaf::atomic::write(&stats_path, summary.to_string().as_bytes())
+    pifpaf::atomic::write(stats_path, summary.to_string().as_bytes())
         .with_context(|| format!("cannot write {}", stats_path.display()))?;
     if args.json {
         println!("{}", serde_json::json!({"stats": summary["stats"], "text_labels": summary["text_labels"]}));
     }
     Ok(())
+}
+
+/// `--dataset posetrack2018` ([`crate::evaluate_posetrack`]); `--write-predictions` writes
+/// each sequence's PoseTrack 2018 predictions into the folder `OUT.posetrack/`.
+fn run_posetrack(args: &Args, quiet: bool) -> Result<()> {
+    let (output, stats_path) = outputs(args);
+    if stats_path.exists() && !args.eval_no_skip_existing {
+        println!("Output file {} exists already. Exiting.", stats_path.display());
+        return Ok(());
+    }
+    let long_edge = args.eval_long_edge.unwrap_or(crate::evaluate_posetrack::DEFAULT_LONG_EDGE);
+    let network = args.network.load(quiet)?;
+    let progress = progress_bar(quiet)?;
+    let evaluation = crate::evaluate_posetrack::PoseTrackEvaluation {
+        files: crate::evaluate_posetrack::sequence_files(&args.posetrack2018_eval_annotations)?,
+        data_root: &args.posetrack2018_data_root,
+        long_edge: (long_edge > 0).then_some(long_edge),
+        decoder: args.decoder.config(),
+        tracker: &args.tracker,
+    };
+    let evaluated = crate::evaluate_posetrack::evaluate(&network, &evaluation, &progress)?;
+    progress.finish_and_clear();
+    println!("{}", evaluated.table());
+    let n = evaluated.n_images.max(1) as f64;
+    println!(
+        "time per image: decoder = {:.0}ms, nn = {:.0}ms, total = {:.0}ms",
+        1000.0 * evaluated.decoder_time.as_secs_f64() / n,
+        1000.0 * evaluated.nn_time.as_secs_f64() / n,
+        1000.0 * evaluated.total_time.as_secs_f64() / n,
+    );
+    if args.write_predictions {
+        let dir = PathBuf::from(format!("{}.posetrack", output.display()));
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (file, writer) in &evaluated.predictions {
+            let name = file.file_name().context("a sequence file without name")?;
+            writer.write(&dir.join(name))?;
+        }
+    }
+    let times = [evaluated.decoder_time, evaluated.nn_time, evaluated.total_time];
+    let names = crate::evaluate_posetrack::PoseTrackEvaluated::NAMES;
+    write_stats(args, &stats_path, &evaluated.stats(), &names, evaluated.n_images, times)
 }

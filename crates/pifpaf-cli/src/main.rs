@@ -12,6 +12,7 @@ mod eval;
 mod eval_apollo;
 mod eval_posetrack;
 mod evaluate;
+mod evaluate_posetrack;
 mod fields;
 mod network;
 mod pipeline;

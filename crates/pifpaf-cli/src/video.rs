@@ -5,7 +5,7 @@
 //! the network frame after frame (a tracking network's feature cache links each frame to the
 //! previous one); a thread tracks the poses and writes them.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc::sync_channel;
 use std::time::{Duration, Instant};
 
@@ -14,6 +14,7 @@ use clap::ValueEnum;
 use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::Array4;
 use pifpaf::annotation::InverseTransform;
+use pifpaf::decoder::CifCafConfig;
 use pifpaf::image::RgbImage;
 use pifpaf::preprocess::{Prepared, Preprocess};
 use pifpaf::tracking::{
@@ -49,22 +50,13 @@ pub enum Distance {
     Oks,
 }
 
-/// Track the poses in a video (or an image sequence), online.
-///
-/// Writes openpifpaf's JSON lines (`{"frame": N, "predictions": [...]}` with each pose's track
-/// id as `id_`) to --json-output, or to standard output without it.
+/// The tracking decoder and its flags (`video` and `eval --dataset posetrack2018`).
 #[derive(Debug, clap::Args)]
-pub struct Args {
-    /// A video file or stream URL (decoded by the `ffmpeg` program), a directory of images
-    /// (in file-name order), or `-` for a video on standard input.
-    #[arg(long)]
-    source: PathBuf,
-    #[command(flatten)]
-    network: NetworkArgs,
+pub struct TrackerArgs {
     /// The tracking decoder; by default `trackingpose` for a tracking network and
     /// `posesimilarity` for others.
     #[arg(long = "decoder", value_enum)]
-    tracker: Option<Decoder>,
+    kind: Option<Decoder>,
     /// The pose distance of `posesimilarity`.
     #[arg(long, value_enum, default_value_t = Distance::Euclidean)]
     posesimilarity_distance: Distance,
@@ -89,6 +81,22 @@ pub struct Args {
     /// A shown track's current pose scores above this.
     #[arg(long, default_value_t = 0.1)]
     tr_minimum_threshold: f64,
+}
+
+/// Track the poses in a video (or an image sequence), online.
+///
+/// Writes openpifpaf's JSON lines (`{"frame": N, "predictions": [...]}` with each pose's track
+/// id as `id_`) to --json-output, or to standard output without it.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A video file or stream URL (decoded by the `ffmpeg` program), a directory of images
+    /// (in file-name order), or `-` for a video on standard input.
+    #[arg(long)]
+    source: PathBuf,
+    #[command(flatten)]
+    network: NetworkArgs,
+    #[command(flatten)]
+    tracker: TrackerArgs,
     /// Rescale every frame's long edge to this many pixels.
     #[arg(long)]
     long_edge: Option<u32>,
@@ -119,27 +127,28 @@ pub struct Args {
 }
 
 /// A tracker and the heads it reads.
-enum Tracker {
+pub enum Tracker {
     Tcaf(Box<TrackingPose>, [usize; 3]),
     Similarity(Box<PoseSimilarity>, [usize; 2]),
 }
 
 impl Tracker {
-    fn new(network: &Network, args: &Args) -> Result<Self> {
+    /// The tracker of the flags, with the CIF/CAF decoder `decoder`, for `network`.
+    pub fn new(network: &Network, args: &TrackerArgs, decoder: CifCafConfig) -> Result<Self> {
         let tracks = TrackConfig {
             single_pose_threshold: args.tr_single_pose_threshold,
             multi_pose_threshold: args.tr_multi_pose_threshold,
             multi_pose_n: args.tr_multi_pose_n,
             minimum_threshold: args.tr_minimum_threshold,
         };
-        let kind = args.tracker.unwrap_or(match network.shell.tcaf() {
+        let kind = args.kind.unwrap_or(match network.shell.tcaf() {
             Some(_) => Decoder::Trackingpose,
             None => Decoder::Posesimilarity,
         });
         Ok(match kind {
             Decoder::Trackingpose => {
                 let config = TrackingConfig {
-                    decoder: args.decoder.config(),
+                    decoder,
                     tracks,
                     track_recovery: args.trackingpose_track_recovery,
                     single_seed: args.trackingpose_single_seed,
@@ -157,7 +166,7 @@ impl Tracker {
                         PoseDistance::Oks { track_poses: vec![1], inflate: args.posesimilarity_oks_inflate }
                     }
                 };
-                let config = PoseSimilarityConfig { decoder: args.decoder.config(), tracks, distance };
+                let config = PoseSimilarityConfig { decoder, tracks, distance };
                 let (tracker, heads) = network.pose_similarity(config)?;
                 Self::Similarity(Box::new(tracker), heads)
             }
@@ -208,7 +217,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let info = source.info().clone();
     let preprocess = Preprocess::predictor(args.long_edge, 1)?;
     let network = args.network.load(quiet)?;
-    let mut tracker = Tracker::new(&network, args)?;
+    let mut tracker = Tracker::new(&network, &args.tracker, args.decoder.config())?;
     let skeleton = network.draw_skeleton()?;
 
     let expected = info.frame_count.map(|n| {
@@ -229,51 +238,101 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         video: None,
     };
 
-    // errors past the source's own name the source and the frame
-    let at = |index: u64| format!("{}: frame {index}", info.name.display());
+    // a frame the source cannot give (an image that does not decode, a truncated last frame)
+    // is skipped with a warning; the frames before and after it are tracked
+    let mut source = source;
+    let frames = std::iter::from_fn(|| {
+        loop {
+            match source.next() {
+                Some(Ok(frame)) => return Some(Ok(frame)),
+                Some(Err(error)) => progress.suspend(|| eprintln!("pifpaf: warning: {error}; frame skipped")),
+                None => {
+                    if let Some(messages) = source.ffmpeg_messages() {
+                        progress.suspend(|| eprintln!("pifpaf: warning: ffmpeg reported, and went on: {messages}"));
+                    }
+                    return None;
+                }
+            }
+        }
+    });
     let started = Instant::now();
+    let tracked = track_frames(&network, &mut tracker, &preprocess, frames, &info.name, &progress, |frame, poses| {
+        write_frame(args, &mut outputs, &info, &skeleton, frame, &poses)
+    });
+    progress.finish_and_clear();
+    let Timings { frames: n_frames, network: network_time, tracking: tracking_time } = tracked?;
+    finish(args, outputs)?;
+
+    let per_frame = |d: Duration| d.as_secs_f64() * 1000.0 / n_frames.max(1) as f64;
+    let elapsed = started.elapsed().as_secs_f64();
+    if !quiet {
+        eprintln!(
+            "pifpaf: {n_frames} frames in {elapsed:.1} s ({:.2} fps); network {:.0} ms, tracking {:.1} ms per frame",
+            n_frames as f64 / elapsed.max(1e-9),
+            per_frame(network_time),
+            per_frame(tracking_time),
+        );
+    }
+    Ok(())
+}
+
+/// Writes one frame's tracked poses (original-image pixels) to every output.
+/// How long tracking took: frames, time in the network, in the tracker.
+pub struct Timings {
+    pub frames: u64,
+    pub network: Duration,
+    pub tracking: Duration,
+}
+
+/// The tracked poses of `frames`, in order, each frame's in its own pixels, given to
+/// `on_frame` as they come (openpifpaf's online tracking, as `pifpaf video` runs it). Three
+/// stages overlap: a thread preprocesses the frames; the calling thread runs the network frame
+/// after frame (a tracking network's feature cache links each frame to the previous one); a
+/// thread tracks the poses and hands them on. `name` names the source in errors.
+pub fn track_frames<F>(
+    network: &Network,
+    tracker: &mut Tracker,
+    preprocess: &Preprocess,
+    frames: impl Iterator<Item = Result<Frame>> + Send,
+    name: &Path,
+    progress: &ProgressBar,
+    mut on_frame: F,
+) -> Result<Timings>
+where
+    F: FnMut(Frame, Vec<TrackedPose>) -> Result<()> + Send,
+{
+    // errors past the source's own name the source and the frame
+    let at = |index: u64| format!("{}: frame {index}", name.display());
     let (mut network_time, mut tracking_time) = (Duration::ZERO, Duration::ZERO);
     let (loaded_tx, loaded_rx) = sync_channel::<Result<Loaded>>(2);
     let (computed_tx, computed_rx) = sync_channel::<Computed>(2);
     let n_frames = std::thread::scope(|scope| -> Result<u64> {
-        let progress = &progress;
         scope.spawn(move || {
-            let mut source = source;
-            // A frame the source cannot give (an image that does not decode, a truncated last
-            // frame) is skipped with a warning; the frames before and after it are tracked.
-            for frame in source.by_ref() {
-                let frame = match frame {
-                    Ok(frame) => frame,
-                    Err(error) => {
-                        progress.suspend(|| eprintln!("pifpaf: warning: {error}; frame skipped"));
-                        continue;
-                    }
-                };
-                let loaded = preprocess
-                    .apply(&frame.image)
-                    .with_context(|| at(frame.index))
-                    .map(|prepared| Loaded { frame, prepared });
+            for frame in frames {
+                let loaded = frame.and_then(|frame| {
+                    let index = frame.index;
+                    let prepared = preprocess.apply(&frame.image).with_context(|| at(index))?;
+                    Ok(Loaded { frame, prepared })
+                });
                 let failed = loaded.is_err();
                 if loaded_tx.send(loaded).is_err() || failed {
                     return;
                 }
             }
-            if let Some(messages) = source.ffmpeg_messages() {
-                progress.suspend(|| eprintln!("pifpaf: warning: ffmpeg reported, and went on: {messages}"));
-            }
         });
-        let writer = scope.spawn(|| -> Result<u64> {
+        let tracking_time = &mut tracking_time;
+        let writer = scope.spawn(move || -> Result<u64> {
             let mut n = 0;
             for computed in computed_rx {
                 let start = Instant::now();
                 let index = computed.frame.index;
                 let poses = tracker.next(&computed.fields).with_context(|| at(index))?;
-                tracking_time += start.elapsed();
+                *tracking_time += start.elapsed();
                 let poses: Vec<TrackedPose> = poses
                     .into_iter()
                     .map(|p| TrackedPose { annotation: computed.transform.apply(&p.annotation), ..p })
                     .collect();
-                write_frame(args, &mut outputs, &info, &skeleton, computed.frame, &poses)?;
+                on_frame(computed.frame, poses)?;
                 n += 1;
                 progress.inc(1);
             }
@@ -291,25 +350,10 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         }
         drop(computed_tx);
         writer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))?
-    });
-    progress.finish_and_clear();
-    let n_frames = n_frames?;
-    finish(args, outputs)?;
-
-    let per_frame = |d: Duration| d.as_secs_f64() * 1000.0 / n_frames.max(1) as f64;
-    let elapsed = started.elapsed().as_secs_f64();
-    if !quiet {
-        eprintln!(
-            "pifpaf: {n_frames} frames in {elapsed:.1} s ({:.2} fps); network {:.0} ms, tracking {:.1} ms per frame",
-            n_frames as f64 / elapsed.max(1e-9),
-            per_frame(network_time),
-            per_frame(tracking_time),
-        );
-    }
-    Ok(())
+    })?;
+    Ok(Timings { frames: n_frames, network: network_time, tracking: tracking_time })
 }
 
-/// Writes one frame's tracked poses (original-image pixels) to every output.
 fn write_frame(
     args: &Args,
     outputs: &mut Outputs,

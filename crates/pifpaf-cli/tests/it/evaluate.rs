@@ -3,7 +3,7 @@
 //! fixture's checkpoint): the same images, the same number of predictions, and all ten COCO
 //! stats within 0.005.
 
-use crate::common::{pifpaf, shared, temp_dir};
+use crate::common::{pifpaf, posetrack_sequence, shared, temp_dir};
 
 use std::path::{Path, PathBuf};
 
@@ -116,4 +116,65 @@ fn eval_coco_takes_sigmas_in_place_of_the_datasets() {
     let (ok, _, stderr) = stats(&["--sigmas", "0.1,0.2"]);
     let stderr = String::from_utf8_lossy(&stderr);
     assert!(!ok && stderr.contains("2 keypoints") && !stderr.contains("panicked"), "{stderr}");
+}
+
+/// `--dataset posetrack2018`: the tracking fixture network (random weights) over a PoseTrack
+/// 2018 sequence made of coco-mini crops; it runs every frame, writes openpifpaf's stats (MOTA
+/// and AP) and the predictions as PoseTrack 2018 files. (That right predictions score 100 is
+/// `pifpaf`'s `perfect_posetrack18_predictions_score_100`.)
+#[test]
+fn posetrack2018_tracks_each_sequence_and_scores_it() {
+    let dir = temp_dir("eval-posetrack");
+    let annotations = posetrack_sequence(&dir);
+    let checkpoint = shared().join("reference/fixtures/network/tshufflenetv2k16/tshufflenetv2k16.pkl");
+    let out = dir.join("out");
+    let pattern = annotations.join("*.json");
+    let output = pifpaf(&[
+        "eval",
+        "--dataset",
+        "posetrack2018",
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+        "--posetrack2018-eval-annotations",
+        pattern.to_str().unwrap(),
+        "--posetrack2018-data-root",
+        dir.to_str().unwrap(),
+        "--posetrack-eval-long-edge",
+        "161",
+        "--write-predictions",
+        "--output",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("Average Precision (AP) metric:") && stdout.contains("(MOT) metrics:"), "{stdout}");
+    let stats = read_json(&dir.join("out.stats.json"));
+    assert_eq!(stats["text_labels"], serde_json::json!(["MOTA", "AP_wrists", "AP_ankles", "AP"]));
+    assert_eq!(stats["stats"].as_array().unwrap().len(), 4);
+    assert_eq!((stats["dataset"].as_str(), stats["n_images"].as_u64()), (Some("posetrack2018"), Some(13)));
+    let predictions = read_json(&dir.join("out.posetrack/seq.json"));
+    assert_eq!(predictions["images"].as_array().unwrap().len(), 13);
+
+    // a sequence whose image is missing names it
+    std::fs::remove_file(dir.join("images/seq/000005.png")).unwrap();
+    let output = pifpaf(&[
+        "eval",
+        "--dataset",
+        "posetrack2018",
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+        "--posetrack2018-eval-annotations",
+        annotations.to_str().unwrap(),
+        "--posetrack2018-data-root",
+        dir.to_str().unwrap(),
+        "--posetrack-eval-long-edge",
+        "161",
+        "--eval-no-skip-existing",
+        "--output",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success() && stderr.contains("000005.png"), "{stderr}");
 }

@@ -2,7 +2,7 @@
 //! learning run): the loss is finite and falls over a few steps on the same batch, every epoch
 //! writes a checkpoint that `pifpaf predict` loads, and bad inputs fail with one-line errors.
 
-use crate::common::{pifpaf, shared, temp_dir};
+use crate::common::{pifpaf, posetrack_sequence, shared, temp_dir};
 
 use std::path::{Path, PathBuf};
 
@@ -485,51 +485,6 @@ fn a_checkpoint_of_another_dataset_is_refused() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(!run.status.success());
     assert!(stderr.contains("not for --dataset crowdpose"), "{stderr}");
-}
-
-/// A PoseTrack 2018 sequence folder under `root`: 13 frames, crops of a coco-mini image moving
-/// 2 px a frame, its people annotated (as tracks) in every fourth frame.
-fn posetrack_sequence(root: &Path) -> PathBuf {
-    let image_id = 790;
-    let coco_path = shared().join("data/coco-mini/annotations/person_keypoints_train2017.json");
-    let coco: Value = serde_json::from_slice(&std::fs::read(coco_path).unwrap()).unwrap();
-    let image = pifpaf::preprocess::read_image(&shared().join("data/coco-mini/train2017/000000000790.jpg")).unwrap();
-    std::fs::create_dir_all(root.join("images/seq")).unwrap();
-    let people: Vec<&Value> = coco["annotations"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|a| a["image_id"] == image_id && a["iscrowd"] == 0)
-        .collect();
-    let (mut images, mut annotations) = (Vec::new(), Vec::new());
-    for frame in 0..13u32 {
-        let dx = 2 * frame;
-        let crop = pifpaf::image::imageops::crop_imm(&image, dx, 0, 560, 400).to_image();
-        let file_name = format!("images/seq/{frame:06}.png");
-        crop.save(root.join(&file_name)).unwrap();
-        images.push(serde_json::json!({"file_name": file_name, "frame_id": frame, "id": frame}));
-        if frame % 4 != 0 {
-            continue;
-        }
-        for person in &people {
-            let mut keypoints: Vec<f64> =
-                person["keypoints"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-            for k in keypoints.chunks_mut(3) {
-                k[0] -= f64::from(dx);
-            }
-            let bbox: Vec<f64> = person["bbox"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-            annotations.push(serde_json::json!({
-                "image_id": frame, "track_id": person["id"], "keypoints": keypoints,
-                "bbox": [bbox[0] - f64::from(dx), bbox[1], bbox[2], bbox[3]],
-                "bbox_head": [bbox[0] - f64::from(dx), bbox[1], bbox[2] / 3.0, bbox[3] / 5.0],
-            }));
-        }
-    }
-    let dir = root.join("annotations/train");
-    std::fs::create_dir_all(&dir).unwrap();
-    let sequence = serde_json::json!({"images": images, "annotations": annotations});
-    std::fs::write(dir.join("seq.json"), sequence.to_string()).unwrap();
-    dir
 }
 
 #[test]

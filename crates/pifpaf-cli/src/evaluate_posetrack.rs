@@ -1,0 +1,142 @@
+//! `pifpaf eval --dataset posetrack2018`: a tracking network over each PoseTrack 2018
+//! validation sequence and poseval's AP and MOTA, as `python -m openpifpaf.eval --dataset
+//! posetrack2018` (its `Posetrack` metric writing PoseTrack 2018 files and running
+//! `poseval.evaluate -e -t` on them).
+//!
+//! Per sequence file (in name order): every image of the file, in the file's order, through
+//! the eval preprocessing (long edge 801, `CenterPadTight(16)`) and the network and tracker
+//! as `pifpaf video` runs them ([`crate::video::track_frames`]), a fresh tracker and feature
+//! cache per sequence (openpifpaf's `LoaderWithReset`); the poses cleaned as openpifpaf's
+//! metric writes them (`pifpaf::video::PoseTrackAnnotation::from_pose`); ground truth and
+//! predictions converted as poseval converts PoseTrack 2018 files
+//! (`pifpaf::eval::posetrack::sequence_of_posetrack18`: head boxes from the ground truth,
+//! `head_bottom` as the neck) and scored.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use indicatif::ProgressBar;
+use pifpaf::dataset::posetrack::read_sequence_file;
+use pifpaf::decoder::CifCafConfig;
+use pifpaf::eval::posetrack::{
+    ApMetrics, Sequence, TrackingMetrics, evaluate_ap, evaluate_tracking, sequence_of_posetrack18,
+};
+use pifpaf::preprocess::{Preprocess, read_image};
+use pifpaf::video::{Frame, PoseTrackImage, PoseTrackWriter};
+use pifpaf_nn::Network;
+
+use crate::video::{Timings, Tracker, TrackerArgs, track_frames};
+
+/// openpifpaf's `--posetrack2018-eval-annotations` and `--posetrack2018-data-root` defaults.
+pub const DEFAULT_ANNOTATIONS: &str = "data-posetrack2018/annotations/val/*.json";
+pub const DEFAULT_DATA_ROOT: &str = "data-posetrack2018";
+/// openpifpaf's `--posetrack-eval-long-edge`.
+pub const DEFAULT_LONG_EDGE: u32 = 801;
+
+/// The sequences to evaluate and how.
+pub struct PoseTrackEvaluation<'a> {
+    /// The sequence files.
+    pub files: Vec<PathBuf>,
+    /// The folder the images' `file_name`s are relative to.
+    pub data_root: &'a Path,
+    /// The eval long edge, `None` to keep the images' size.
+    pub long_edge: Option<u32>,
+    /// The CIF/CAF decoder of the tracker.
+    pub decoder: CifCafConfig,
+    /// The tracker.
+    pub tracker: &'a TrackerArgs,
+}
+
+/// The evaluation's numbers.
+pub struct PoseTrackEvaluated {
+    pub ap: ApMetrics,
+    pub tracking: TrackingMetrics,
+    /// The predictions per sequence file, as openpifpaf's metric writes them.
+    pub predictions: Vec<(PathBuf, PoseTrackWriter)>,
+    pub n_images: usize,
+    pub nn_time: Duration,
+    pub decoder_time: Duration,
+    pub total_time: Duration,
+}
+
+impl PoseTrackEvaluated {
+    /// openpifpaf's `Posetrack.stats()`: total MOTA, the AP of the wrists, of the ankles, the
+    /// total AP.
+    pub const NAMES: [&'static str; 4] = ["MOTA", "AP_wrists", "AP_ankles", "AP"];
+
+    pub fn stats(&self) -> [f64; 4] {
+        let ap = &self.ap.ap;
+        [self.tracking.mota[15], 0.5 * (ap[6] + ap[11]), 0.5 * (ap[0] + ap[5]), ap[15]]
+    }
+
+    /// poseval's two tables.
+    pub fn table(&self) -> String {
+        format!(
+            "Average Precision (AP) metric:\n{}\nMultiple Object Tracking (MOT) metrics:\n{}",
+            self.ap, self.tracking
+        )
+    }
+}
+
+/// The sequence files of `pattern`: a file, a folder's `*.json` files, or `DIR/*.json`
+/// (openpifpaf's glob), in name order.
+pub fn sequence_files(pattern: &Path) -> Result<Vec<PathBuf>> {
+    let name = pattern.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+    let (dir, suffix) = match name.strip_prefix('*') {
+        Some(suffix) if !suffix.contains('*') => (pattern.parent().unwrap_or(Path::new(".")), suffix),
+        Some(_) => bail!("{}: only DIR/*SUFFIX patterns are read", pattern.display()),
+        None if pattern.is_dir() => (pattern, ".json"),
+        None => return Ok(vec![pattern.to_owned()]),
+    };
+    let entries = std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(suffix)))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("{}: no sequence files", pattern.display());
+    }
+    Ok(files)
+}
+
+/// openpifpaf's PoseTrack evaluation of `network` (see the module docs).
+pub fn evaluate(
+    network: &Network,
+    evaluation: &PoseTrackEvaluation<'_>,
+    progress: &ProgressBar,
+) -> Result<PoseTrackEvaluated> {
+    let preprocess = Preprocess::eval(evaluation.long_edge, Preprocess::padding(evaluation.long_edge, 1)?)?;
+    let files =
+        evaluation.files.iter().map(|path| Ok((path, read_sequence_file(path)?))).collect::<Result<Vec<_>>>()?;
+    progress.set_length(files.iter().map(|(_, file)| file.images.len() as u64).sum());
+    let started = Instant::now();
+    let (mut nn_time, mut decoder_time, mut n_images) = (Duration::ZERO, Duration::ZERO, 0);
+    let mut sequences: Vec<Sequence> = Vec::with_capacity(files.len());
+    let mut predictions = Vec::with_capacity(files.len());
+    for (path, gt) in &files {
+        let mut tracker = Tracker::new(network, evaluation.tracker, evaluation.decoder.clone())?;
+        let frames = gt.images.iter().enumerate().map(|(index, image)| {
+            let file = evaluation.data_root.join(&image.file_name);
+            let pixels = read_image(&file).with_context(|| format!("{}: {}", path.display(), image.file_name))?;
+            Ok(Frame { index: index as u64, image: pixels, timestamp_s: 0.0, path: Some(file) })
+        });
+        let mut writer = PoseTrackWriter::default();
+        let Timings { frames, network: nn, tracking } =
+            track_frames(network, &mut tracker, &preprocess, frames, path, progress, |frame, poses| {
+                let image = &gt.images[frame.index as usize];
+                let id = image.id.unwrap_or(image.frame_id);
+                let (width, height) = frame.image.dimensions();
+                writer.add_frame(PoseTrackImage::new(image.file_name.clone(), id), width, height, &poses);
+                Ok(())
+            })?;
+        (nn_time, decoder_time, n_images) = (nn_time + nn, decoder_time + tracking, n_images + frames as usize);
+        sequences.push(sequence_of_posetrack18(gt, path, writer.document())?);
+        predictions.push((path.to_path_buf(), writer));
+    }
+    let total_time = started.elapsed();
+    let ap = evaluate_ap(&sequences);
+    let tracking = evaluate_tracking(&sequences)?;
+    Ok(PoseTrackEvaluated { ap, tracking, predictions, n_images, nn_time, decoder_time, total_time })
+}
