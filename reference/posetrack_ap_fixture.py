@@ -66,8 +66,13 @@ def run_poseval(gt_dir, pred_dir):
     from poseval import eval_helpers
     from poseval.evaluateAP import evaluateAP
     from poseval.evaluateTracking import evaluateTracking
+    # poseval takes the sequences in glob's (the directory's) order, which decides the order of
+    # equal scores across sequences; pifpaf takes them by name, and so does this
+    unsorted_glob = glob.glob
+    eval_helpers.glob.glob = lambda pattern: sorted(unsorted_glob(pattern))
     with contextlib.redirect_stdout(io.StringIO()):
         gt_frames, pr_frames = eval_helpers.load_data_dir(['', gt_dir + '/', pred_dir + '/'])
+    eval_helpers.glob.glob = unsorted_glob
     # the scores and labels poseval ranks, to check for ties of mixed labels
     scores, labels, _, _ = eval_helpers.assignGTmulti(
         copy.deepcopy(gt_frames), copy.deepcopy(pr_frames), 0.5)
