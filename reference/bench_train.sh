@@ -9,7 +9,8 @@
 #
 # Environment: REF (setup.sh's directory), SHARED (../shared), STEPS (timed steps, 8), BATCH (4),
 # EDGE (square edge, 321), IMAGES (how many images, 4), EPOCHS (learning-run epochs, 1000),
-# PIFPAF (the binary; default target/release/pifpaf, built here).
+# PIFPAF (the binary; default target/release/pifpaf, built here), WORK (a folder to keep the
+# subset, logs, checkpoints and predictions in; default a temporary one, removed at the end).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REF=${REF:-/root/.cache/pifpaf-reference}
@@ -21,8 +22,7 @@ IMAGES=${IMAGES:-4}
 EPOCHS=${EPOCHS:-1000}
 PIFPAF=${PIFPAF:-target/release/pifpaf}
 if [ "$PIFPAF" = target/release/pifpaf ]; then cargo build --release -q -p pifpaf-cli; fi
-WORK=$(mktemp -d)
-trap 'rm -rf "$WORK"' EXIT
+if [ -n "${WORK:-}" ]; then mkdir -p "$WORK"; else WORK=$(mktemp -d); trap 'rm -rf "$WORK"' EXIT; fi
 TRAIN_DIR=$SHARED/data/coco-mini/train2017
 
 # the first IMAGES train images whose people (at most two) all have 8 or more keypoints

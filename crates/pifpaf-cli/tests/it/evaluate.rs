@@ -129,23 +129,27 @@ fn posetrack2018_tracks_each_sequence_and_scores_it() {
     let checkpoint = shared().join("reference/fixtures/network/tshufflenetv2k16/tshufflenetv2k16.pkl");
     let out = dir.join("out");
     let pattern = annotations.join("*.json");
-    let output = pifpaf(&[
-        "eval",
-        "--dataset",
-        "posetrack2018",
-        "--checkpoint",
-        checkpoint.to_str().unwrap(),
-        "--posetrack2018-eval-annotations",
-        pattern.to_str().unwrap(),
-        "--posetrack2018-data-root",
-        dir.to_str().unwrap(),
-        "--posetrack-eval-long-edge",
-        "161",
-        "--write-predictions",
-        "--output",
-        out.to_str().unwrap(),
-        "-q",
-    ]);
+    let eval = |annotations: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--dataset",
+            "posetrack2018",
+            "--checkpoint",
+            checkpoint.to_str().unwrap(),
+            "--posetrack2018-eval-annotations",
+            annotations.to_str().unwrap(),
+            "--posetrack2018-data-root",
+            dir.to_str().unwrap(),
+            "--posetrack-eval-long-edge",
+            "161",
+            "--output",
+            out.to_str().unwrap(),
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        pifpaf(&args)
+    };
+    let output = eval(&pattern, &["--write-predictions"]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(stdout.contains("Average Precision (AP) metric:") && stdout.contains("(MOT) metrics:"), "{stdout}");
@@ -158,23 +162,7 @@ fn posetrack2018_tracks_each_sequence_and_scores_it() {
 
     // a sequence whose image is missing names it
     std::fs::remove_file(dir.join("images/seq/000005.png")).unwrap();
-    let output = pifpaf(&[
-        "eval",
-        "--dataset",
-        "posetrack2018",
-        "--checkpoint",
-        checkpoint.to_str().unwrap(),
-        "--posetrack2018-eval-annotations",
-        annotations.to_str().unwrap(),
-        "--posetrack2018-data-root",
-        dir.to_str().unwrap(),
-        "--posetrack-eval-long-edge",
-        "161",
-        "--eval-no-skip-existing",
-        "--output",
-        out.to_str().unwrap(),
-        "-q",
-    ]);
+    let output = eval(&annotations, &["--eval-no-skip-existing"]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success() && stderr.contains("000005.png"), "{stderr}");
 }

@@ -134,25 +134,6 @@ mod tests {
     use crate::dataset::posetrack::{Category, ImageEntry, RawAnnotation};
 
     fn file() -> SequenceFile {
-        let names = [
-            "nose",
-            "head_bottom",
-            "head_top",
-            "left_ear",
-            "right_ear",
-            "left_shoulder",
-            "right_shoulder",
-            "left_elbow",
-            "right_elbow",
-            "left_wrist",
-            "right_wrist",
-            "left_hip",
-            "right_hip",
-            "left_knee",
-            "right_knee",
-            "left_ankle",
-            "right_ankle",
-        ];
         let mut keypoints = vec![0.0; 51];
         keypoints[..3].copy_from_slice(&[10.0, 20.0, 1.0]); // nose
         keypoints[3..6].copy_from_slice(&[11.0, 30.0, 0.0]); // head bottom, not visible but placed
@@ -175,7 +156,10 @@ mod tests {
                 bbox_head: Some([1.0, 2.0, 10.0, 20.0]),
                 ..Default::default()
             }],
-            categories: vec![Category { name: "person".into(), keypoints: names.map(String::from).to_vec() }],
+            categories: vec![Category {
+                name: "person".into(),
+                keypoints: crate::metadata::Dataset::PoseTrack.pose().keypoints.iter().map(|k| k.to_string()).collect(),
+            }],
         }
     }
 
