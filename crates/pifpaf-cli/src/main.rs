@@ -16,6 +16,7 @@ mod evaluate_posetrack;
 mod fields;
 mod network;
 mod pipeline;
+mod plot_log;
 mod predict;
 mod train;
 mod train_data;
@@ -55,6 +56,8 @@ enum Command {
     Video(Box<video::Args>),
     /// Train a network on a keypoint dataset (openpifpaf's recipe and flags).
     Train(Box<train::Args>),
+    /// Plot the loss curves of training logs to a PNG (openpifpaf.logs).
+    PlotLog(plot_log::Args),
     /// Evaluate a checkpoint on a dataset's validation images (openpifpaf.eval).
     Eval(Box<evaluate::Args>),
     /// COCO keypoint AP/AR of a results file against a ground truth.
@@ -126,6 +129,7 @@ fn main() -> ExitCode {
         Command::Decode(args) => decode::run(&args, cli.quiet),
         Command::Encode(args) => encode::run(&args),
         Command::Train(args) => train::run(&args, cli.quiet),
+        Command::PlotLog(args) => plot_log::run(&args),
         Command::Video(args) => video::run(&args, cli.quiet),
         Command::Eval(args) => evaluate::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),

@@ -150,6 +150,16 @@ fn training_lowers_the_loss_and_writes_checkpoints_predict_loads() {
         assert!(Path::new(&format!("{}.epoch{epoch:03}", out.display())).exists());
     }
 
+    // the log's curves: steps, epochs, validation, learning rate and the six fields, two a row
+    let png = dir.join("curves.png");
+    let log_path = format!("{}.log", out.display());
+    let run = pifpaf(&["plot-log", &log_path, "--output", &png.display().to_string(), "--quiet"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let curves = pifpaf::preprocess::read_image(&png).unwrap();
+    assert_eq!(curves.dimensions(), (1280, 5 * 360));
+    let run = pifpaf(&["plot-log", &dir.join("missing.log").display().to_string()]);
+    assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).trim().lines().count() == 1);
+
     let image = shared().join("data/coco-mini/train2017").join("000000000036.jpg");
     let image = if image.exists() {
         image
