@@ -2,8 +2,8 @@
 # Training step time, pifpaf against openpifpaf 0.13.11 in one run, on the same coco-mini train
 # images with the same recipe (ShuffleNetV2K16 from scratch, CocoKp augmentations, upsample 2,
 # SGD Nesterov, CPU), then pifpaf's learning run: shufflenetv2k-mini from scratch on those
-# images until it detects them, scored with `pifpaf eval-coco` (predicting with --batch-size 2,
-# i.e. square padding to the edge, the training geometry).
+# images until it detects them, scored with `pifpaf eval` (openpifpaf's evaluation protocol on
+# those images, with --batch-size 2, i.e. square padding to the edge, the training geometry).
 #
 #   REF=/path/to/reference-env reference/bench_train.sh
 #
@@ -78,17 +78,8 @@ start=$(date +%s)
   --lr-decay $(( EPOCHS * 7 / 10 )) --lr-decay-epochs $(( EPOCHS / 10 )) \
   --epochs "$EPOCHS" --out "$WORK/mini.pt" --quiet
 echo "trained in $(( $(date +%s) - start )) s"
-mkdir -p "$WORK/predictions"
-"$REF/bin/python" -c "import json,sys; print('\n'.join(i['file_name'] for i in json.load(open(sys.argv[1]))['images']))" "$WORK/subset.json" \
-  | sed "s|^|$TRAIN_DIR/|" | xargs "$PIFPAF" predict --checkpoint "$WORK/mini.pt" --long-edge "$EDGE" --batch-size 2 --json-output "$WORK/predictions" --quiet
-"$REF/bin/python" - "$WORK/subset.json" "$WORK/predictions" "$WORK/results.json" <<'PY'
-import json, os, sys
-coco = json.load(open(sys.argv[1]))
-results = []
-for image in coco['images']:
-    for pose in json.load(open(os.path.join(sys.argv[2], image['file_name'] + '.predictions.json'))):
-        results.append({'image_id': image['id'], 'category_id': 1, 'keypoints': pose['keypoints'], 'score': pose['score']})
-json.dump(results, open(sys.argv[3], 'w'))
-print(len(results), 'poses on', len(coco['images']), 'images')
-PY
-"$PIFPAF" eval-coco --gt "$WORK/subset.json" --predictions "$WORK/results.json"
+# scored as openpifpaf's evaluation scores (`pifpaf eval`: its eval preprocessing, the rescale
+# the training used, not the predictor's Pillow resize, which a network fitted to four images
+# does not carry over to), square padding to the edge as in training
+"$PIFPAF" eval --dataset cocokp --checkpoint "$WORK/mini.pt" --val-annotations "$WORK/subset.json" \
+  --val-image-dir "$TRAIN_DIR" --eval-long-edge "$EDGE" --batch-size 2 -o "$WORK/mini.eval" --quiet
