@@ -1,5 +1,5 @@
 """Car and animal keypoint evaluation by pycocotools and openpifpaf, for the parity tests of
-pifpaf's ApolloCar3D and Animal-Pose evaluation (crates/pifpaf/tests/apollo_animal_eval.rs).
+pifpaf's ApolloCar3D and Animal-Pose evaluation (crates/pifpaf/tests/it/apollo_animal_eval.rs).
 
 Makes small synthetic ground truths in the COCO-style formats that openpifpaf 0.13.11's plugins
 convert their datasets to, a results list against each, and scores them:

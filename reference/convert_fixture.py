@@ -1,6 +1,6 @@
 """Raw Animal-Pose and ApolloCar3D trees and what openpifpaf 0.13.11's conversion scripts make of
 them, for the parity tests of `pifpaf convert-animalpose` and `pifpaf convert-apollo`
-(crates/pifpaf-cli/tests/convert_datasets.rs).
+(crates/pifpaf-cli/tests/it/convert_datasets.rs).
 
 Writes under OUT (default reference/fixtures/convert), about 20 KB:
 

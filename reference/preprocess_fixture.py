@@ -1,6 +1,6 @@
 """Pillow's bilinear rescale as openpifpaf's predictor applies it (RescaleAbsolute with
 --long-edge; Pillow, no OpenCV in the reference environment), for the preprocessing parity
-test of crates/pifpaf/tests/preprocess_parity.rs.
+test of crates/pifpaf/tests/it/preprocess_parity.rs.
 
 Writes OUT/<image file name>-<edge>.npy: uint8 (H, W, 3), the rescaled RGB image before padding.
 

@@ -1,5 +1,5 @@
 """TCAF encoder targets of openpifpaf 0.13.11 on frame pairs from coco-mini images, for the TCAF
-encoder parity test (crates/pifpaf/tests/tcaf_encoder_parity.rs).
+encoder parity test (crates/pifpaf/tests/it/tcaf_encoder_parity.rs).
 
 A pair is made as ../shared/reference/tracking_fixture.py makes its sequences: two same-sized
 crops of one coco-mini val image, the current frame (A) shifted by (dx, dy) pixels from the

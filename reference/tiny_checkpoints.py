@@ -1,5 +1,5 @@
 """Tiny openpifpaf checkpoints in the published format, and broken variants of them, for the
-network loader's tests (crates/pifpaf-nn/tests/hostile.rs): a ShuffleNetV2K with stage repeats
+network loader's tests (crates/pifpaf-nn/tests/it/hostile.rs): a ShuffleNetV2K with stage repeats
 (1, 1, 1) and 8-16 channels under COCO CIF/CAF heads (upsample 2), seeded random weights.
 
 Written to OUT/:

@@ -3,7 +3,7 @@
 //!
 //! The values are those of openpifpaf 0.13.11's `plugins/*/constants.py`, as its data modules put
 //! them into their CIF and CAF head metas; `reference/metas_fixture.py` dumps those metas and
-//! `tests/metadata_parity.rs` checks every [`Dataset`] against them. Skeletons are stored
+//! `tests/it/metadata_parity.rs` checks every [`Dataset`] against them. Skeletons are stored
 //! 0-based; [`PoseMeta::skeleton_one_based`] converts at the boundary to the 1-based pairs that
 //! COCO files and openpifpaf's metas use.
 //!
