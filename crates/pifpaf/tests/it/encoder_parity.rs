@@ -3,7 +3,7 @@
 //! with self-hidden keypoints, and plain ones, with and without a rescale; the same targets
 //! (CIF, CAF and the dense CAF), NaN where openpifpaf has NaN.
 
-use crate::common::{assert_targets, ground_truth};
+use crate::common::{assert_targets, ground_truth, json_cases};
 
 use std::path::{Path, PathBuf};
 
@@ -27,12 +27,7 @@ fn cif_and_caf_targets_equal_openpifpafs() {
     let caf = CafEncoder::new(&heads.caf, &heads.cif.pose);
     let dense = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), true).unwrap().dense.unwrap();
     let dense = CafEncoder::dense(&dense, &heads.caf, &heads.cif.pose);
-    let mut cases: Vec<PathBuf> = std::fs::read_dir(fixtures())
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-        .collect();
-    cases.sort();
+    let cases = json_cases(&fixtures());
     let mut kinds = std::collections::BTreeSet::new();
     for case in &cases {
         let json: Value = serde_json::from_str(&std::fs::read_to_string(case).unwrap()).unwrap();

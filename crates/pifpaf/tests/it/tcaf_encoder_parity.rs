@@ -4,7 +4,7 @@
 //! hidden keypoints, a rescaled pair, people missing from one frame, keypoint-less people, and a
 //! crowd with a wide pad; the same targets, NaN where openpifpaf has NaN.
 
-use crate::common::{assert_targets, ground_truth};
+use crate::common::{assert_targets, ground_truth, json_cases};
 
 use std::path::{Path, PathBuf};
 
@@ -28,12 +28,7 @@ fn frame(annotations: &Value) -> Vec<TrackedGroundTruth> {
 fn tcaf_targets_equal_openpifpafs() {
     let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(16, 2).unwrap());
     let encoder = TcafEncoder::new(&heads.tcaf, &heads.cif.pose);
-    let mut cases: Vec<PathBuf> = std::fs::read_dir(fixtures())
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-        .collect();
-    cases.sort();
+    let cases = json_cases(&fixtures());
     let mut kinds = std::collections::BTreeSet::new();
     let mut masked_by_valid_area = false;
     for case in &cases {

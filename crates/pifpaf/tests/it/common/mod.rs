@@ -26,3 +26,14 @@ pub fn ground_truth(a: &Value) -> GroundTruth {
         iscrowd: a["iscrowd"].as_u64().unwrap() != 0,
     }
 }
+
+/// The `.json` case files of a fixture folder, in name order.
+pub fn json_cases(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut cases: Vec<_> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    cases.sort();
+    cases
+}
