@@ -12,8 +12,8 @@ use pifpaf::dataset::multi::{DatasetWeights, TrainingSet, schedule};
 use pifpaf::headmeta::HeadMeta;
 use pifpaf::metadata::Dataset;
 use pifpaf_nn::loss::{LossConfig, MultiHeadLoss};
-use pifpaf_nn::train::{LrSchedule, OptimizerConfig, StepReport, TrainConfig, Trainer};
-use pifpaf_nn::{Device, LoadOptions, Network, factory};
+use pifpaf_nn::train::{DataParallel, LrSchedule, OptimizerConfig, StepReport, TrainConfig, Trainer};
+use pifpaf_nn::{Device, DeviceName, LoadOptions, Network, factory};
 use serde_json::json;
 
 use crate::train_data::{DataArgs, DataSettings};
@@ -62,9 +62,17 @@ pub struct Args {
     /// (openpifpaf's eval preprocessing and decoder; single-image networks).
     #[arg(long)]
     val_coco_ap: bool,
-    /// Images per batch.
+    /// Images per batch (per device with `--devices`, as openpifpaf's `--ddp`).
     #[arg(long, default_value_t = 8)]
     batch_size: usize,
+    /// The device to train on: `auto` (CUDA in a build with `--features cuda`, else the
+    /// CPU), `cpu`, `cuda`, `cuda:N`, `tch` or `tch-cuda:N` (`--features tch`).
+    #[arg(long, default_value = "auto")]
+    device: String,
+    /// Data-parallel training on these devices (`cuda:0,cuda:1`): a replica of the network
+    /// each, `--batch-size` images each per step, the gradients averaged by burn's all-reduce.
+    #[arg(long, conflicts_with = "device")]
+    devices: Option<String>,
     /// Learning rate.
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
@@ -176,10 +184,17 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 || args.stride_apply == 0 {
         bail!("--batch-size, --epochs, --val-interval and --stride-apply must be at least 1");
     }
+    let names = match &args.devices {
+        Some(list) => DeviceName::parse_list(list)?,
+        None => vec![args.device.parse()?],
+    };
+    DataParallel::check_devices(&names)?;
     let weights = DatasetWeights::new(&args.dataset_weights, sets.len())?;
     args.data.check(&sets)?;
     let settings = sets.iter().map(|&set| args.data.resolve(set)).collect::<Result<Vec<_>>>()?;
-    let device = Device::default().autodiff();
+    let device = names[0].device()?.autodiff();
+    // the batch of a step, split among the devices
+    let step_batch = args.batch_size * names.len();
     let resumed = args.resume.then(|| State::read(&args.out)).transpose()?;
     let unfolded = LoadOptions { fold_batchnorm: false };
     let network = match (&resumed, &args.checkpoint) {
@@ -205,9 +220,9 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         .collect::<Result<Vec<_>>>()?;
     let mut batches = Vec::with_capacity(parts.len());
     for part in &parts {
-        let n = part.train.len() / args.batch_size;
+        let n = part.train.len() / step_batch;
         if n == 0 {
-            bail!("{}: {} training images make no batch of {}", part.set, part.train.len(), args.batch_size);
+            bail!("{}: {} training images make no batch of {step_batch}", part.set, part.train.len());
         }
         batches.push(n);
     }
@@ -247,7 +262,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         ema_decay: args.ema,
         stride_apply: args.stride_apply,
     };
-    let mut trainer = Trainer::new(network, loss, config, steps_per_epoch)?;
+    let mut trainer = DataParallel::new(network, loss, config, steps_per_epoch, &names)?;
     let mut first_epoch = 0;
     if let Some(state) = &resumed {
         if state.steps_per_epoch != steps_per_epoch || state.seed != args.seed {
@@ -269,26 +284,31 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         first_epoch = state.epoch;
     }
     let mut log = Log::open(&args.out, resumed.is_some())?;
-    log.write(&json!({"type": "config", "field_names": trainer.loss().names(), "resumed_at_epoch": first_epoch, "args": format!("{args:?}")}))?;
+    log.write(&json!({"type": "config", "field_names": trainer.main().loss().names(), "resumed_at_epoch": first_epoch, "args": format!("{args:?}")}))?;
 
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((steps_per_epoch * args.epochs) as u64) };
     bar.set_position((steps_per_epoch * first_epoch) as u64);
     let style = ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg} {elapsed} ({eta} left)");
     bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
-    let device = trainer.network().device().inner();
-    let n_losses = trainer.loss().names().len();
+    let devices = trainer.devices();
+    let n_losses = trainer.main().loss().names().len();
     for epoch in first_epoch..args.epochs {
         bar.set_prefix(format!("epoch {}/{}", epoch + 1, args.epochs));
         trainer.start_epoch();
         let started = Instant::now();
         let mut means = Means::new(n_losses);
         let mut last = Instant::now();
-        let mut loaders = loaders(&parts, &order, |part| Some(&part.train), (args.batch_size, args.seed), epoch, true);
+        let mut loaders = loaders(&parts, &order, |part| Some(&part.train), (step_batch, args.seed), epoch, true);
         for (i, &d) in order.iter().enumerate() {
             let batch = next_batch(&mut loaders[d], &parts[d])?;
             let data_time = last.elapsed().as_secs_f64();
-            let (images, targets) = parts[d].tensors(&batch, &heads, &device)?;
-            let report = trainer.train_step(images, &targets)?;
+            let shards = batch.split(devices.len())?;
+            let shards = shards
+                .iter()
+                .zip(&devices)
+                .map(|(shard, device)| parts[d].tensors(shard, &heads, device))
+                .collect::<Result<Vec<_>>>()?;
+            let report = trainer.train_step(shards)?;
             means.add(&report);
             bar.set_message(format!("loss {:.3}", report.loss));
             bar.inc(1);
@@ -301,20 +321,21 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             last = Instant::now();
         }
         let checkpoint = epoch_path(&args.out, epoch + 1);
-        trainer.save(&checkpoint)?;
+        trainer.main().save(&checkpoint)?;
         log.write(&json!({
             "type": "train-epoch", "epoch": epoch + 1, "loss": round(means.total / steps_per_epoch as f64),
             "head_losses": means.heads(), "time": round(started.elapsed().as_secs_f64()),
             "checkpoint": checkpoint.display().to_string(),
         }))?;
         if (epoch + 1) % args.val_interval == 0 && parts.iter().any(|p| p.val.is_some()) {
-            let mut line = validate(&trainer, &parts, &weights, &heads, args, epoch, &device)?;
+            let mut line = validate(trainer.main(), &parts, &weights, &heads, (step_batch, args), epoch, &devices[0])?;
             line["epoch"] = json!(epoch + 1);
             let first = &parts[0];
             if args.val_coco_ap
                 && let Some((annotations, image_dir)) = &first.data.val
             {
-                let evaluated = val_coco_ap(&checkpoint, first.set.dataset(), annotations, image_dir, &first.data)?;
+                let evaluated =
+                    val_coco_ap(&checkpoint, first.set.dataset(), annotations, image_dir, &first.data, &devices[0])?;
                 line["coco_stats"] = json!(evaluated.stats);
                 line["coco_text_labels"] = json!(evaluated.names);
                 bar.suspend(|| {
@@ -327,7 +348,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         // training mode): a resumed run goes on from where this one would
         let state = State {
             epoch: epoch + 1,
-            step: trainer.step(),
+            step: trainer.main().step(),
             steps_per_epoch,
             seed: args.seed,
             dataset: Some(args.dataset.clone()),
@@ -335,7 +356,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
             params: suffixed(&checkpoint, ".state"),
             optimizer: suffixed(&checkpoint, ".optim"),
         };
-        trainer.save_state(&state.params, &state.optimizer)?;
+        trainer.main().save_state(&state.params, &state.optimizer)?;
         state.write(&args.out)?;
         if epoch > 0 {
             let previous = epoch_path(&args.out, epoch);
@@ -347,7 +368,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     std::fs::copy(epoch_path(&args.out, args.epochs), &args.out)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     if !quiet {
-        eprintln!("wrote {} ({} batches)", args.out.display(), trainer.step());
+        eprintln!("wrote {} ({} batches)", args.out.display(), trainer.main().step());
     }
     Ok(())
 }
@@ -360,7 +381,7 @@ fn validate(
     parts: &[Part],
     weights: &DatasetWeights,
     heads: &[HeadMeta],
-    args: &Args,
+    (batch_size, args): (usize, &Args),
     epoch: usize,
     device: &Device,
 ) -> Result<serde_json::Value> {
@@ -368,11 +389,11 @@ fn validate(
     let validated: Vec<usize> = (0..parts.len()).filter(|&i| parts[i].val.is_some()).collect();
     let shares: Vec<f64> = validated.iter().map(|&i| weights.values()[i]).collect();
     let batches: Vec<usize> =
-        validated.iter().map(|&i| parts[i].val.as_ref().map_or(0, |v| v.len() / args.batch_size)).collect();
+        validated.iter().map(|&i| parts[i].val.as_ref().map_or(0, |v| v.len() / batch_size)).collect();
     let mut order: Vec<usize> =
         schedule(&batches, &DatasetWeights::new(&shares, shares.len())?).into_iter().map(|k| validated[k]).collect();
     order.truncate(args.val_batches.unwrap_or(usize::MAX));
-    let mut loaders = loaders(parts, &order, |part| part.val.as_ref(), (args.batch_size, args.seed), epoch, false);
+    let mut loaders = loaders(parts, &order, |part| part.val.as_ref(), (batch_size, args.seed), epoch, false);
     let mut means = Means::new(trainer.loss().names().len());
     for &d in &order {
         let batch = next_batch(&mut loaders[d], &parts[d])?;
@@ -422,8 +443,9 @@ fn val_coco_ap(
     annotations: &Path,
     image_dir: &Path,
     data: &DataSettings,
+    device: &Device,
 ) -> Result<crate::evaluate::Evaluated> {
-    let network = Network::from_checkpoint(checkpoint, &Device::default(), LoadOptions::default())?;
+    let network = Network::from_checkpoint(checkpoint, device, LoadOptions::default())?;
     if network.shell.tcaf().is_some() {
         bail!("--val-coco-ap: for single-image networks (a tracking network is evaluated on sequences)");
     }

@@ -30,6 +30,9 @@ pub enum Error {
     /// Training cannot go on: targets that do not fit the heads, a loss that is not finite.
     #[error("training: {0}")]
     Training(String),
+    /// A device name this build has no device for, or devices that cannot train together.
+    #[error("{0}")]
+    Device(String),
     /// An input tensor does not fit the network.
     #[error("{what}: {reason}")]
     Input {

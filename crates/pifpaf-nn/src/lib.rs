@@ -6,6 +6,7 @@
 //! graph: every hyper-parameter (strides, paddings, groups, epsilons) is read as saved.
 #![warn(missing_docs)]
 
+pub mod device;
 mod error;
 pub mod factory;
 pub mod head;
@@ -21,5 +22,6 @@ pub mod train;
 pub mod zoo;
 
 pub use burn::tensor::{Device, Tensor, TensorData};
+pub use device::DeviceName;
 pub use error::{Error, Result};
 pub use model::{Head, LoadOptions, Network, Shell};

@@ -181,13 +181,13 @@ impl Default for LoadOptions {
 }
 
 /// A network and the head metas it was trained with.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Network {
     /// The modules.
     pub shell: Shell,
     /// The head metas, one per head, in head order.
     pub heads: Vec<HeadMeta>,
-    device: Device,
+    pub(crate) device: Device,
     /// What the network was built from, to save it again: module tree, head metas as saved,
     /// source name, and the PyTorch name of every parameter (empty when folded).
     tree: ModuleTree,

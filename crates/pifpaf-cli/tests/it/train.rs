@@ -110,6 +110,8 @@ fn training_lowers_the_loss_and_writes_checkpoints_predict_loads() {
         &[
             "--epochs",
             "4",
+            "--device",
+            "cpu",
             "--cocokp-no-augmentation",
             "--lr",
             "0.001",
@@ -200,6 +202,10 @@ fn bad_training_inputs_fail_with_one_line() {
         (&empty, &["--batch-size", "0"][..], "batch-size"),
         (&empty, &["--cocokp-blur", "2"][..], "--cocokp-blur 2: not a probability"),
         (&empty, &["--orientation-invariant", "1.5"][..], "not a probability"),
+        (&empty, &["--device", "gpu"][..], "unknown device \"gpu\""),
+        (&empty, &["--device", "cuda:1"][..], "built without the `cuda` feature"),
+        (&empty, &["--devices", "cuda:0,cuda:0"][..], "names cuda:0 twice"),
+        (&empty, &["--devices", "cpu,cuda:1"][..], "only between CUDA devices (cpu has none)"),
     ] {
         let args = train_args(annotations, &out, extra);
         let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());

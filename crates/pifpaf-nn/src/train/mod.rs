@@ -5,6 +5,7 @@
 //! summed since the last one, and the parameter average that validation and the saved
 //! checkpoints use.
 
+pub mod data_parallel;
 pub mod ema;
 pub mod schedule;
 
@@ -16,8 +17,9 @@ use burn::optim::momentum::MomentumConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, SgdConfig};
 use burn::tensor::Tensor;
 
-use crate::loss::{HeadTargets, MultiHeadLoss};
+use crate::loss::{HeadTargets, Losses, MultiHeadLoss};
 use crate::{Error, Network, Result, Shell};
+pub use data_parallel::DataParallel;
 pub use ema::Ema;
 pub use schedule::LrSchedule;
 
@@ -201,13 +203,24 @@ impl Trainer {
     /// - `images`: `[batch, 3, height, width]`, normalized; for a tracking network
     ///   `[2 batch, ...]`, frame pairs ([`Shell::forward_raw`])
     pub fn train_step(&mut self, images: Tensor<4>, targets: &[Option<HeadTargets>]) -> Result<StepReport> {
+        let losses = self.losses(images, targets)?;
+        Ok(self.apply(losses))
+    }
+
+    /// The first half of [`train_step`](Self::train_step): the forward pass and the losses,
+    /// with the current parameters.
+    fn losses(&self, images: Tensor<4>, targets: &[Option<HeadTargets>]) -> Result<Losses> {
         self.check_batch(&images, targets)?;
-        let lr = self.config.schedule.lr(self.step, self.steps_per_epoch);
         let images = images.to_device(&self.network.device());
         let mask: Vec<bool> = targets.iter().map(Option::is_some).collect();
         let outputs = self.network.shell.forward_raw(images, Some(&mask));
-        let losses = self.loss.forward(outputs, targets)?;
-        let loss = losses.total_value;
+        self.loss.forward(outputs, targets)
+    }
+
+    /// The second half of [`train_step`](Self::train_step): back-propagation, the gradients'
+    /// accumulation and, when due, the optimizer step and the average.
+    fn apply(&mut self, losses: Losses) -> StepReport {
+        let lr = self.config.schedule.lr(self.step, self.steps_per_epoch);
         let grads = GradientsParams::from_grads(losses.total.backward(), &self.network.shell);
         let mut accumulate = Accumulate {
             sum: self.pending.take().unwrap_or_default(),
@@ -229,7 +242,7 @@ impl Trainer {
         }
         self.step += 1;
         self.epoch_batch += 1;
-        Ok(StepReport { loss, head_losses: losses.values, lr, applied })
+        StepReport { loss: losses.total_value, head_losses: losses.values, lr, applied }
     }
 
     /// The losses of a batch without training (validation), with the averaged parameters;

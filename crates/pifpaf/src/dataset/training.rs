@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, sync_channel};
 use std::thread::JoinHandle;
 
-use ndarray::{Array4, Array5, Axis};
+use ndarray::{Array4, Array5, Axis, Slice};
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -92,6 +92,39 @@ pub struct Batch {
     pub targets: Vec<Array5<f32>>,
     /// The images' ids.
     pub image_ids: Vec<u64>,
+}
+
+impl Batch {
+    /// The batch in `n` equal shares of consecutive samples, a pair's two frames together: the
+    /// shards of data-parallel training, one per device (openpifpaf's `DistributedSampler` gives
+    /// each process its own samples).
+    pub fn split(&self, n: usize) -> Result<Vec<Batch>> {
+        let samples = self.image_ids.len();
+        if n == 0 || !samples.is_multiple_of(n) || !self.shape[0].is_multiple_of(samples.max(1)) {
+            return Err(Error::invalid(
+                "batch",
+                format!("{samples} samples ({} images) do not split into {n} equal shards", self.shape[0]),
+            ));
+        }
+        let m = samples / n;
+        let floats = self.images.len() / samples;
+        let frames = self.shape[0] / samples;
+        Ok((0..n)
+            .map(|k| {
+                let range = k * m..(k + 1) * m;
+                Batch {
+                    images: self.images[range.start * floats..range.end * floats].to_vec(),
+                    shape: [frames * m, self.shape[1], self.shape[2], self.shape[3]],
+                    targets: self
+                        .targets
+                        .iter()
+                        .map(|t| t.slice_axis(Axis(0), Slice::from(range.clone())).to_owned())
+                        .collect(),
+                    image_ids: self.image_ids[range].to_vec(),
+                }
+            })
+            .collect())
+    }
 }
 
 impl TrainingData {
@@ -383,5 +416,40 @@ impl Iterator for Loader {
                 None
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Four frame pairs: sample `s`, frame `f` has every value `10 s + f`; its targets `s`.
+    fn pairs() -> Batch {
+        let images = (0..4).flat_map(|s| (0..2).flat_map(move |f| vec![(10 * s + f) as f32; 3 * 2 * 2])).collect();
+        let targets = vec![Array5::from_shape_fn((4, 2, 3, 1, 1), |(s, ..)| s as f32)];
+        Batch { images, shape: [8, 3, 2, 2], targets, image_ids: vec![7, 8, 9, 10] }
+    }
+
+    #[test]
+    fn shards_keep_a_pairs_frames_together_and_join_to_the_batch() {
+        let batch = pairs();
+        let shards = batch.split(2).unwrap();
+        assert_eq!(shards.len(), 2);
+        assert_eq!(shards[1].shape, [4, 3, 2, 2]);
+        assert_eq!(shards[1].image_ids, [9, 10]);
+        assert_eq!(shards[1].images[0], 20.0);
+        assert_eq!(shards[1].images[12], 21.0);
+        assert_eq!(shards[1].targets[0].index_axis(Axis(0), 0).iter().next(), Some(&2.0));
+        let images: Vec<f32> = shards.iter().flat_map(|s| s.images.iter().copied()).collect();
+        assert_eq!(images, batch.images);
+        let views: Vec<_> = shards.iter().map(|s| s.targets[0].view()).collect();
+        assert_eq!(ndarray::concatenate(Axis(0), &views).unwrap(), batch.targets[0]);
+        assert_eq!(batch.split(1).unwrap(), std::slice::from_ref(&batch));
+    }
+
+    #[test]
+    fn uneven_shards_are_an_error() {
+        assert!(pairs().split(3).is_err());
+        assert!(pairs().split(0).is_err());
     }
 }
