@@ -196,3 +196,56 @@ impl<'a> CafScored<'a> {
         Self { forward: above(&self.forward), backward: above(&self.backward) }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::decoder::cif_hr::CifHrConfig;
+    use crate::headmeta::FieldLayout;
+    use crate::metadata::Dataset;
+
+    /// Every association scored when read, in an order unlike the cells', has openpifpaf's
+    /// up-front score: its confidence times `floor + (1 - floor) * map` at the target, with the
+    /// whole map summed (no bound, no memo), kept where above the threshold.
+    #[test]
+    fn lazy_scores_are_the_up_front_scores() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/reference/fixtures/decoder/val-801-noise05/139/fields.npz");
+        let fields = crate::fields::read_npz(&path, &["cif", "caf"]).unwrap();
+        let cif = FieldView::new(fields[0].view(), FieldLayout::cif(17), "cif").unwrap();
+        let caf = FieldView::new(fields[1].view(), FieldLayout::caf(19), "caf").unwrap();
+        let hr_config = CifHrConfig { threshold: 0.1, ..CifHrConfig::default() };
+        let hr = (0..17).map(|f| CifHrField::new(&cif, f, &cif.active_cells(f, 0.1).unwrap(), 8, &hr_config));
+        let hr = CifHr::new(hr.collect());
+        let skeleton = Dataset::CocoKp.pose().skeleton;
+        for threshold in [0.3, 0.001] {
+            let config = CafScoreConfig { threshold, cif_floor: 0.1, rescore: true };
+            let scored = CafScored::new(&[caf], 8, skeleton, &hr, &config, false).unwrap();
+            let (mut kept, mut dropped) = (0, 0);
+            for (k, &(from, to)) in skeleton.iter().enumerate() {
+                for (list, target) in [(&scored.forward[k], to), (&scored.backward[k], from)] {
+                    for i in (0..list.list().len()).rev() {
+                        let a = list.list()[i];
+                        let value = hr.value(target, a.x2, a.y2).map_or(0.0, f64::from);
+                        let expected = (f64::from(a.c) * (0.1 + 0.9 * value)) as f32;
+                        let expected = (f64::from(expected) > threshold).then_some(expected);
+                        assert_eq!(list.score(i), expected, "connection {k}, association {i}");
+                        assert_eq!(list.score(i), expected, "read again");
+                        kept += usize::from(expected.is_some());
+                        dropped += usize::from(expected.is_none());
+                    }
+                }
+            }
+            assert!(kept >= 10 && dropped >= 10, "threshold {threshold}: {kept} kept, {dropped} dropped");
+        }
+        // force-complete's two passes: scoring at 0.001 and keeping what 0.3 keeps
+        let config = |threshold| CafScoreConfig { threshold, cif_floor: 0.1, rescore: true };
+        let low = CafScored::new(&[caf], 8, skeleton, &hr, &config(0.001), false).unwrap();
+        let high = CafScored::new(&[caf], 8, skeleton, &hr, &config(0.3), false).unwrap();
+        let above = low.above(0.3);
+        for (a, b) in above.forward.iter().chain(&above.backward).zip(high.forward.iter().chain(&high.backward)) {
+            assert_eq!(a.list(), b.list());
+            assert!((0..a.list().len()).all(|i| a.score(i) == b.score(i)));
+        }
+    }
+}
