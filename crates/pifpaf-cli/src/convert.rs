@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use pifpaf::checkpoint::saved::SavedModel;
-use pifpaf_nn::{Device, LoadOptions, Network};
+use pifpaf_nn::{LoadOptions, Network};
 
 use crate::network::NetworkArgs;
 
@@ -21,12 +21,13 @@ pub struct Args {
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
+    let device = args.network.device()?;
     let path = args.network.resolve(quiet)?;
     // the network must build from the checkpoint before it is written out
-    Network::from_checkpoint(&path, &Device::default(), LoadOptions { fold_batchnorm: false })?;
+    Network::from_checkpoint(&path, &device, LoadOptions { fold_batchnorm: false })?;
     let mut saved = SavedModel::open(&path)?;
     saved.save_safetensors(&args.output)?;
-    Network::from_checkpoint(&args.output, &Device::default(), LoadOptions { fold_batchnorm: false })
+    Network::from_checkpoint(&args.output, &device, LoadOptions { fold_batchnorm: false })
         .with_context(|| format!("the written {} does not load back", args.output.display()))?;
     if !quiet {
         eprintln!("wrote {} ({} tensors of {})", args.output.display(), saved.tensors().len(), path.display());

@@ -1,9 +1,9 @@
-//! The network flags shared by `fields`, `predict` and `bench forward`, and loading the
-//! network they name.
+//! The network flags shared by `fields`, `predict`, `video`, `eval` and `bench forward`, and
+//! loading the network they name on the device they name.
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
-use pifpaf_nn::{Device, LoadOptions, Network, zoo};
+use pifpaf_nn::{Device, DeviceName, LoadOptions, Network, zoo};
 
 /// Which checkpoint to run.
 #[derive(Debug, Clone, clap::Args)]
@@ -13,17 +13,27 @@ pub struct NetworkArgs {
     /// (.safetensors).
     #[arg(long, default_value = "shufflenetv2k16")]
     pub checkpoint: String,
+    /// The device to run the network on: `auto` (CUDA in a build with `--features cuda`, else
+    /// the CPU), `cpu`, `cuda`, `cuda:N`, `tch` or `tch-cuda:N` (`--features tch`).
+    #[arg(long, default_value = "auto")]
+    pub device: String,
 }
 
 impl NetworkArgs {
     /// Resolves the checkpoint (downloading it with a progress bar if needed) and loads it for
-    /// inference (BatchNorm folded) on the default device.
+    /// inference (BatchNorm folded) on `--device`.
     pub fn load(&self, quiet: bool) -> Result<Network> {
+        let device = self.device()?;
         let path = self.resolve(quiet)?;
         let started = std::time::Instant::now();
-        let network = Network::from_checkpoint(&path, &Device::default(), LoadOptions::default())?;
+        let network = Network::from_checkpoint(&path, &device, LoadOptions::default())?;
         tracing::info!("loaded {} in {:.2?}", path.display(), started.elapsed());
         Ok(network)
+    }
+
+    /// The device `--device` names.
+    pub fn device(&self) -> Result<Device> {
+        Ok(self.device.parse::<DeviceName>()?.device()?)
     }
 
     /// The local file of the checkpoint, downloaded with a progress bar if needed.

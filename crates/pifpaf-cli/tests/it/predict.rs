@@ -39,7 +39,8 @@ fn predict_matches_openpifpaf_on_the_detector_fixture() {
         .collect();
     let out = temp_dir("detector");
     let checkpoint = fixture.join("shufflenetv2k16-detector.pkl");
-    let mut args = vec!["predict", "--checkpoint", checkpoint.to_str().unwrap(), "--long-edge", "321"];
+    let mut args =
+        vec!["predict", "--checkpoint", checkpoint.to_str().unwrap(), "--long-edge", "321", "--device", "cpu"];
     args.extend(["--json-output", out.to_str().unwrap(), "--image-output", out.to_str().unwrap()]);
     args.extend(images.iter().map(String::as_str));
     let output = pifpaf(&args);
@@ -175,6 +176,12 @@ fn bad_images_are_reported_and_the_others_go_on() {
         assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
         assert!(stderr.contains(needle), "{stderr}");
     }
+    // a device this build has not (the CI builds without `--features cuda`), before any work
+    let output = pifpaf(&["predict", "--checkpoint", checkpoint, "--device", "cuda:1", good.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("device cuda:1: this pifpaf is built without the `cuda` feature"), "{stderr}");
     let broken = tiny().join("shape-mismatch.pkl");
     let output = pifpaf(&["predict", "--checkpoint", broken.to_str().unwrap(), good.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&output.stderr);
