@@ -9,6 +9,7 @@
 //! statistics; the first replica's parameters, statistics and average are what validation and
 //! the checkpoints use. On one device this is the plain [`Trainer`].
 
+use std::panic::AssertUnwindSafe;
 use std::sync::Barrier;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -129,7 +130,9 @@ impl DataParallel {
                 .map(|(replica, (images, targets))| {
                     let (barrier, failed) = (&barrier, &failed);
                     scope.spawn(move || {
-                        let losses = replica.losses(images, &targets);
+                        // a panic (out of device memory, say) must still reach the barrier
+                        let losses = std::panic::catch_unwind(AssertUnwindSafe(|| replica.losses(images, &targets)))
+                            .unwrap_or_else(|_| Err(Error::Training("the forward pass panicked".into())));
                         failed.fetch_or(losses.is_err(), Ordering::SeqCst);
                         barrier.wait();
                         match losses {
