@@ -163,26 +163,29 @@ impl<'a> FieldView<'a> {
         let flag = |c: f32| (c.to_bits() & 0x7fff_ffff) >= threshold_bits;
         let mut active = Vec::with_capacity(256);
         let mut non_finite = false;
-        let mut visit = |offset: usize, chunk: &[f32]| {
-            let (mut hits, mut bad) = (0u32, false);
+        // The cells of a chunk at or above threshold, as bits, and whether one is not finite:
+        // on a fixed-size chunk, in compares the compiler vectorizes.
+        let mut visit = |offset: usize, chunk: &[f32; 16], n: usize| {
+            let mut hits = 0u16;
             for (k, &c) in chunk.iter().enumerate() {
-                hits |= u32::from(c >= threshold) << k;
-                bad |= !c.is_finite();
+                hits |= u16::from(c >= threshold) << k;
             }
-            non_finite |= bad;
+            non_finite |= chunk.iter().fold(false, |bad, c| bad | !c.is_finite());
+            let mut hits = u32::from(hits) & ((1u32 << n) - 1);
             while hits != 0 {
                 active.push(offset as u32 + hits.trailing_zeros());
                 hits &= hits - 1;
             }
         };
-        let chunks = confidence.chunks_exact(16);
-        let tail = chunks.remainder();
-        for (index, chunk) in chunks.enumerate() {
+        let (chunks, tail) = confidence.as_chunks::<16>();
+        for (index, chunk) in chunks.iter().enumerate() {
             if chunk.iter().fold(false, |hit, &c| hit | flag(c)) {
-                visit(index * 16, chunk);
+                visit(index * 16, chunk, 16);
             }
         }
-        visit(confidence.len() - tail.len(), tail);
+        let mut last = [0.0; 16];
+        last[..tail.len()].copy_from_slice(tail);
+        visit(confidence.len() - tail.len(), &last, tail.len());
         if non_finite {
             let cell = confidence.iter().position(|c| !c.is_finite()).unwrap_or(0);
             return Err(self.non_finite(f, self.layout.confidence(0), cell));
