@@ -346,7 +346,7 @@ fn run_posetrack(args: &Args, quiet: bool) -> Result<()> {
     let network = args.network.load(quiet)?;
     let progress = progress_bar(quiet)?;
     let evaluation = crate::evaluate_posetrack::PoseTrackEvaluation {
-        files: crate::evaluate_posetrack::sequence_files(&args.posetrack2018_eval_annotations)?,
+        files: pifpaf::dataset::posetrack::sequence_files(&args.posetrack2018_eval_annotations)?,
         data_root: &args.posetrack2018_data_root,
         long_edge: (long_edge > 0).then_some(long_edge),
         decoder: args.decoder.config(),

@@ -15,7 +15,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use pifpaf::dataset::posetrack::read_sequence_file;
 use pifpaf::decoder::CifCafConfig;
@@ -77,28 +77,6 @@ impl PoseTrackEvaluated {
             self.ap, self.tracking
         )
     }
-}
-
-/// The sequence files of `pattern`: a file, a folder's `*.json` files, or `DIR/*.json`
-/// (openpifpaf's glob), in name order.
-pub fn sequence_files(pattern: &Path) -> Result<Vec<PathBuf>> {
-    let name = pattern.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-    let (dir, suffix) = match name.strip_prefix('*') {
-        Some(suffix) if !suffix.contains('*') => (pattern.parent().unwrap_or(Path::new(".")), suffix),
-        Some(_) => bail!("{}: only DIR/*SUFFIX patterns are read", pattern.display()),
-        None if pattern.is_dir() => (pattern, ".json"),
-        None => return Ok(vec![pattern.to_owned()]),
-    };
-    let entries = std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?;
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(suffix)))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        bail!("{}: no sequence files", pattern.display());
-    }
-    Ok(files)
 }
 
 /// openpifpaf's PoseTrack evaluation of `network` (see the module docs).

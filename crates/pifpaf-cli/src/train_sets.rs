@@ -3,10 +3,10 @@
 //! validation data encoded for those heads only.
 
 use std::ops::Range;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use pifpaf::augment::AugmentConfig;
 use pifpaf::augment::pair::PairConfig;
 use pifpaf::dataset::coco::CocoKeypoints;
@@ -216,7 +216,7 @@ fn open(
     let training = match (set.dataset(), transforms) {
         // PoseTrack: the sequence files (a folder of them, or one) and the data root
         (Dataset::PoseTrack, Transforms::Pairs(config)) => {
-            let files = sequence_files(annotations)?;
+            let files = pifpaf::dataset::posetrack::sequence_files(annotations)?;
             let pairs = PoseTrackPairs::open(&files, images, pose.n_keypoints())?;
             TrainingData::posetrack(pairs, pose, heads, config)?
         }
@@ -227,24 +227,6 @@ fn open(
         }
     };
     Ok(Arc::new(training.with_bmin(data.bmin)))
-}
-
-/// The PoseTrack sequence files of `path`: its `*.json` files in name order when it is a
-/// folder (openpifpaf's `annotations/train/*.json`), else the file itself.
-fn sequence_files(path: &Path) -> Result<Vec<PathBuf>> {
-    if !path.is_dir() {
-        return Ok(vec![path.to_owned()]);
-    }
-    let entries = std::fs::read_dir(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        bail!("{}: no .json sequence files", path.display());
-    }
-    Ok(files)
 }
 
 #[cfg(test)]

@@ -100,6 +100,29 @@ pub fn read_sequence_file(path: &Path) -> Result<SequenceFile> {
     serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
 }
 
+/// The sequence files of `pattern`: a file, a folder's `*.json` files, or `DIR/*SUFFIX`
+/// (openpifpaf's `annotations/val/*.json` glob), in name order.
+pub fn sequence_files(pattern: &Path) -> Result<Vec<PathBuf>> {
+    let what = pattern.display().to_string();
+    let name = pattern.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+    let (dir, suffix) = match name.strip_prefix('*') {
+        Some(suffix) if !suffix.contains('*') => (pattern.parent().unwrap_or(Path::new(".")), suffix),
+        Some(_) => return Err(Error::invalid(what, "only DIR/*SUFFIX patterns are read")),
+        None if pattern.is_dir() => (pattern, ".json"),
+        None => return Ok(vec![pattern.to_owned()]),
+    };
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(suffix)))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(Error::invalid(what, "no sequence files"));
+    }
+    Ok(files)
+}
+
 /// One frame: its image file and its people (no crowds yet), with their tracks.
 #[derive(Debug, Clone)]
 struct Frame {
@@ -248,6 +271,22 @@ fn polygon_box(xs: &[f64], ys: &[f64]) -> Option<[f32; 4]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sequence_files_are_a_file_a_folder_or_a_glob_in_name_order() {
+        let dir = std::env::temp_dir().join(format!("pifpaf-sequence-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for name in ["b.json", "a.json", "notes.txt"] {
+            std::fs::write(dir.join(name), "{}").unwrap();
+        }
+        let jsons = vec![dir.join("a.json"), dir.join("b.json")];
+        assert_eq!(sequence_files(&dir).unwrap(), jsons);
+        assert_eq!(sequence_files(&dir.join("*.json")).unwrap(), jsons);
+        assert_eq!(sequence_files(&dir.join("*.txt")).unwrap(), [dir.join("notes.txt")]);
+        assert_eq!(sequence_files(&dir.join("b.json")).unwrap(), [dir.join("b.json")]);
+        assert!(sequence_files(&dir.join("*.csv")).unwrap_err().to_string().contains("no sequence files"));
+        assert!(sequence_files(&dir.join("*a*.json")).is_err());
+    }
 
     /// A sequence of `n` 64x48 frames, people in the frames `annotated`, one track each, the
     /// first with an ignore region; written to a temp dir.
