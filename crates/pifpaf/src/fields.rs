@@ -150,9 +150,10 @@ impl<'a> FieldView<'a> {
     }
 
     /// The row-major indices of the cells of field `f` whose confidence reaches `threshold`,
-    /// after checking that every value the decoder reads there is finite: all confidences, and
-    /// the confidences, vectors and scales of those cells.
-    pub fn active_cells(&self, f: usize, threshold: f32) -> Result<Vec<u32>> {
+    /// after checking that the values read there are finite: all confidences, and at those
+    /// cells the confidences and the `read` components (a value read only at some of them is
+    /// checked there, by [`FieldView::value_at`]).
+    pub fn active_cells(&self, f: usize, threshold: f32, read: &[usize]) -> Result<Vec<u32>> {
         let confidence = self.plane(f, self.layout.confidence(0));
         // Most cells are below threshold: a branch-free test of each chunk of 16 cells, which
         // the compiler keeps in SIMD registers, skips them. It compares the bits of |c| with
@@ -190,14 +191,19 @@ impl<'a> FieldView<'a> {
             let cell = confidence.iter().position(|c| !c.is_finite()).unwrap_or(0);
             return Err(self.non_finite(f, self.layout.confidence(0), cell));
         }
-        // The spread `b` (component 0) is never read, the confidence was checked above.
-        for component in 1 + self.layout.n_confidences..self.layout.n_components() {
+        for &component in read {
             let plane = self.plane(f, component);
             if let Some(&cell) = active.iter().find(|&&cell| !plane[cell as usize].is_finite()) {
                 return Err(self.non_finite(f, component, cell as usize));
             }
         }
         Ok(active)
+    }
+
+    /// `component` of field `f` at the row-major `cell`, an error if it is not finite.
+    pub fn value_at(&self, f: usize, component: usize, cell: usize) -> Result<f32> {
+        let value = self.plane(f, component)[cell];
+        if value.is_finite() { Ok(value) } else { Err(self.non_finite(f, component, cell)) }
     }
 
     fn non_finite(&self, f: usize, component: usize, cell: usize) -> Error {
@@ -299,7 +305,8 @@ mod tests {
     fn non_finite_values_are_found_where_read() {
         let mut cif = Array4::<f32>::zeros((2, 5, 3, 40));
         let layout = FieldLayout::cif(2);
-        let active = |cif: &Array4<f32>, f| FieldView::new(cif.view(), layout, "cif").unwrap().active_cells(f, 0.1);
+        let active =
+            |cif: &Array4<f32>, f| FieldView::new(cif.view(), layout, "cif").unwrap().active_cells(f, 0.1, &[2, 3, 4]);
         assert!(active(&cif, 1).unwrap().is_empty());
         // an unread cell may hold anything
         cif[[1, 2, 1, 1]] = f32::NAN;
@@ -313,5 +320,12 @@ mod tests {
         cif[[0, 1, 2, 3]] = f32::INFINITY;
         let err = active(&cif, 0).unwrap_err().to_string();
         assert!(err.contains("inf") && err.contains("[0, 1, 2, 3]"), "{err}");
+        // a component not named is not checked, until it is read
+        cif[[1, 4, 2, 39]] = f32::NAN;
+        let view = FieldView::new(cif.view(), layout, "cif").unwrap();
+        assert_eq!(view.active_cells(1, 0.1, &[2, 3]).unwrap(), vec![41, 119]);
+        assert_eq!(view.value_at(1, 4, 41).unwrap(), 0.0);
+        let err = view.value_at(1, 4, 119).unwrap_err().to_string();
+        assert!(err.contains("NaN") && err.contains("[1, 4, 2, 39]"), "{err}");
     }
 }

@@ -70,21 +70,23 @@ impl CafScored {
             cafs.iter().flat_map(|caf| (0..caf.layout().n_fields).map(move |f| (caf, f))).collect();
         debug_assert_eq!(fields.len(), skeleton.len());
         let stride_f = stride as f32;
-        // The rescored confidence, or `None` where the map is too low for it to exceed the
-        // threshold (then the map is not summed).
-        let rescore = |target: Option<&CifHrField>, memo: &mut PixelMemo, x: f32, y: f32, c: f32| -> Option<f32> {
-            if !config.rescore {
-                return Some(c);
-            }
+        // The rescored confidence, or `None` where it does not exceed the threshold or the map
+        // is too low for it to (then the map is not summed); `min` is the map value that
+        // `c * (floor + (1 - floor) * hr) > threshold` needs hr to exceed.
+        let rescore = |target: Option<&CifHrField>, memo: &mut PixelMemo, x: f32, y: f32, c: f32, min: f64| {
             let score =
                 |hr_value: f64| (f64::from(c) * (config.cif_floor + (1.0 - config.cif_floor) * hr_value)) as f32;
-            let Some(hr) = target else { return Some(score(0.0)) };
-            // c * (floor + (1 - floor) * hr) > threshold needs hr above this
-            let min = (config.threshold / f64::from(c) - config.cif_floor) / (1.0 - config.cif_floor);
-            match hr.read(x, y, min - 1e-6, memo) {
-                Reading::Below => None,
-                Reading::Value(value) => Some(score(value.map_or(0.0, f64::from))),
-            }
+            let c = if !config.rescore {
+                c
+            } else if let Some(hr) = target {
+                match hr.read(x, y, min - 1e-6, memo) {
+                    Reading::Below => return None,
+                    Reading::Value(value) => score(value.map_or(0.0, f64::from)),
+                }
+            } else {
+                score(0.0)
+            };
+            Some(c).filter(|&c| f64::from(c) > config.threshold)
         };
         let lists = for_each_field(fields.len(), parallel, |k| -> Result<_> {
             let (caf, f) = fields[k];
@@ -92,14 +94,10 @@ impl CafScored {
             let (from, to) = skeleton[k];
             let plane = |component| caf.plane(f, component);
             let confidence = plane(layout.confidence(0));
-            let (x1, y1, x2, y2) = (
-                plane(layout.vector_x(0)),
-                plane(layout.vector_y(0)),
-                plane(layout.vector_x(1)),
-                plane(layout.vector_y(1)),
-            );
-            let (s1, s2) = (plane(layout.scale(0)), plane(layout.scale(1)));
-            let cells = caf.active_cells(f, config.threshold as f32)?;
+            let vectors = [layout.vector_x(0), layout.vector_y(0), layout.vector_x(1), layout.vector_y(1)];
+            let [x1, y1, x2, y2] = vectors.map(plane);
+            // The scales are read (and checked) only where an association is kept.
+            let cells = caf.active_cells(f, config.threshold as f32, &vectors)?;
             let (mut forward, mut backward) = (Vec::with_capacity(cells.len()), Vec::with_capacity(cells.len()));
             let (hr_from, hr_to) = (hr.field(from), hr.field(to));
             let (mut memo_from, mut memo_to) = (PixelMemo::default(), PixelMemo::default());
@@ -109,22 +107,22 @@ impl CafScored {
                 if f64::from(c) < config.threshold {
                     continue;
                 }
-                let ahead = Association {
-                    c,
-                    raw: c,
-                    x1: x1[cell] * stride_f,
-                    y1: y1[cell] * stride_f,
-                    x2: x2[cell] * stride_f,
-                    y2: y2[cell] * stride_f,
-                    s1: s1[cell] * stride_f,
-                    s2: s2[cell] * stride_f,
-                };
-                let passes = |c: f32| f64::from(c) > config.threshold;
-                if let Some(c) = rescore(hr_from, &mut memo_from, ahead.x1, ahead.y1, c).filter(|&c| passes(c)) {
-                    backward.push(Association { c, ..ahead.reversed() });
+                let min = (config.threshold / f64::from(c) - config.cif_floor) / (1.0 - config.cif_floor);
+                let (x1, y1, x2, y2) =
+                    (x1[cell] * stride_f, y1[cell] * stride_f, x2[cell] * stride_f, y2[cell] * stride_f);
+                let back = rescore(hr_from, &mut memo_from, x1, y1, c, min);
+                let ahead = rescore(hr_to, &mut memo_to, x2, y2, c, min);
+                if back.is_none() && ahead.is_none() {
+                    continue;
                 }
-                if let Some(c) = rescore(hr_to, &mut memo_to, ahead.x2, ahead.y2, c).filter(|&c| passes(c)) {
-                    forward.push(Association { c, ..ahead });
+                let s1 = caf.value_at(f, layout.scale(0), cell)? * stride_f;
+                let s2 = caf.value_at(f, layout.scale(1), cell)? * stride_f;
+                let association = Association { c, raw: c, x1, y1, x2, y2, s1, s2 };
+                if let Some(c) = back {
+                    backward.push(Association { c, ..association.reversed() });
+                }
+                if let Some(c) = ahead {
+                    forward.push(Association { c, ..association });
                 }
             }
             Ok((forward, backward))
@@ -140,5 +138,35 @@ impl CafScored {
             list.iter().filter(|a| f64::from(a.raw) >= threshold && f64::from(a.c) > threshold).copied().collect()
         };
         Self { forward: self.forward.iter().map(keep).collect(), backward: self.backward.iter().map(keep).collect() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ndarray::Array4;
+
+    use super::*;
+    use crate::headmeta::FieldLayout;
+
+    #[test]
+    fn a_scale_is_checked_where_an_association_is_kept() {
+        let config = CafScoreConfig { threshold: 0.3, cif_floor: 0.1, rescore: false };
+        let score = |caf: &Array4<f32>| {
+            let view = FieldView::new(caf.view(), FieldLayout::caf(1), "caf").unwrap();
+            CafScored::new(&[view], 8, &[(0, 1)], &CifHr::new(Vec::new()), &config, false)
+        };
+        let mut caf = Array4::<f32>::zeros((1, 8, 4, 4));
+        caf[[0, 1, 1, 2]] = 0.8;
+        caf[[0, 6, 1, 2]] = 2.0;
+        caf[[0, 7, 1, 2]] = 3.0;
+        // below threshold: never read
+        caf[[0, 6, 3, 3]] = f32::NAN;
+        let scored = score(&caf).unwrap();
+        assert_eq!(scored.forward[0].len(), 1);
+        assert_eq!((scored.forward[0][0].s1, scored.forward[0][0].s2), (16.0, 24.0));
+        assert_eq!(scored.backward[0][0].s1, 24.0);
+        caf[[0, 7, 1, 2]] = f32::INFINITY;
+        let err = score(&caf).unwrap_err().to_string();
+        assert!(err.contains("inf") && err.contains("[0, 7, 1, 2]"), "{err}");
     }
 }

@@ -127,20 +127,23 @@ impl CifHrField {
             splats.push(Splat { v: confidence[cell] / config.neighbors, x, y, sigma2: sigma * sigma, x0, y0, x1, y1 });
         }
 
-        // Copy every splat into the buckets of the grid its box overlaps.
+        // Copy every splat into the buckets of the grid its box overlaps: the ranges of bucket
+        // columns and rows of its box.
         let buckets_x = width.div_ceil(BUCKET);
-        let covered = |s: &Splat| {
-            let bx = s.x0 as usize / BUCKET..=(s.x1 as usize - 1) / BUCKET;
-            let by = s.y0 as usize / BUCKET..=(s.y1 as usize - 1) / BUCKET;
-            by.flat_map(move |y| bx.clone().map(move |x| y * buckets_x + x))
-        };
+        let covered: Vec<[u32; 4]> =
+            splats.iter().map(|s| [s.x0, s.x1 - 1, s.y0, s.y1 - 1].map(|v| v as u32 / BUCKET as u32)).collect();
         // Counting sort: count the copies per bucket, turn the counts into the end of each
         // bucket's range, then place the splats last to first so that every bucket keeps
         // insertion order; `starts[b]` ends up at the first of bucket `b`.
         let n_buckets = buckets_x * height.div_ceil(BUCKET);
         let mut starts = vec![0u32; n_buckets + 1];
-        for b in splats.iter().flat_map(covered) {
-            starts[b] += 1;
+        for &[x0, x1, y0, y1] in &covered {
+            for by in y0..=y1 {
+                let row = by as usize * buckets_x;
+                for count in &mut starts[row + x0 as usize..=row + x1 as usize] {
+                    *count += 1;
+                }
+            }
         }
         let mut end = 0;
         for start in &mut starts {
@@ -149,11 +152,14 @@ impl CifHrField {
         }
         let mut members = vec![Splat::default(); end as usize];
         let mut bounds = vec![0.0f32; n_buckets];
-        for s in splats.iter().rev() {
-            for b in covered(s) {
-                starts[b] -= 1;
-                members[starts[b] as usize] = *s;
-                bounds[b] += s.v;
+        for (s, &[x0, x1, y0, y1]) in splats.iter().zip(&covered).rev() {
+            for by in y0..=y1 {
+                let row = by as usize * buckets_x;
+                for b in row + x0 as usize..=row + x1 as usize {
+                    starts[b] -= 1;
+                    members[starts[b] as usize] = *s;
+                    bounds[b] += s.v;
+                }
             }
         }
         Self { starts, members, bounds, width, height }
@@ -328,7 +334,8 @@ mod tests {
         let cif = crate::fields::read_npz(&path, &["cif"]).unwrap().remove(0);
         let view = FieldView::new(cif.view(), FieldLayout::cif(17), "cif").unwrap();
         let config = CifHrConfig::default();
-        let fields = (0..17).map(|f| CifHrField::new(&view, f, &view.active_cells(f, 0.2).unwrap(), 8, &config));
+        let fields =
+            (0..17).map(|f| CifHrField::new(&view, f, &view.active_cells(f, 0.2, &[2, 3, 4]).unwrap(), 8, &config));
         let hr = CifHr::new(fields.collect());
         let dense = dense_reference(&cif, 8);
         let rendered = hr.render();
@@ -346,7 +353,8 @@ mod tests {
         let view = FieldView::new(cif.view(), FieldLayout::cif(17), "cif").unwrap();
         let (mut below, mut read) = (0, 0);
         for f in 0..17 {
-            let field = CifHrField::new(&view, f, &view.active_cells(f, 0.2).unwrap(), 8, &CifHrConfig::default());
+            let field =
+                CifHrField::new(&view, f, &view.active_cells(f, 0.2, &[2, 3, 4]).unwrap(), 8, &CifHrConfig::default());
             let mut memo = PixelMemo::default();
             for y in 0..field.height {
                 for x in 0..field.width {
@@ -378,7 +386,8 @@ mod tests {
             }
         }
         let view = FieldView::new(cif.view(), FieldLayout::cif(1), "cif").unwrap();
-        let field = CifHrField::new(&view, 0, &view.active_cells(0, 0.3).unwrap(), 8, &CifHrConfig::default());
+        let field =
+            CifHrField::new(&view, 0, &view.active_cells(0, 0.3, &[2, 3, 4]).unwrap(), 8, &CifHrConfig::default());
         assert_eq!(field.value(16.0, 16.0), Some(1.0));
         assert_eq!(dense_reference(&cif, 8)[[0, 16, 16]], 1.0);
         assert!(field.value(20.0, 16.0).unwrap() < 1.0, "at one sigma the sum stays below the clamp");
