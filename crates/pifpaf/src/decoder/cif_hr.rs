@@ -152,13 +152,16 @@ impl CifHrField {
         }
         let mut members = vec![Splat::default(); end as usize];
         let mut bounds = vec![0.0f32; n_buckets];
-        for (s, &[x0, x1, y0, y1]) in splats.iter().zip(&covered).rev() {
+        // Each splat is copied as a one-element slice: a plain copy of its 32 bytes (copied as
+        // a value, it went through the stack in overlapping parts, which stalls the stores).
+        for (s, &[x0, x1, y0, y1]) in splats.chunks_exact(1).zip(&covered).rev() {
             for by in y0..=y1 {
                 let row = by as usize * buckets_x;
                 for b in row + x0 as usize..=row + x1 as usize {
                     starts[b] -= 1;
-                    members[starts[b] as usize] = *s;
-                    bounds[b] += s.v;
+                    let at = starts[b] as usize;
+                    members[at..at + 1].copy_from_slice(s);
+                    bounds[b] += s[0].v;
                 }
             }
         }
@@ -211,7 +214,10 @@ impl CifHrField {
         let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
         // Adding the 0 of an untouched splat leaves the sum as it is, so the sum runs over the
         // touched ones in openpifpaf's order. The values of a chunk are independent and are
-        // computed before the (sequential) clamped sum.
+        // computed before the sequential sum. openpifpaf clamps at 1 after every add; the
+        // values are non-negative and float addition is monotone, so the running sum equals
+        // the clamped one until it reaches 1, and both stay at or above 1 from there: one
+        // clamp at the end gives the same value (and keeps the clamp out of the chain of adds).
         let (mut sum, mut touched) = (0.0f32, false);
         for chunk in members.chunks(8) {
             let mut values = [0.0f32; 8];
@@ -221,10 +227,10 @@ impl CifHrField {
                 touched |= hit;
             }
             for value in &values[..chunk.len()] {
-                sum = (sum + value).min(1.0);
+                sum += value;
             }
         }
-        touched.then_some(sum)
+        touched.then_some(sum.min(1.0))
     }
 }
 
