@@ -6,6 +6,7 @@
 
 use std::fs::File;
 use std::io::{Cursor, Read};
+use std::ops::Range;
 use std::path::Path;
 
 use ndarray::{Array4, ArrayView4};
@@ -153,7 +154,7 @@ impl<'a> FieldView<'a> {
     /// after checking that the values read there are finite: all confidences, and at those
     /// cells the confidences and the `read` components (a value read only at some of them is
     /// checked there, by [`FieldView::value_at`]).
-    pub fn active_cells(&self, f: usize, threshold: f32, read: &[usize]) -> Result<Vec<u32>> {
+    pub fn active_cells(&self, f: usize, threshold: f32, read: Range<usize>) -> Result<Vec<u32>> {
         let confidence = self.plane(f, self.layout.confidence(0));
         // Most cells are below threshold: a branch-free test of each chunk of 16 cells, which
         // the compiler keeps in SIMD registers, skips them. It compares the bits of |c| with
@@ -191,7 +192,7 @@ impl<'a> FieldView<'a> {
             let cell = confidence.iter().position(|c| !c.is_finite()).unwrap_or(0);
             return Err(self.non_finite(f, self.layout.confidence(0), cell));
         }
-        for &component in read {
+        for component in read {
             let plane = self.plane(f, component);
             if let Some(&cell) = active.iter().find(|&&cell| !plane[cell as usize].is_finite()) {
                 return Err(self.non_finite(f, component, cell as usize));
@@ -305,8 +306,9 @@ mod tests {
     fn non_finite_values_are_found_where_read() {
         let mut cif = Array4::<f32>::zeros((2, 5, 3, 40));
         let layout = FieldLayout::cif(2);
-        let active =
-            |cif: &Array4<f32>, f| FieldView::new(cif.view(), layout, "cif").unwrap().active_cells(f, 0.1, &[2, 3, 4]);
+        let active = |cif: &Array4<f32>, f| {
+            FieldView::new(cif.view(), layout, "cif").unwrap().active_cells(f, 0.1, layout.regressions())
+        };
         assert!(active(&cif, 1).unwrap().is_empty());
         // an unread cell may hold anything
         cif[[1, 2, 1, 1]] = f32::NAN;
@@ -323,9 +325,9 @@ mod tests {
         // a component not named is not checked, until it is read
         cif[[1, 4, 2, 39]] = f32::NAN;
         let view = FieldView::new(cif.view(), layout, "cif").unwrap();
-        assert_eq!(view.active_cells(1, 0.1, &[2, 3]).unwrap(), vec![41, 119]);
-        assert_eq!(view.value_at(1, 4, 41).unwrap(), 0.0);
-        let err = view.value_at(1, 4, 119).unwrap_err().to_string();
+        assert_eq!(view.active_cells(1, 0.1, layout.vectors()).unwrap(), vec![41, 119]);
+        assert_eq!(view.value_at(1, layout.scale(0), 41).unwrap(), 0.0);
+        let err = view.value_at(1, layout.scale(0), 119).unwrap_err().to_string();
         assert!(err.contains("NaN") && err.contains("[1, 4, 2, 39]"), "{err}");
     }
 }

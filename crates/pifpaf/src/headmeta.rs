@@ -61,6 +61,16 @@ impl FieldLayout {
         self.vector_x(i) + 1
     }
 
+    /// Indices of every vector component, `(x, y)` pair after pair.
+    pub fn vectors(&self) -> std::ops::Range<usize> {
+        1 + self.n_confidences..1 + self.n_confidences + 2 * self.n_vectors
+    }
+
+    /// Indices of every regressed component: the vectors, then the scales.
+    pub fn regressions(&self) -> std::ops::Range<usize> {
+        1 + self.n_confidences..self.n_components()
+    }
+
     /// Index of scale `i`.
     pub fn scale(&self, i: usize) -> usize {
         debug_assert!(i < self.n_scales);
@@ -370,6 +380,8 @@ mod tests {
         assert_eq!(caf.n_components(), 8);
         assert_eq!((caf.vector_x(0), caf.vector_y(0), caf.vector_x(1), caf.vector_y(1)), (2, 3, 4, 5));
         assert_eq!((caf.scale(0), caf.scale(1)), (6, 7));
+        assert_eq!((caf.vectors(), caf.regressions()), (2..6, 2..8));
+        assert_eq!((cif.vectors(), cif.regressions()), (2..4, 2..5));
     }
 
     #[test]

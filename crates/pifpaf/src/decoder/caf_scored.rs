@@ -94,10 +94,10 @@ impl CafScored {
             let (from, to) = skeleton[k];
             let plane = |component| caf.plane(f, component);
             let confidence = plane(layout.confidence(0));
-            let vectors = [layout.vector_x(0), layout.vector_y(0), layout.vector_x(1), layout.vector_y(1)];
-            let [x1, y1, x2, y2] = vectors.map(plane);
+            let [x1, y1, x2, y2] =
+                [layout.vector_x(0), layout.vector_y(0), layout.vector_x(1), layout.vector_y(1)].map(plane);
             // The scales are read (and checked) only where an association is kept.
-            let cells = caf.active_cells(f, config.threshold as f32, &vectors)?;
+            let cells = caf.active_cells(f, config.threshold as f32, layout.vectors())?;
             let (mut forward, mut backward) = (Vec::with_capacity(cells.len()), Vec::with_capacity(cells.len()));
             let (hr_from, hr_to) = (hr.field(from), hr.field(to));
             let (mut memo_from, mut memo_to) = (PixelMemo::default(), PixelMemo::default());

@@ -340,8 +340,9 @@ mod tests {
         let cif = crate::fields::read_npz(&path, &["cif"]).unwrap().remove(0);
         let view = FieldView::new(cif.view(), FieldLayout::cif(17), "cif").unwrap();
         let config = CifHrConfig::default();
-        let fields =
-            (0..17).map(|f| CifHrField::new(&view, f, &view.active_cells(f, 0.2, &[2, 3, 4]).unwrap(), 8, &config));
+        let fields = (0..17).map(|f| {
+            CifHrField::new(&view, f, &view.active_cells(f, 0.2, view.layout().regressions()).unwrap(), 8, &config)
+        });
         let hr = CifHr::new(fields.collect());
         let dense = dense_reference(&cif, 8);
         let rendered = hr.render();
@@ -359,8 +360,13 @@ mod tests {
         let view = FieldView::new(cif.view(), FieldLayout::cif(17), "cif").unwrap();
         let (mut below, mut read) = (0, 0);
         for f in 0..17 {
-            let field =
-                CifHrField::new(&view, f, &view.active_cells(f, 0.2, &[2, 3, 4]).unwrap(), 8, &CifHrConfig::default());
+            let field = CifHrField::new(
+                &view,
+                f,
+                &view.active_cells(f, 0.2, view.layout().regressions()).unwrap(),
+                8,
+                &CifHrConfig::default(),
+            );
             let mut memo = PixelMemo::default();
             for y in 0..field.height {
                 for x in 0..field.width {
@@ -392,8 +398,13 @@ mod tests {
             }
         }
         let view = FieldView::new(cif.view(), FieldLayout::cif(1), "cif").unwrap();
-        let field =
-            CifHrField::new(&view, 0, &view.active_cells(0, 0.3, &[2, 3, 4]).unwrap(), 8, &CifHrConfig::default());
+        let field = CifHrField::new(
+            &view,
+            0,
+            &view.active_cells(0, 0.3, view.layout().regressions()).unwrap(),
+            8,
+            &CifHrConfig::default(),
+        );
         assert_eq!(field.value(16.0, 16.0), Some(1.0));
         assert_eq!(dense_reference(&cif, 8)[[0, 16, 16]], 1.0);
         assert!(field.value(20.0, 16.0).unwrap() < 1.0, "at one sigma the sum stays below the clamp");

@@ -252,9 +252,7 @@ impl CifCaf {
         // One pass over each CIF confidence plane finds the cells of both the map and the seeds.
         let read_threshold = config.cif_hr.threshold.min(config.seeds.threshold) as f32;
         let per_field = for_each_field(n_keypoints, config.parallel, |f| -> Result<_> {
-            let layout = cif.layout();
-            let cells =
-                cif.active_cells(f, read_threshold, &[layout.vector_x(0), layout.vector_y(0), layout.scale(0)])?;
+            let cells = cif.active_cells(f, read_threshold, cif.layout().regressions())?;
             let hr = CifHrField::new(&cif, f, &cells, stride, &config.cif_hr);
             let seeds = cif_seeds::field_seeds(&cif, f, &cells, stride, &hr, &config.seeds);
             Ok((hr, seeds))
