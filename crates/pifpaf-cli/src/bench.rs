@@ -7,17 +7,21 @@ use anyhow::{Context, Result};
 use pifpaf::metadata::Dataset;
 
 use pifpaf::decoder::CifCafConfig;
-use pifpaf_nn::{Device, LoadOptions, Network};
+use pifpaf_nn::{DeviceName, LoadOptions, Network, Tensor, TensorData};
 
 use crate::decode::decoder;
 
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {
-    /// Median decoder time per image over fixture cases (directories of <image>/fields.npz with
+    /// Median decoder time per image over fixture cases (directories of `<image>/fields.npz` with
     /// meta.json), single-threaded unless --parallel, reading excluded.
     Decoder(DecoderBench),
-    /// Median network forward time (eval mode, BatchNorm folded) on one input.
+    /// Median network forward time (eval mode, BatchNorm folded) on one input, the fields
+    /// copied to the host.
     Forward(ForwardBench),
+    /// Training steps per second (forward, composite loss, backward, SGD step, average) of a
+    /// checkpoint's network on synthetic images and targets.
+    TrainStep(TrainStepBench),
     /// Median time to load networks for inference, each file in turn, with the ratio to the
     /// first (e.g. a .pkl and its `pifpaf convert` .safetensors).
     Load(LoadBench),
@@ -31,14 +35,18 @@ pub struct LoadBench {
     /// Loads per file, alternating between the files.
     #[arg(long, default_value_t = 5)]
     repeat: usize,
+    /// The device to load onto (see `pifpaf predict --help`).
+    #[arg(long, default_value = "auto")]
+    device: String,
 }
 
 fn load(bench: &LoadBench) -> Result<()> {
+    let device = bench.device.parse::<DeviceName>()?.device()?;
     let mut times = vec![Vec::with_capacity(bench.repeat); bench.checkpoints.len()];
     for _ in 0..bench.repeat.max(1) {
         for (path, times) in bench.checkpoints.iter().zip(&mut times) {
             let start = Instant::now();
-            let network = Network::from_checkpoint(path, &Device::default(), LoadOptions::default())?;
+            let network = Network::from_checkpoint(path, &device, LoadOptions::default())?;
             times.push(start.elapsed().as_secs_f64() * 1e3);
             std::hint::black_box(network);
         }
@@ -67,6 +75,9 @@ pub struct ForwardBench {
     /// A synthetic input of HEIGHTxWIDTH instead (e.g. 481x641).
     #[arg(long, value_parser = parse_size)]
     size: Option<(usize, usize)>,
+    /// Images of the synthetic input per forward pass.
+    #[arg(long, default_value_t = 1, requires = "size", value_parser = clap::value_parser!(u16).range(1..=1024))]
+    batch_size: u16,
     /// Timed forward passes (after two untimed ones).
     #[arg(long, default_value_t = 10)]
     repeat: usize,
@@ -92,10 +103,8 @@ fn forward(bench: &ForwardBench) -> Result<()> {
             (array.as_standard_layout().iter().copied().collect::<Vec<f32>>(), shape)
         }
         (None, Some((h, w))) => {
-            // A smooth, image-like pattern: the timing does not depend on the values.
-            let values =
-                (0..3 * h * w).map(|i| ((i % w) as f32 * 0.01).sin() + ((i / w) as f32 * 0.013).cos()).collect();
-            (values, [1, 3, h, w])
+            let n = usize::from(bench.batch_size);
+            (synthetic_images(n, h, w), [n, 3, h, w])
         }
         (None, None) => anyhow::bail!("give --input or --size"),
     };
@@ -110,7 +119,14 @@ fn forward(bench: &ForwardBench) -> Result<()> {
     let median = median(&mut times);
     let n = times.len();
     if bench.json {
-        println!("{}", serde_json::json!({"input": shape, "median_ms": median, "min_ms": times[0]}));
+        let json = serde_json::json!({
+            "input": shape,
+            "device": bench.network.device,
+            "median_ms": median,
+            "min_ms": times[0],
+            "per_image_ms": median / shape[0] as f64,
+        });
+        println!("{json}");
     } else {
         println!("forward {shape:?}: median {median:.1} ms, fastest {:.1} ms over {n} runs", times[0]);
     }
@@ -145,6 +161,7 @@ pub fn run(command: &Command) -> Result<()> {
     match command {
         Command::Decoder(bench) => bench.cases.iter().try_for_each(|case| decoder_case(case, bench)),
         Command::Forward(bench) => forward(bench),
+        Command::TrainStep(bench) => train_step(bench),
         Command::Load(bench) => load(bench),
     }
 }
@@ -183,6 +200,106 @@ fn decoder_case(case: &Path, bench: &DecoderBench) -> Result<()> {
         println!("{}", serde_json::json!({"case": case, "images": times.len(), "median_ms": median, "mean_ms": mean}));
     } else {
         println!("{}: {} images, median {median:.3} ms, mean {mean:.3} ms per image", case.display(), times.len());
+    }
+    Ok(())
+}
+
+/// `n` images of a smooth, image-like pattern: the timing does not depend on the values.
+fn synthetic_images(n: usize, h: usize, w: usize) -> Vec<f32> {
+    let image = (0..3 * h * w).map(|i| ((i % w) as f32 * 0.01).sin() + ((i / w) as f32 * 0.013).cos());
+    image.cycle().take(n * 3 * h * w).collect()
+}
+
+#[derive(Debug, clap::Args)]
+pub struct TrainStepBench {
+    /// The network to train (its heads get the synthetic targets), on `--device`.
+    #[command(flatten)]
+    network: crate::network::NetworkArgs,
+    /// Images per step.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    batch_size: u16,
+    /// Image size HEIGHTxWIDTH.
+    #[arg(long, value_parser = parse_size, default_value = "385x385")]
+    size: (usize, usize),
+    /// Timed steps (after two untimed ones).
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Times [`Trainer::train_step`](pifpaf_nn::train::Trainer::train_step) as `pifpaf train` runs it (openpifpaf's defaults: SGD with
+/// Nesterov momentum, EMA), on synthetic images and targets: in every field a sparse grid of
+/// keypoint cells with offsets, spreads and scales, the rest background, a strip of ignored
+/// cells. The clock stops when the device has finished the last step.
+fn train_step(bench: &TrainStepBench) -> Result<()> {
+    use ndarray::{Array5, Axis};
+    use pifpaf_nn::loss::{CompositeLoss, HeadTargets, LossConfig, MultiHeadLoss};
+    use pifpaf_nn::train::{TrainConfig, Trainer};
+
+    let device = bench.network.device()?.autodiff();
+    let path = bench.network.resolve(false)?;
+    let network = Network::from_checkpoint(&path, &device, LoadOptions { fold_batchnorm: false })?;
+    anyhow::ensure!(network.shell.tcaf().is_none(), "{}: a tracking network trains on frame pairs", path.display());
+    let (n, (h, w)) = (usize::from(bench.batch_size), bench.size);
+    let images = || Tensor::<4>::from_data(TensorData::new(synthetic_images(n, h, w), [n, 3, h, w]), &device);
+    let mut targets = Vec::new();
+    for (meta, output) in network.heads.iter().zip(network.shell.forward_raw(images(), None)) {
+        let [b, f, _, fh, fw] = output.context("every head runs without a mask")?.dims();
+        let layout = meta.layout();
+        let mut t = Array5::<f32>::from_elem((b, f, layout.target_components(), fh, fw), f32::NAN);
+        for ((_, field, y, x), v) in t.index_axis_mut(Axis(2), layout.target_intensity()).indexed_iter_mut() {
+            *v = match ((x * 7 + y * 13 + field) % 29, x) {
+                (_, 0) => f32::NAN,
+                (0, _) => 1.0,
+                _ => 0.0,
+            };
+        }
+        let keypoints = t.index_axis(Axis(2), layout.target_intensity()).mapv(|v| v == 1.0);
+        let mut fill = |component: usize, value: f32| {
+            let mut plane = t.index_axis_mut(Axis(2), component);
+            plane.zip_mut_with(&keypoints, |v, &k| *v = if k { value } else { f32::NAN });
+        };
+        for i in 0..layout.n_vectors {
+            fill(layout.target_vector_x(i), 0.3);
+            fill(layout.target_vector_x(i) + 1, -0.2);
+            fill(layout.target_bmin(i), 1.0);
+        }
+        for i in 0..layout.n_scales {
+            fill(layout.target_scale(i), 2.0);
+        }
+        targets.push(Some(HeadTargets::new(layout, t.view(), &device)?));
+    }
+    let losses = network.heads.iter().map(|meta| CompositeLoss::new(meta, None)).collect::<pifpaf_nn::Result<_>>()?;
+    let loss = MultiHeadLoss::new(LossConfig::default(), losses, None)?;
+    let mut trainer = Trainer::new(network, loss, TrainConfig::default(), bench.steps + 2)?;
+    let mut last_loss = 0.0;
+    for _ in 0..2 {
+        last_loss = trainer.train_step(images(), &targets)?.loss;
+    }
+    device.sync().map_err(|e| anyhow::anyhow!("device {}: {e:?}", bench.network.device))?;
+    let start = Instant::now();
+    for _ in 0..bench.steps.max(1) {
+        last_loss = trainer.train_step(images(), &targets)?.loss;
+    }
+    device.sync().map_err(|e| anyhow::anyhow!("device {}: {e:?}", bench.network.device))?;
+    let per_step_ms = start.elapsed().as_secs_f64() * 1e3 / bench.steps.max(1) as f64;
+    anyhow::ensure!(last_loss.is_finite(), "the loss is not finite: {last_loss}");
+    if bench.json {
+        let json = serde_json::json!({
+            "input": [n, 3, h, w],
+            "device": bench.network.device,
+            "per_step_ms": per_step_ms,
+            "steps": bench.steps.max(1),
+            "loss": last_loss,
+        });
+        println!("{json}");
+    } else {
+        println!(
+            "train step [{n}, 3, {h}, {w}] on {}: {per_step_ms:.1} ms a step, loss {last_loss:.3}",
+            bench.network.device
+        );
     }
     Ok(())
 }

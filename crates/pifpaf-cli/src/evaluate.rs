@@ -4,7 +4,6 @@
 //! PoseTrack's sequences in [`crate::evaluate_posetrack`].
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -15,11 +14,10 @@ use pifpaf::eval::crowdpose::CrowdPoseEvaluator;
 use pifpaf::eval::{CocoKeypointResult, KeypointEvalParams, KeypointEvaluator};
 use pifpaf::metadata::Dataset;
 use pifpaf::preprocess::Preprocess;
-use pifpaf_nn::Network;
+use pifpaf_nn::{Network, Predictor};
 
 use crate::decoder_args::DecoderArgs;
 use crate::network::NetworkArgs;
-use crate::pipeline;
 
 /// Poses scored per image (openpifpaf's `max_per_image`).
 const MAX_PER_IMAGE: usize = 20;
@@ -168,7 +166,7 @@ pub struct Evaluated {
 }
 
 /// openpifpaf's evaluation of `network` on `evaluation`'s images (see the module docs).
-pub fn evaluate(network: &Network, evaluation: &Evaluation<'_>, progress: &ProgressBar) -> Result<Evaluated> {
+pub fn evaluate(network: Network, evaluation: &Evaluation<'_>, progress: &ProgressBar) -> Result<Evaluated> {
     let (annotations, dataset) = (evaluation.annotations, evaluation.dataset);
     // openpifpaf's `CocoDataset` with `annotation_filter`: images with at least `min_kp_anns`
     // people (not crowds) with a labelled keypoint
@@ -190,33 +188,21 @@ pub fn evaluate(network: &Network, evaluation: &Evaluation<'_>, progress: &Progr
         _ => Metric::Coco(KeypointEvaluator::new(annotations, &params)?),
     };
 
-    let (decoder, heads) = network.decoder(evaluation.decoder.clone(), evaluation.dense)?;
+    let decoder = network.decoder(evaluation.decoder.clone(), evaluation.dense)?;
     let long_edge = evaluation.long_edge;
     let preprocess = Preprocess::eval(long_edge, Preprocess::padding(long_edge, evaluation.batch_size)?)?;
+    let predictor = Predictor::from_parts(network, preprocess, decoder, evaluation.batch_size)?;
     progress.set_length(paths.len() as u64);
-    let first_error = Mutex::new(None);
-    let failed = |_: usize, error: anyhow::Error| {
-        first_error.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(error);
-    };
     let mut results: Vec<CocoKeypointResult> = Vec::new();
-    let mut decoder_time = Duration::ZERO;
+    let (mut nn_time, mut decoder_time) = (Duration::ZERO, Duration::ZERO);
     let started = Instant::now();
-    let batch = pipeline::Images {
-        paths: &paths,
-        preprocess: &preprocess,
-        batch_size: evaluation.batch_size,
-        keep_images: false,
-        progress,
-    };
-    let nn_time = pipeline::run(&batch, network, failed, |computed| {
-        let decode_start = Instant::now();
-        let cif = computed.fields[heads[0]].view();
-        let cafs: Vec<_> = heads[1..].iter().map(|&i| computed.fields[i].view()).collect();
-        let poses = decoder.decode(cif, &cafs)?;
-        decoder_time += decode_start.elapsed();
-        let image_id = image_ids[computed.index];
+    for (index, prediction) in predictor.predict_paths(paths.clone(), false) {
+        let prediction = prediction?;
+        nn_time += prediction.timing.network;
+        decoder_time += prediction.timing.decoder;
+        let image_id = image_ids[index];
         let before = results.len();
-        results.extend(poses.iter().take(MAX_PER_IMAGE).map(|p| computed.transform.apply(p).to_coco_result(image_id)));
+        results.extend(prediction.poses.iter().take(MAX_PER_IMAGE).map(|p| p.to_coco_result(image_id)));
         if results.len() == before {
             // openpifpaf's placeholder, so that pycocotools scores the image
             results.push(CocoKeypointResult {
@@ -227,12 +213,9 @@ pub fn evaluate(network: &Network, evaluation: &Evaluation<'_>, progress: &Progr
                 bbox: Some([0.0, 0.0, 1.0, 1.0]),
             });
         }
-        Ok(())
-    })?;
-    let total_time = started.elapsed();
-    if let Some(error) = first_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        return Err(error);
+        progress.inc(1);
     }
+    let total_time = started.elapsed();
     let (stats, names, table) = metric.evaluate(&results)?;
     Ok(Evaluated { stats, names, table, results, n_images: paths.len(), nn_time, decoder_time, total_time })
 }
@@ -263,7 +246,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         decoder: args.decoder.config(),
         dense: args.dense_connections,
     };
-    let evaluated = evaluate(&network, &evaluation, &progress)?;
+    let evaluated = evaluate(network, &evaluation, &progress)?;
     progress.finish_and_clear();
     let Evaluated { stats, names, table, results, n_images, nn_time, decoder_time, total_time } = evaluated;
     println!("{table}");
@@ -352,7 +335,7 @@ fn run_posetrack(args: &Args, quiet: bool) -> Result<()> {
         decoder: args.decoder.config(),
         tracker: &args.tracker,
     };
-    let evaluated = crate::evaluate_posetrack::evaluate(&network, &evaluation, &progress)?;
+    let evaluated = crate::evaluate_posetrack::evaluate(network, &evaluation, &progress)?;
     progress.finish_and_clear();
     println!("{}", evaluated.table());
     let n = evaluated.n_images.max(1) as f64;

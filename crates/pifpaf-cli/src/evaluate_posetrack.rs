@@ -5,7 +5,7 @@
 //!
 //! Per sequence file (in name order): every image of the file, in the file's order, through
 //! the eval preprocessing (long edge 801, `CenterPadTight(16)`) and the network and tracker
-//! as `pifpaf video` runs them ([`crate::video::track_frames`]), a fresh tracker and feature
+//! as `pifpaf video` runs them (the library's `Tracker`), a fresh tracker and feature
 //! cache per sequence (openpifpaf's `LoaderWithReset`); the poses cleaned as openpifpaf's
 //! metric writes them (`pifpaf::video::PoseTrackAnnotation::from_pose`); ground truth and
 //! predictions converted as poseval converts PoseTrack 2018 files
@@ -26,7 +26,9 @@ use pifpaf::preprocess::{Preprocess, read_image};
 use pifpaf::video::{Frame, PoseTrackImage, PoseTrackWriter};
 use pifpaf_nn::Network;
 
-use crate::video::{Timings, Tracker, TrackerArgs, track_frames};
+use pifpaf_nn::tracker::TrackedFrame;
+
+use crate::video::TrackerArgs;
 
 /// openpifpaf's `--posetrack2018-eval-annotations` and `--posetrack2018-data-root` defaults.
 pub const DEFAULT_ANNOTATIONS: &str = "data-posetrack2018/annotations/val/*.json";
@@ -81,7 +83,7 @@ impl PoseTrackEvaluated {
 
 /// openpifpaf's PoseTrack evaluation of `network` (see the module docs).
 pub fn evaluate(
-    network: &Network,
+    network: Network,
     evaluation: &PoseTrackEvaluation<'_>,
     progress: &ProgressBar,
 ) -> Result<PoseTrackEvaluated> {
@@ -89,27 +91,29 @@ pub fn evaluate(
     let files =
         evaluation.files.iter().map(|path| Ok((path, read_sequence_file(path)?))).collect::<Result<Vec<_>>>()?;
     progress.set_length(files.iter().map(|(_, file)| file.images.len() as u64).sum());
+    let mut tracker = evaluation.tracker.tracker(network, preprocess, evaluation.decoder.clone())?;
     let started = Instant::now();
     let (mut nn_time, mut decoder_time, mut n_images) = (Duration::ZERO, Duration::ZERO, 0);
     let mut sequences: Vec<Sequence> = Vec::with_capacity(files.len());
     let mut predictions = Vec::with_capacity(files.len());
     for (path, gt) in &files {
-        let mut tracker = Tracker::new(network, evaluation.tracker, evaluation.decoder.clone())?;
-        let frames = gt.images.iter().enumerate().map(|(index, image)| {
-            let file = evaluation.data_root.join(&image.file_name);
-            let pixels = read_image(&file).with_context(|| format!("{}: {}", path.display(), image.file_name))?;
-            Ok(Frame { index: index as u64, image: pixels, timestamp_s: 0.0, path: Some(file) })
+        // a fresh tracker and feature cache per sequence
+        tracker.reset();
+        let files: Vec<PathBuf> = gt.images.iter().map(|image| evaluation.data_root.join(&image.file_name)).collect();
+        let frames = files.into_iter().enumerate().map(|(index, file)| {
+            let image = read_image(&file)?;
+            Ok(Frame { index: index as u64, image, timestamp_s: 0.0, path: Some(file) })
         });
         let mut writer = PoseTrackWriter::default();
-        let Timings { frames, network: nn, tracking } =
-            track_frames(network, &mut tracker, &preprocess, frames, path, progress, |frame, poses| {
-                let image = &gt.images[frame.index as usize];
-                let id = image.id.unwrap_or(image.frame_id);
-                let (width, height) = frame.image.dimensions();
-                writer.add_frame(PoseTrackImage::new(image.file_name.clone(), id), width, height, &poses);
-                Ok(())
-            })?;
-        (nn_time, decoder_time, n_images) = (nn_time + nn, decoder_time + tracking, n_images + frames as usize);
+        for tracked in tracker.track_frames(frames) {
+            let TrackedFrame { frame, poses, timing } = tracked.with_context(|| path.display().to_string())?;
+            let image = &gt.images[frame.index as usize];
+            let id = image.id.unwrap_or(image.frame_id);
+            let (width, height) = frame.image.dimensions();
+            writer.add_frame(PoseTrackImage::new(image.file_name.clone(), id), width, height, &poses);
+            (nn_time, decoder_time, n_images) = (nn_time + timing.network, decoder_time + timing.decoder, n_images + 1);
+            progress.inc(1);
+        }
         sequences.push(sequence_of_posetrack18(gt, path, writer.document())?);
         predictions.push((path.to_path_buf(), writer));
     }

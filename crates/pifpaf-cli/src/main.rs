@@ -6,7 +6,9 @@ mod checkpoint;
 mod convert;
 mod convert_dataset;
 mod decode;
+mod decode_tracking;
 mod decoder_args;
+mod devices;
 mod encode;
 mod eval;
 mod eval_apollo;
@@ -15,7 +17,6 @@ mod evaluate;
 mod evaluate_posetrack;
 mod fields;
 mod network;
-mod pipeline;
 mod plot_log;
 mod predict;
 mod train;
@@ -50,6 +51,9 @@ enum Command {
     Fields(fields::Args),
     /// Decode composite fields (`.npz` with arrays `cif`, `caf`) into poses.
     Decode(decode::Args),
+    /// Decode a sequence of composite fields (`frame<N>/fields.npz` with `cif`, `caf`, `tcaf`)
+    /// into tracked poses, online.
+    DecodeTracking(decode_tracking::Args),
     /// Training targets (CIF, CAF) of one annotated image, as openpifpaf's encoders make them.
     Encode(encode::Args),
     /// Track the poses in a video or image sequence, online (openpifpaf.video with tracking).
@@ -74,6 +78,8 @@ enum Command {
     ConvertAnimalpose(convert_dataset::AnimalPoseArgs),
     /// Convert the raw ApolloCar3D keypoint files into COCO keypoint files (apollo_to_coco.py).
     ConvertApollo(convert_dataset::ApolloArgs),
+    /// List the devices this build can run networks on (`--device` names).
+    Devices(devices::Args),
     /// Time parts of the pipeline.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -127,6 +133,7 @@ fn main() -> ExitCode {
         Command::Predict(args) => predict::run(&args, cli.quiet),
         Command::Fields(args) => fields::run(&args, cli.quiet),
         Command::Decode(args) => decode::run(&args, cli.quiet),
+        Command::DecodeTracking(args) => decode_tracking::run(&args),
         Command::Encode(args) => encode::run(&args),
         Command::Train(args) => train::run(&args, cli.quiet),
         Command::PlotLog(args) => plot_log::run(&args),
@@ -139,6 +146,7 @@ fn main() -> ExitCode {
         Command::Convert(args) => convert::run(&args, cli.quiet),
         Command::ConvertAnimalpose(args) => convert_dataset::run_animalpose(&args, cli.quiet),
         Command::ConvertApollo(args) => convert_dataset::run_apollo(&args, cli.quiet),
+        Command::Devices(args) => devices::run(&args),
         Command::Bench(command) => bench::run(&command),
     };
     match result {

@@ -13,8 +13,10 @@ pub struct NetworkArgs {
     /// (.safetensors).
     #[arg(long, default_value = "shufflenetv2k16")]
     pub checkpoint: String,
-    /// The device to run the network on: `auto` (CUDA in a build with `--features cuda`, else
-    /// the CPU), `cpu`, `cuda`, `cuda:N`, `tch` or `tch-cuda:N` (`--features tch`).
+    /// The device to run the network on: `auto` (the first GPU of the backends built in, else
+    /// the CPU), `cpu`, `cuda` / `cuda:N` (`--features cuda`), `vulkan` / `vulkan:N`
+    /// (`--features vulkan`), `wgpu` / `wgpu:N` (`--features wgpu`), `tch` / `tch-cuda:N`
+    /// (`--features tch`); `pifpaf devices` lists this machine's.
     #[arg(long, default_value = "auto")]
     pub device: String,
 }

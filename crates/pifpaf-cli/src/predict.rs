@@ -1,7 +1,7 @@
 //! `pifpaf predict`: images to poses, as `python -m openpifpaf.predict`.
 //!
-//! The images run through the [`pipeline`](crate::pipeline); its writer thread decodes the
-//! fields into poses and writes them.
+//! The images run through the library's [`Predictor`], its stages overlapped; this module
+//! writes what it gives.
 
 use std::path::{Path, PathBuf};
 
@@ -10,9 +10,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pifpaf::annotation::AnnotationJson;
 use pifpaf::preprocess::Preprocess;
 
+use pifpaf_nn::{Prediction, Predictor};
+
 use crate::decoder_args::DecoderArgs;
 use crate::network::NetworkArgs;
-use crate::pipeline;
 
 /// Predict poses on images.
 ///
@@ -72,8 +73,9 @@ const JPEG: &str = ".predictions.jpeg";
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let preprocess = Preprocess::predictor(args.long_edge, args.batch_size)?;
     let network = args.network.load(quiet)?;
-    let (decoder, heads) = network.decoder(args.decoder.config(), args.dense_connections)?;
+    let decoder = network.decoder(args.decoder.config(), args.dense_connections)?;
     let skeleton = network.draw_skeleton()?;
+    let predictor = Predictor::from_parts(network, preprocess, decoder, args.batch_size)?;
     for image in &args.images {
         output_path(&args.json_output, image, args.images.len(), JSON)?;
         output_path(&args.image_output, image, args.images.len(), JPEG)?;
@@ -83,55 +85,44 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         false => ProgressBar::new(args.images.len() as u64)
             .with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} images, {per_sec}, {eta} left")?),
     };
-    let failures = std::sync::atomic::AtomicUsize::new(0);
     // Errors name their image, and the other images go on; a single image's error is the
     // command's.
-    let single_error = std::sync::Mutex::new(None);
-    let failed = |_: usize, error: anyhow::Error| {
-        failures.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        match args.images.len() {
-            1 => *single_error.lock().unwrap_or_else(|e| e.into_inner()) = Some(error),
-            _ => progress.suspend(|| eprintln!("pifpaf: error: {error:#}")),
+    let mut failures = 0;
+    for (index, prediction) in predictor.predict_paths(args.images.clone(), args.image_output.is_some()) {
+        let path = &args.images[index];
+        let written = prediction.map_err(anyhow::Error::from).and_then(|p| write_poses(args, &skeleton, &p, path));
+        progress.inc(1);
+        match written {
+            Ok(()) => {}
+            Err(error) if args.images.len() == 1 => return Err(error),
+            Err(error) => {
+                failures += 1;
+                progress.suspend(|| eprintln!("pifpaf: error: {error:#}"));
+            }
         }
-    };
-    let images = pipeline::Images {
-        paths: &args.images,
-        preprocess: &preprocess,
-        batch_size: args.batch_size,
-        keep_images: args.image_output.is_some(),
-        progress: &progress,
-    };
-    pipeline::run(&images, &network, failed, |computed| {
-        write_poses(args, &decoder, &heads, &skeleton, &computed, &args.images[computed.index])
-    })?;
-    progress.finish_and_clear();
-    if let Some(error) = single_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        return Err(error);
     }
-    match failures.into_inner() {
+    progress.finish_and_clear();
+    match failures {
         0 => Ok(()),
         n => anyhow::bail!("{n} of {} images failed", args.images.len()),
     }
 }
 
-/// Decodes one image's fields and writes its poses in original image pixels.
+/// Writes one image's poses, in its own pixels.
 fn write_poses(
     args: &Args,
-    decoder: &pifpaf::decoder::CifCaf,
-    heads: &[usize],
     skeleton: &[pifpaf::metadata::Connection],
-    computed: &pipeline::Computed,
+    prediction: &Prediction,
     path: &Path,
 ) -> Result<()> {
-    let cif = computed.fields[heads[0]].view();
-    let cafs: Vec<_> = heads[1..].iter().map(|&i| computed.fields[i].view()).collect();
-    let poses: Vec<_> = decoder.decode(cif, &cafs)?.iter().map(|pose| computed.transform.apply(pose)).collect();
+    let poses = &prediction.poses;
     let json: Vec<AnnotationJson> = poses.iter().map(|pose| pose.to_json()).collect();
     let text = serde_json::to_string(&json)?;
-    if let (Some(out), Some(image)) = (output_path(&args.image_output, path, args.images.len(), JPEG)?, &computed.image)
+    if let (Some(out), Some(image)) =
+        (output_path(&args.image_output, path, args.images.len(), JPEG)?, &prediction.image)
     {
         let mut image = image.clone();
-        pifpaf::draw::draw_poses(&mut image, &poses, skeleton);
+        pifpaf::draw::draw_poses(&mut image, poses, skeleton);
         pifpaf::draw::write_jpeg(&image, &out)?;
     }
     match output_path(&args.json_output, path, args.images.len(), JSON)? {

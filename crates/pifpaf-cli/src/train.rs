@@ -65,8 +65,8 @@ pub struct Args {
     /// Images per batch (per device with `--devices`, as openpifpaf's `--ddp`).
     #[arg(long, default_value_t = 8)]
     batch_size: usize,
-    /// The device to train on: `auto` (CUDA in a build with `--features cuda`, else the
-    /// CPU), `cpu`, `cuda`, `cuda:N`, `tch` or `tch-cuda:N` (`--features tch`).
+    /// The device to train on, as `pifpaf predict --device` names it (`auto`: the first GPU
+    /// of the backends built in, else the CPU).
     #[arg(long, default_value = "auto")]
     device: String,
     /// Data-parallel training on these devices (`cuda:0,cuda:1`): a replica of the network
@@ -461,7 +461,7 @@ fn val_coco_ap(
         decoder: pifpaf::decoder::CifCafConfig::default(),
         dense: data.dense,
     };
-    crate::evaluate::evaluate(&network, &evaluation, &indicatif::ProgressBar::hidden())
+    crate::evaluate::evaluate(network, &evaluation, &indicatif::ProgressBar::hidden())
 }
 
 /// openpifpaf's checkpoint name for an epoch: `OUT.epochNNN`.

@@ -1,30 +1,22 @@
 //! `pifpaf video`: tracked poses of a video, online, as `python -m openpifpaf.video` with a
-//! tracking decoder (`--decoder trackingpose` or `posesimilarity`).
-//!
-//! Three stages overlap: a thread decodes and preprocesses the frames; the calling thread runs
-//! the network frame after frame (a tracking network's feature cache links each frame to the
-//! previous one); a thread tracks the poses and writes them.
+//! tracking decoder (`--decoder trackingpose` or `posesimilarity`): the library's
+//! [`Tracker`] over the frames of a [`FrameSource`], and the outputs it writes.
 
-use std::path::{Path, PathBuf};
-use std::sync::mpsc::sync_channel;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use indicatif::{ProgressBar, ProgressStyle};
-use ndarray::Array4;
-use pifpaf::annotation::InverseTransform;
 use pifpaf::decoder::CifCafConfig;
 use pifpaf::image::RgbImage;
-use pifpaf::preprocess::{Prepared, Preprocess};
-use pifpaf::tracking::{
-    PoseDistance, PoseSimilarity, PoseSimilarityConfig, TrackConfig, TrackedPose, TrackingConfig, TrackingPose,
-};
+use pifpaf::preprocess::Preprocess;
+use pifpaf::tracking::{PoseDistance, TrackConfig, TrackedPose};
 use pifpaf::video::{
     Frame, FramePredictions, FrameSource, JsonLinesWriter, PoseTrackImage, PoseTrackWriter, SourceOptions, VideoWriter,
 };
 use pifpaf_nn::Network;
-use pifpaf_nn::tracking::FeatureCache;
+use pifpaf_nn::tracker::{TrackedFrame, Tracker, TrackerConfig, TrackingDecoder};
 
 use crate::decoder_args::DecoderArgs;
 use crate::network::NetworkArgs;
@@ -126,73 +118,43 @@ pub struct Args {
     decoder: DecoderArgs,
 }
 
-/// A tracker and the heads it reads.
-pub enum Tracker {
-    Tcaf(Box<TrackingPose>, [usize; 3]),
-    Similarity(Box<PoseSimilarity>, [usize; 2]),
-}
-
-impl Tracker {
-    /// The tracker of the flags, with the CIF/CAF decoder `decoder`, for `network`.
-    pub fn new(network: &Network, args: &TrackerArgs, decoder: CifCafConfig) -> Result<Self> {
-        let tracks = TrackConfig {
-            single_pose_threshold: args.tr_single_pose_threshold,
-            multi_pose_threshold: args.tr_multi_pose_threshold,
-            multi_pose_n: args.tr_multi_pose_n,
-            minimum_threshold: args.tr_minimum_threshold,
-        };
-        let kind = args.kind.unwrap_or(match network.shell.tcaf() {
-            Some(_) => Decoder::Trackingpose,
-            None => Decoder::Posesimilarity,
-        });
-        Ok(match kind {
-            Decoder::Trackingpose => {
-                let config = TrackingConfig {
-                    decoder,
-                    tracks,
-                    track_recovery: args.trackingpose_track_recovery,
-                    single_seed: args.trackingpose_single_seed,
-                };
-                let (tracker, heads) = network
-                    .tracker(config)
-                    .context("--decoder trackingpose needs a tracking network, e.g. --checkpoint tshufflenetv2k30")?;
-                Self::Tcaf(Box::new(tracker), heads)
+impl TrackerArgs {
+    /// The tracker of these flags for `network`, with `preprocess` and the CIF/CAF decoder
+    /// `decoder`.
+    pub fn tracker(&self, network: Network, preprocess: Preprocess, decoder: CifCafConfig) -> Result<Tracker> {
+        let tracker = Tracker::new(network, preprocess, &self.config(decoder));
+        match self.kind {
+            Some(Decoder::Trackingpose) => {
+                tracker.context("--decoder trackingpose needs a tracking network, e.g. --checkpoint tshufflenetv2k30")
             }
-            Decoder::Posesimilarity => {
-                let distance = match args.posesimilarity_distance {
-                    Distance::Euclidean => PoseDistance::euclidean(),
-                    Distance::Euclidean4 => PoseDistance::euclidean4(),
-                    Distance::Oks => {
-                        PoseDistance::Oks { track_poses: vec![1], inflate: args.posesimilarity_oks_inflate }
-                    }
-                };
-                let config = PoseSimilarityConfig { decoder, tracks, distance };
-                let (tracker, heads) = network.pose_similarity(config)?;
-                Self::Similarity(Box::new(tracker), heads)
-            }
-        })
-    }
-
-    /// The tracked poses of the next frame, in the fields' input pixels.
-    fn next(&mut self, fields: &[Array4<f32>]) -> pifpaf::Result<Vec<TrackedPose>> {
-        match self {
-            Self::Tcaf(tracker, [cif, caf, tcaf]) => {
-                tracker.decode_frame(fields[*cif].view(), fields[*caf].view(), fields[*tcaf].view())
-            }
-            Self::Similarity(tracker, [cif, caf]) => tracker.decode_frame(fields[*cif].view(), fields[*caf].view()),
+            _ => Ok(tracker?),
         }
     }
-}
 
-struct Loaded {
-    frame: Frame,
-    prepared: Prepared,
-}
-
-struct Computed {
-    frame: Frame,
-    transform: InverseTransform,
-    fields: Vec<Array4<f32>>,
+    /// The library's tracker configuration of these flags, with the CIF/CAF decoder `decoder`.
+    fn config(&self, decoder: CifCafConfig) -> TrackerConfig {
+        let distance = match self.posesimilarity_distance {
+            Distance::Euclidean => PoseDistance::euclidean(),
+            Distance::Euclidean4 => PoseDistance::euclidean4(),
+            Distance::Oks => PoseDistance::Oks { track_poses: vec![1], inflate: self.posesimilarity_oks_inflate },
+        };
+        TrackerConfig {
+            decoder: self.kind.map(|kind| match kind {
+                Decoder::Trackingpose => TrackingDecoder::TrackingPose,
+                Decoder::Posesimilarity => TrackingDecoder::PoseSimilarity,
+            }),
+            distance,
+            tracks: TrackConfig {
+                single_pose_threshold: self.tr_single_pose_threshold,
+                multi_pose_threshold: self.tr_multi_pose_threshold,
+                multi_pose_n: self.tr_multi_pose_n,
+                minimum_threshold: self.tr_minimum_threshold,
+            },
+            track_recovery: self.trackingpose_track_recovery,
+            single_seed: self.trackingpose_single_seed,
+            cif_caf: decoder,
+        }
+    }
 }
 
 /// The outputs, opened as the frames come.
@@ -217,8 +179,8 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let info = source.info().clone();
     let preprocess = Preprocess::predictor(args.long_edge, 1)?;
     let network = args.network.load(quiet)?;
-    let mut tracker = Tracker::new(&network, &args.tracker, args.decoder.config())?;
     let skeleton = network.draw_skeleton()?;
+    let mut tracker = args.tracker.tracker(network, preprocess, args.decoder.config())?;
 
     let expected = info.frame_count.map(|n| {
         let remaining = n.saturating_sub(args.start_frame).div_ceil(args.skip_frames.saturating_add(1));
@@ -241,14 +203,15 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     // a frame the source cannot give (an image that does not decode, a truncated last frame)
     // is skipped with a warning; the frames before and after it are tracked
     let mut source = source;
-    let frames = std::iter::from_fn(|| {
+    let warnings = progress.clone();
+    let frames = std::iter::from_fn(move || {
         loop {
             match source.next() {
                 Some(Ok(frame)) => return Some(Ok(frame)),
-                Some(Err(error)) => progress.suspend(|| eprintln!("pifpaf: warning: {error}; frame skipped")),
+                Some(Err(error)) => warnings.suspend(|| eprintln!("pifpaf: warning: {error}; frame skipped")),
                 None => {
                     if let Some(messages) = source.ffmpeg_messages() {
-                        progress.suspend(|| eprintln!("pifpaf: warning: ffmpeg reported, and went on: {messages}"));
+                        warnings.suspend(|| eprintln!("pifpaf: warning: ffmpeg reported, and went on: {messages}"));
                     }
                     return None;
                 }
@@ -256,11 +219,15 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         }
     });
     let started = Instant::now();
-    let tracked = track_frames(&network, &mut tracker, &preprocess, frames, &info.name, &progress, |frame, poses| {
-        write_frame(args, &mut outputs, &info, &skeleton, frame, &poses)
-    });
+    let (mut n_frames, mut network_time, mut tracking_time) = (0u64, Duration::ZERO, Duration::ZERO);
+    for tracked in tracker.track_frames(frames) {
+        let TrackedFrame { frame, poses, timing } = tracked.with_context(|| info.name.display().to_string())?;
+        (network_time, tracking_time) = (network_time + timing.network, tracking_time + timing.decoder);
+        write_frame(args, &mut outputs, &info, &skeleton, frame, &poses)?;
+        n_frames += 1;
+        progress.inc(1);
+    }
     progress.finish_and_clear();
-    let Timings { frames: n_frames, network: network_time, tracking: tracking_time } = tracked?;
     finish(args, outputs)?;
 
     let per_frame = |d: Duration| d.as_secs_f64() * 1000.0 / n_frames.max(1) as f64;
@@ -277,83 +244,6 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
 }
 
 /// Writes one frame's tracked poses (original-image pixels) to every output.
-/// How long tracking took: frames, time in the network, in the tracker.
-pub struct Timings {
-    pub frames: u64,
-    pub network: Duration,
-    pub tracking: Duration,
-}
-
-/// The tracked poses of `frames`, in order, each frame's in its own pixels, given to
-/// `on_frame` as they come (openpifpaf's online tracking, as `pifpaf video` runs it). Three
-/// stages overlap: a thread preprocesses the frames; the calling thread runs the network frame
-/// after frame (a tracking network's feature cache links each frame to the previous one); a
-/// thread tracks the poses and hands them on. `name` names the source in errors.
-pub fn track_frames<F>(
-    network: &Network,
-    tracker: &mut Tracker,
-    preprocess: &Preprocess,
-    frames: impl Iterator<Item = Result<Frame>> + Send,
-    name: &Path,
-    progress: &ProgressBar,
-    mut on_frame: F,
-) -> Result<Timings>
-where
-    F: FnMut(Frame, Vec<TrackedPose>) -> Result<()> + Send,
-{
-    // errors past the source's own name the source and the frame
-    let at = |index: u64| format!("{}: frame {index}", name.display());
-    let (mut network_time, mut tracking_time) = (Duration::ZERO, Duration::ZERO);
-    let (loaded_tx, loaded_rx) = sync_channel::<Result<Loaded>>(2);
-    let (computed_tx, computed_rx) = sync_channel::<Computed>(2);
-    let n_frames = std::thread::scope(|scope| -> Result<u64> {
-        scope.spawn(move || {
-            for frame in frames {
-                let loaded = frame.and_then(|frame| {
-                    let index = frame.index;
-                    let prepared = preprocess.apply(&frame.image).with_context(|| at(index))?;
-                    Ok(Loaded { frame, prepared })
-                });
-                let failed = loaded.is_err();
-                if loaded_tx.send(loaded).is_err() || failed {
-                    return;
-                }
-            }
-        });
-        let tracking_time = &mut tracking_time;
-        let writer = scope.spawn(move || -> Result<u64> {
-            let mut n = 0;
-            for computed in computed_rx {
-                let start = Instant::now();
-                let index = computed.frame.index;
-                let poses = tracker.next(&computed.fields).with_context(|| at(index))?;
-                *tracking_time += start.elapsed();
-                let poses: Vec<TrackedPose> = poses
-                    .into_iter()
-                    .map(|p| TrackedPose { annotation: computed.transform.apply(&p.annotation), ..p })
-                    .collect();
-                on_frame(computed.frame, poses)?;
-                n += 1;
-                progress.inc(1);
-            }
-            Ok(n)
-        });
-        let mut cache = FeatureCache::new();
-        for loaded in loaded_rx {
-            let Loaded { frame, prepared } = loaded?;
-            let start = Instant::now();
-            let fields = network.frame_fields(&prepared, &mut cache).with_context(|| at(frame.index))?;
-            network_time += start.elapsed();
-            if computed_tx.send(Computed { frame, transform: prepared.transform, fields }).is_err() {
-                break;
-            }
-        }
-        drop(computed_tx);
-        writer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))?
-    })?;
-    Ok(Timings { frames: n_frames, network: network_time, tracking: tracking_time })
-}
-
 fn write_frame(
     args: &Args,
     outputs: &mut Outputs,

@@ -4,6 +4,35 @@
 //!
 //! The modules mirror the PyTorch module tree and are built from the checkpoint's own module
 //! graph: every hyper-parameter (strides, paddings, groups, epsilons) is read as saved.
+//!
+//! Data flows one way: a checkpoint ([`zoo`], [`Network`]) on a [`Device`] ([`DeviceName`]);
+//! images through the preprocessing, the network ([`Shell`]: base network and heads) and the
+//! decoder bound to its heads ([`PoseDecoder`]) — all three together a [`Predictor`], for
+//! single images or streams; video frames through a [`Tracker`]; and for training the
+//! composite [`loss`] and the [`train::Trainer`].
+//!
+//! Poses on an image with the detector fixture (a ShuffleNetV2K16 whose heads were fitted to six
+//! coco-mini images), as `pifpaf predict` gives them:
+//!
+//! ```
+//! use pifpaf_nn::{DeviceName, Predictor, PredictorConfig};
+//!
+//! let checkpoint = "../../../shared/reference/fixtures/detector/shufflenetv2k16-detector.pkl";
+//! let config = PredictorConfig {
+//!     checkpoint: checkpoint.into(),
+//!     device: DeviceName::Cpu,
+//!     long_edge: Some(321),
+//!     ..PredictorConfig::default()
+//! };
+//! let predictor = Predictor::new(&config)?;
+//! let image = "../../../shared/data/coco-mini/train2017/000000000790.jpg";
+//! let prediction = predictor.predict(&pifpaf::preprocess::read_image(image.as_ref())?)?;
+//! assert!(!prediction.poses.is_empty());
+//! for pose in &prediction.poses {
+//!     println!("{:.3}: {:?}", pose.score, pose.bbox());
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 #![warn(missing_docs)]
 
 pub mod device;
@@ -15,8 +44,11 @@ pub mod layers;
 mod loader;
 pub mod loss;
 pub mod model;
+mod pipeline;
+pub mod predictor;
 pub mod resnet;
 pub mod shufflenetv2k;
+pub mod tracker;
 pub mod tracking;
 pub mod train;
 pub mod zoo;
@@ -24,4 +56,7 @@ pub mod zoo;
 pub use burn::tensor::{Device, Tensor, TensorData};
 pub use device::DeviceName;
 pub use error::{Error, Result};
+pub use inference::DeviceFields;
 pub use model::{Head, LoadOptions, Network, Shell};
+pub use predictor::{PoseDecoder, Prediction, Predictions, Predictor, PredictorConfig, Timing};
+pub use tracker::{TrackedFrame, Tracker, TrackerConfig};

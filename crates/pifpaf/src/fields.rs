@@ -72,6 +72,31 @@ pub fn read_npz(path: &Path, names: &[&str]) -> Result<Vec<Array4<f32>>> {
         .collect()
 }
 
+/// The fields files of a sequence folder in frame order: `frame0/fields.npz`,
+/// `frame1/fields.npz`, ... (the layout of the tracking fixtures and of `pifpaf
+/// decode-tracking`); an error names a folder without frames or the first frame missing.
+pub fn sequence_frames(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut frames: Vec<usize> = Vec::new();
+    for entry in entries {
+        let name = entry.map_err(|e| Error::io(dir, e))?.file_name();
+        if let Some(n) = name.to_str().and_then(|n| n.strip_prefix("frame")).and_then(|n| n.parse().ok()) {
+            frames.push(n);
+        }
+    }
+    frames.sort_unstable();
+    if frames.is_empty() {
+        return Err(Error::invalid(dir.display().to_string(), "no frame0/, frame1/, ... folders inside"));
+    }
+    if let Some(twice) = frames.windows(2).find(|w| w[0] == w[1]) {
+        return Err(Error::invalid(dir.display().to_string(), format!("two folders for frame {}", twice[0])));
+    }
+    if let Some(missing) = (0..).zip(&frames).find(|(i, n)| i != *n).map(|(i, _)| i) {
+        return Err(Error::invalid(dir.display().to_string(), format!("frame{missing}/ is missing")));
+    }
+    Ok(frames.iter().map(|n| dir.join(format!("frame{n}")).join("fields.npz")).collect())
+}
+
 /// Reads a 4-d `float32` `.npy` file (e.g. a network input `(1, 3, H, W)`) with the guards of
 /// [`read_npz`].
 pub fn read_npy(path: &Path) -> Result<Array4<f32>> {

@@ -1,10 +1,31 @@
 //! pifpaf: OpenPifPaf (Kreiss, Bertoni, Alahi, "OpenPifPaf: Composite Fields for Semantic
 //! Keypoint Detection and Spatio-Temporal Association") without a deep-learning framework.
 //!
-//! Data flows one way: [`fields`] (the network's Composite Intensity and Association Fields) ->
-//! [`decoder`] (the greedy frontier decoder of paper Sec. IV-A) -> [`annotation`] (poses, their
-//! JSON and the inverse of the preprocessing) -> [`eval`] (COCO keypoint AP). The dataset poses
-//! live in [`metadata`], the head descriptions every stage is built from in [`headmeta`].
+//! Data flows one way: image -> [`preprocess`] -> (a network: `pifpaf-nn`, or any runtime) ->
+//! [`fields`] (the Composite Intensity and Association Fields) -> [`decoder`] (the greedy
+//! frontier decoder of paper Sec. IV-A) or [`tracking`] (Sec. IV-B, with the Temporal CAF) ->
+//! [`annotation`] (poses, their JSON and the inverse of the preprocessing) -> [`draw`], [`eval`]
+//! (each dataset's metric). The dataset poses live in [`metadata`], the head descriptions every
+//! stage is built from in [`headmeta`]; training data in [`dataset`], [`augment`] and
+//! [`encoder`].
+//!
+//! Fields computed anywhere decode without a network — here the oracle fields of a COCO image
+//! from the reference fixtures, which openpifpaf 0.13.11 decodes into one pose:
+//!
+//! ```
+//! use pifpaf::decoder::{CifCaf, CifCafConfig};
+//! use pifpaf::headmeta::{PoseHeads, Strides};
+//! use pifpaf::metadata::Dataset;
+//!
+//! let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(8, 1)?, false)?;
+//! let decoder = CifCaf::new(&heads.cif, &[&heads.caf], CifCafConfig::default())?;
+//! let path = "../../../shared/reference/fixtures/decoder/val-clean/109313/fields.npz";
+//! let fields = pifpaf::fields::read_npz(path.as_ref(), &["cif", "caf"])?;
+//! let poses = decoder.decode(fields[0].view(), &[fields[1].view()])?;
+//! assert_eq!(poses.len(), 1);
+//! println!("{}", serde_json::to_string(&poses[0].to_json())?);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 #![warn(missing_docs)]
 
 pub mod annotation;

@@ -308,3 +308,44 @@ fn eval_posetrack_prints_ap_and_mota() {
         "no *.json files",
     );
 }
+
+/// `pifpaf decode-tracking` on both tracking fixture sequences: every frame's tracked poses as
+/// openpifpaf's `TrackingPose` gives them (same ids in the same order, keypoints within 0.01 px,
+/// confidences and scores within 1e-4), and one-line errors for folders without frames.
+#[test]
+fn decode_tracking_gives_the_reference_tracks() {
+    let out = temp_dir("decode-tracking").join("tracks.json");
+    for sequence in ["seq-val217285", "seq-val350679-noise02"] {
+        let dir = shared().join("reference/fixtures/tracking").join(sequence);
+        let run = pifpaf(&["decode-tracking", dir.to_str().unwrap(), "--json-output", out.to_str().unwrap()]);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        let ours: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("meta.json")).unwrap()).unwrap();
+        let frames = ours.as_array().unwrap();
+        assert_eq!(frames.len() as u64, meta["frames"].as_u64().unwrap(), "{sequence}");
+        let mut n = 0;
+        for (k, frame) in frames.iter().enumerate() {
+            let path = dir.join(format!("frame{k}/tracked.json"));
+            let reference: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+            let (ours, reference) = (frame.as_array().unwrap(), reference.as_array().unwrap());
+            let ids = |poses: &[serde_json::Value]| poses.iter().map(|p| p["track_id"].as_u64()).collect::<Vec<_>>();
+            assert_eq!(ids(ours), ids(reference), "{sequence} frame {k}: track ids");
+            for (o, r) in ours.iter().zip(reference) {
+                let floats = |v: &serde_json::Value| {
+                    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>()
+                };
+                assert!((o["score"].as_f64().unwrap() - r["score"].as_f64().unwrap()).abs() <= 1e-4);
+                for (i, (a, b)) in floats(&o["keypoints"]).iter().zip(floats(&r["keypoints"])).enumerate() {
+                    let tolerance = if i % 3 == 2 { 1e-4 } else { 0.01 };
+                    assert!((a - b).abs() <= tolerance, "{sequence} frame {k} track {}: {a} vs {b}", r["track_id"]);
+                }
+                n += 1;
+            }
+        }
+        assert!(n > 0, "{sequence}: no tracked poses");
+    }
+    let empty = temp_dir("decode-tracking-empty");
+    assert_fails(&pifpaf(&["decode-tracking", empty.to_str().unwrap()]), "no frame0/, frame1/, ... folders inside");
+    std::fs::create_dir_all(empty.join("frame1")).unwrap();
+    assert_fails(&pifpaf(&["decode-tracking", empty.to_str().unwrap()]), "frame0/ is missing");
+}

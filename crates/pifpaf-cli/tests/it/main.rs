@@ -10,3 +10,5 @@ mod evaluate;
 mod predict;
 mod train;
 mod video;
+#[cfg(feature = "vulkan")]
+mod vulkan;

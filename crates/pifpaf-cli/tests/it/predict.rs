@@ -9,13 +9,13 @@ use std::path::Path;
 
 use serde_json::Value;
 
-fn read_json(path: &Path) -> Value {
+pub(crate) fn read_json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 /// Whether `ours` is `reference` to 1 px on every visible keypoint (and visible on the same
 /// keypoints) with a score within 0.01.
-fn same_pose(ours: &Value, reference: &Value) -> bool {
+pub(crate) fn same_pose(ours: &Value, reference: &Value) -> bool {
     let floats = |v: &Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>();
     let (a, b) = (floats(&ours["keypoints"]), floats(&reference["keypoints"]));
     let score = (ours["score"].as_f64().unwrap() - reference["score"].as_f64().unwrap()).abs() <= 0.01;
@@ -26,17 +26,22 @@ fn same_pose(ours: &Value, reference: &Value) -> bool {
             .all(|(p, q)| (p[2] > 0.0) == (q[2] > 0.0) && (q[2] == 0.0 || ((p[0] - q[0]).hypot(p[1] - q[1]) <= 1.0)))
 }
 
-#[test]
-fn predict_matches_openpifpaf_on_the_detector_fixture() {
-    let fixture = shared().join("reference/fixtures/detector");
-    let meta = read_json(&fixture.join("meta.json"));
-    let images: Vec<String> = meta["ids"]
+/// The coco-mini images the detector fixture's heads were fitted to.
+pub(crate) fn detector_images() -> Vec<String> {
+    let meta = read_json(&shared().join("reference/fixtures/detector/meta.json"));
+    meta["ids"]
         .as_array()
         .unwrap()
         .iter()
         .map(|id| shared().join(format!("data/coco-mini/train2017/{:012}.jpg", id.as_u64().unwrap())))
         .map(|p| p.to_string_lossy().into_owned())
-        .collect();
+        .collect()
+}
+
+#[test]
+fn predict_matches_openpifpaf_on_the_detector_fixture() {
+    let fixture = shared().join("reference/fixtures/detector");
+    let images = detector_images();
     let out = temp_dir("detector");
     let checkpoint = fixture.join("shufflenetv2k16-detector.pkl");
     let mut args =

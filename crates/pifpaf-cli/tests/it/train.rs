@@ -10,7 +10,7 @@ use pifpaf::checkpoint::saved::SavedModel;
 use serde_json::Value;
 
 /// A COCO file with the first `n` images of coco-mini train that show people with keypoints.
-fn subset(dir: &Path, n: usize) -> PathBuf {
+pub(crate) fn subset(dir: &Path, n: usize) -> PathBuf {
     let path = shared().join("data/coco-mini/annotations/person_keypoints_train2017.json");
     let mut coco: Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
     let mut keep = Vec::new();
@@ -45,7 +45,7 @@ fn subset(dir: &Path, n: usize) -> PathBuf {
     out
 }
 
-fn train_args(annotations: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+pub(crate) fn train_args(annotations: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
     let images = shared().join("data/coco-mini/train2017");
     let mut args: Vec<String> = [
         "train",
@@ -75,7 +75,7 @@ fn train_args(annotations: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
 
 /// Runs `pifpaf` with `args` and `extra` (a training of `what` writing `out`), which must
 /// succeed; the log's train lines.
-fn train_lines<'a>(mut args: Vec<&'a str>, extra: &[&'a str], out: &Path, what: &str) -> Vec<Value> {
+pub(crate) fn train_lines<'a>(mut args: Vec<&'a str>, extra: &[&'a str], out: &Path, what: &str) -> Vec<Value> {
     args.extend(extra);
     let run = pifpaf(&args);
     assert!(run.status.success(), "{what}: {}", String::from_utf8_lossy(&run.stderr));
@@ -84,7 +84,7 @@ fn train_lines<'a>(mut args: Vec<&'a str>, extra: &[&'a str], out: &Path, what: 
 
 /// `pifpaf predict` of coco-mini train image 790 at `--long-edge 161` with `checkpoint` (of
 /// `what`) into `json`, which must succeed.
-fn predict_790(checkpoint: &Path, json: &Path, what: &str) {
+pub(crate) fn predict_790(checkpoint: &Path, json: &Path, what: &str) {
     std::fs::create_dir_all(json).unwrap();
     let image = shared().join("data/coco-mini/train2017/000000000790.jpg").display().to_string();
     let (checkpoint, json) = (checkpoint.display().to_string(), json.display().to_string());
@@ -94,43 +94,43 @@ fn predict_790(checkpoint: &Path, json: &Path, what: &str) {
     assert!(run.status.success(), "{what}: {}", String::from_utf8_lossy(&run.stderr));
 }
 
-fn log(out: &Path) -> Vec<Value> {
+pub(crate) fn log(out: &Path) -> Vec<Value> {
     let text = std::fs::read_to_string(format!("{}.log", out.display())).unwrap();
     text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
+
+/// A learning run of a few steps on the same batch: no augmentation, a fixed learning rate.
+pub(crate) const LEARNING: [&str; 10] = [
+    "--cocokp-no-augmentation",
+    "--lr",
+    "0.001",
+    "--momentum",
+    "0.95",
+    "--clip-grad-value",
+    "10",
+    "--lr-warm-up-start-epoch=-1",
+    "--lr-warm-up-epochs",
+    "0",
+];
 
 #[test]
 fn training_lowers_the_loss_and_writes_checkpoints_predict_loads() {
     let dir = temp_dir("train");
     let annotations = subset(&dir, 2);
     let out = dir.join("model.pt");
-    let args = train_args(
-        &annotations,
-        &out,
-        &[
-            "--epochs",
-            "4",
-            "--device",
-            "cpu",
-            "--cocokp-no-augmentation",
-            "--lr",
-            "0.001",
-            "--momentum",
-            "0.95",
-            "--clip-grad-value",
-            "10",
-            "--lr-warm-up-start-epoch=-1",
-            "--lr-warm-up-epochs",
-            "0",
-            "--cocokp-val-annotations",
-            &annotations.display().to_string(),
-            "--cocokp-val-image-dir",
-            &shared().join("data/coco-mini/train2017").display().to_string(),
-            "--val-interval",
-            "2",
-            "--val-coco-ap",
-        ],
-    );
+    let validation = shared().join("data/coco-mini/train2017").display().to_string();
+    let annotations_arg = annotations.display().to_string();
+    let validate = [
+        "--cocokp-val-annotations",
+        &annotations_arg,
+        "--cocokp-val-image-dir",
+        &validation,
+        "--val-interval",
+        "2",
+        "--val-coco-ap",
+    ];
+    let args =
+        train_args(&annotations, &out, &[&["--epochs", "4", "--device", "cpu"][..], &LEARNING, &validate].concat());
     let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     // validation every second epoch, with the loss and COCO AP of the averaged network
@@ -206,6 +206,7 @@ fn bad_training_inputs_fail_with_one_line() {
         (&empty, &["--device", "cuda:1"][..], "built without the `cuda` feature"),
         (&empty, &["--devices", "cuda:0,cuda:0"][..], "names cuda:0 twice"),
         (&empty, &["--devices", "cpu,cuda:1"][..], "only between CUDA devices (cpu has none)"),
+        (&empty, &["--devices", "vulkan:0,vulkan:1"][..], "only between CUDA devices (vulkan:0 has none)"),
     ] {
         let args = train_args(annotations, &out, extra);
         let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());

@@ -448,7 +448,7 @@ mod tests {
 
     /// burn's convolution of a random `[2, c_in, h, w]` input.
     fn burn_conv(weight: &[f32], bias: &[f32], x: &Planes, groups: usize, k: usize, s: usize, p: usize) -> Planes {
-        let device = Device::default();
+        let device = Device::flex();
         let c_out = bias.len();
         let c_in = x.shape[1];
         let conv = Conv2d {
@@ -488,7 +488,7 @@ mod tests {
             let bias: Vec<f32> = (0..c).map(|i| value(i * 13 + 1)).collect();
             let expected = burn_conv(&weight, &bias, &x, c, k, s, p);
             let conv = CpuConv::new(&weight, &bias, [c, c, c], [[k, k], [s, s], [p, p], [1, 1]], true).unwrap();
-            let ours = Planes::from_tensor(conv.forward(x.clone().into_tensor(&Device::default())));
+            let ours = Planes::from_tensor(conv.forward(x.clone().into_tensor(&Device::flex())));
             assert_eq!(ours.shape, expected.shape, "{c}x{h}x{w} k{k} s{s} p{p}");
             let diff = max_diff(&ours.data, &expected.data);
             assert!(diff < 1e-5, "{c}x{h}x{w} k{k} s{s} p{p}: max |diff| {diff}");

@@ -4,10 +4,10 @@
 //! foreground's learned uncertainty and the per-field weights.
 
 use burn::tensor::Tensor;
-use burn::tensor::activation::{sigmoid, softplus};
+use burn::tensor::activation::sigmoid;
 
 use super::targets::ConfidenceTargets;
-use super::{LossConfig, smooth_l1, soft_clamp, uncertainty};
+use super::{LossConfig, smooth_l1, soft_clamp, softplus, uncertainty};
 
 /// The elementwise confidence loss, 0 where the intensity is unknown.
 ///
@@ -25,10 +25,9 @@ pub(crate) fn loss(config: &LossConfig, logit: Tensor<5>, spread: Tensor<5>, t: 
     }
     if config.focal_gamma > 0.0 {
         let p = -p_bar.clone() + 1.0;
-        let neg_ln_p = softplus(-signed, 1.0);
+        let neg_ln_p = softplus(-signed);
         let gamma = config.focal_gamma;
-        let modification =
-            p_bar.clone().powf_scalar(gamma) + p_bar.clone().powf_scalar(gamma - 1.0) * p * neg_ln_p * gamma;
+        let modification = power(p_bar.clone(), gamma) + power(p_bar.clone(), gamma - 1.0) * p * neg_ln_p * gamma;
         focal = focal * modification;
     }
     let target = detached.clone() + t.sign.clone() * p_bar * focal;
@@ -44,4 +43,18 @@ pub(crate) fn loss(config: &LossConfig, logit: Tensor<5>, spread: Tensor<5>, t: 
     let s = uncertainty(spread);
     let modified = l.clone() * s.clone().neg().exp() * 0.5 + s * 0.5;
     l.mask_where(t.foreground.clone(), modified).mask_fill(t.known.clone().bool_not(), 0.0)
+}
+
+/// `x^e`, exactly 1 for `e = 0` and `x` for `e = 1` (openpifpaf's default `--focal-gamma 1`):
+/// a GPU's `pow` is undefined at `0^0` (SPIR-V's `Pow`), and `p̄` is 0 wherever the sigmoid
+/// underflows, at the very negative background logits the background clamp masks out; a NaN
+/// there reaches the gradient even through the mask (`0 · NaN`).
+fn power(x: Tensor<5>, e: f64) -> Tensor<5> {
+    if e == 0.0 {
+        Tensor::ones_like(&x)
+    } else if e == 1.0 {
+        x
+    } else {
+        x.powf_scalar(e)
+    }
 }

@@ -1,5 +1,5 @@
 //! The training loss (paper Sec. IV-B, eq. 2-5; openpifpaf `network.losses`): per head a
-//! composite loss of confidence ([`bce`]), localization ([`regression`]) and scale ([`scale`])
+//! composite loss of confidence (`bce`), localization (`regression`) and scale (`scale`)
 //! components, summed over fields and pixels and divided by the batch size; the heads'
 //! components weighted by their lambdas into one total.
 //!
@@ -74,11 +74,31 @@ fn soft_clamp(l: Tensor<5>, max: f64) -> Tensor<5> {
     l.mask_where(above, clamped)
 }
 
+/// The sum of all elements, as a reduction along one axis: burn's whole-tensor `sum` takes, on
+/// CubeCL devices with float atomics, a kernel that crashes lavapipe's shader compiler (Mesa
+/// 25.0 on LLVM 15, in `create_compute_pipeline`).
+///
+/// # Shapes
+/// - output: `[1]`
+fn sum_all(x: Tensor<5>) -> Tensor<1> {
+    let n = x.shape().num_elements();
+    x.reshape([n]).sum_dim(0)
+}
+
 /// PyTorch's `smooth_l1_loss(d, 0)` with beta 1: `½ d²` inside `|d| < 1`, `|d| - ½` outside.
 fn smooth_l1(d: Tensor<5>) -> Tensor<5> {
     let a = d.clone().abs();
     let inside = a.clone().lower_elem(1.0);
     (a - 0.5).mask_where(inside, d.clone() * d * 0.5)
+}
+
+/// Softplus `ln(1 + e^x)` (PyTorch's, as openpifpaf's losses use it), with its lower tail
+/// `e^x` below -15 (equal to float32 precision): burn's `log1p` becomes `ln(1 + e^x)` on a GPU,
+/// which rounds to 0 there, and an imputed scale of 0 divides the localization loss by 0
+/// (inf, masked out, and `0 · inf` = NaN in the gradient).
+fn softplus(x: Tensor<5>) -> Tensor<5> {
+    let tail = x.clone().lower_elem(-15.0);
+    burn::tensor::activation::softplus(x.clone(), 1.0).mask_where(tail, x.clamp_max(-15.0).exp())
 }
 
 /// The learned spread as openpifpaf bounds it: `3 tanh(b / 3)`.
@@ -137,8 +157,8 @@ impl CompositeLoss {
             .map(|w| Tensor::<5>::from_data(burn::tensor::TensorData::new(w.clone(), [1, f, 1, 1, 1]), &x.device()));
         let total = |parts: Vec<Tensor<5>>| {
             let sum = parts.into_iter().map(|l| match &weights {
-                Some(w) => (l * w.clone()).sum(),
-                None => l.sum(),
+                Some(w) => sum_all(l * w.clone()),
+                None => sum_all(l),
             });
             sum.reduce(|a, b| a + b).unwrap_or_else(|| Tensor::zeros([1], &x.device())) / b as f64
         };
@@ -291,7 +311,7 @@ mod tests {
 
     #[test]
     fn heads_without_targets_have_no_loss() {
-        let device = Device::default();
+        let device = Device::flex();
         let all: Vec<_> = heads(Dataset::CocoKp).into_iter().chain(heads(Dataset::AnimalPose)).collect();
         let loss =
             MultiHeadLoss::new(LossConfig::default(), all.iter().map(|(_, l)| l.clone()).collect(), None).unwrap();

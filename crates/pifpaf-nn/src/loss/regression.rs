@@ -3,10 +3,9 @@
 //! the target's scale, soft-clamped, with the learned spread `b`.
 
 use burn::tensor::Tensor;
-use burn::tensor::activation::softplus;
 
 use super::targets::VectorTargets;
-use super::{LossConfig, soft_clamp, uncertainty};
+use super::{LossConfig, soft_clamp, softplus, uncertainty};
 
 /// ln 2 as openpifpaf writes it (to five digits), kept for equal loss values.
 #[allow(clippy::approx_constant)]
@@ -19,7 +18,7 @@ const LN_2_AS_OPENPIFPAF: f64 = 0.69314;
 /// - output: the same
 pub(crate) fn loss(config: &LossConfig, [x, y, scale, spread]: [Tensor<5>; 4], t: &VectorTargets) -> Tensor<5> {
     // a missing target scale is imputed with the (detached) predicted one
-    let t_scale = t.scale.clone().mask_where(t.scale_missing.clone(), softplus(scale.detach(), 1.0));
+    let t_scale = t.scale.clone().mask_where(t.scale_missing.clone(), softplus(scale.detach()));
     let dx = x - t.dx.clone();
     let dy = y - t.dy.clone();
     let d = (dx.clone() * dx + dy.clone() * dy + t.bmin.clone() * t.bmin.clone()).sqrt();

@@ -2,10 +2,9 @@
 //! s))`, soft-clamped, through a smooth L1.
 
 use burn::tensor::Tensor;
-use burn::tensor::activation::softplus;
 
 use super::targets::ScaleTargets;
-use super::{LossConfig, smooth_l1, soft_clamp};
+use super::{LossConfig, smooth_l1, soft_clamp, softplus};
 
 /// The elementwise loss of one scale, 0 where its target is unknown.
 ///
@@ -13,7 +12,7 @@ use super::{LossConfig, smooth_l1, soft_clamp};
 /// - `scale`: `[batch, fields, 1, height, width]` (raw head output)
 /// - output: the same
 pub(crate) fn loss(config: &LossConfig, scale: Tensor<5>, t: &ScaleTargets) -> Tensor<5> {
-    let d = (softplus(scale, 1.0) - t.scale.clone()).abs();
+    let d = (softplus(scale) - t.scale.clone()).abs();
     let mut d = d / ((t.scale.clone() + 0.1) * config.b_scale);
     if let Some(max) = config.scale_soft_clamp {
         d = soft_clamp(d, max);

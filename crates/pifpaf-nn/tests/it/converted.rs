@@ -5,7 +5,6 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use burn::tensor::Device;
 use ndarray::ArrayD;
 use ndarray_npy::read_npy;
 use pifpaf::checkpoint::saved::SavedModel;
@@ -23,7 +22,7 @@ fn temp_dir(name: &str) -> PathBuf {
 }
 
 fn load(path: &Path, fold_batchnorm: bool) -> pifpaf_nn::Result<Network> {
-    Network::from_checkpoint(path, &Device::default(), LoadOptions { fold_batchnorm })
+    Network::from_checkpoint(path, &crate::device(), LoadOptions { fold_batchnorm })
 }
 
 fn convert(checkpoint: &Path, out: &Path) {

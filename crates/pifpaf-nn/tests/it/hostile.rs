@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::tensor::Device;
 use ndarray::ArrayD;
 use ndarray_npy::read_npy;
 use pifpaf_nn::{LoadOptions, Network};
@@ -15,7 +14,7 @@ fn tiny() -> PathBuf {
 }
 
 fn load(path: &Path) -> pifpaf_nn::Result<Network> {
-    Network::from_checkpoint(path, &Device::default(), LoadOptions::default())
+    Network::from_checkpoint(path, &crate::device(), LoadOptions::default())
 }
 
 #[test]
@@ -24,7 +23,7 @@ fn tiny_network_matches_openpifpaf() {
     let shape: [usize; 4] = input.shape().try_into().unwrap();
     for fold_batchnorm in [false, true] {
         let network =
-            Network::from_checkpoint(&tiny().join("tiny.pkl"), &Device::default(), LoadOptions { fold_batchnorm })
+            Network::from_checkpoint(&tiny().join("tiny.pkl"), &crate::device(), LoadOptions { fold_batchnorm })
                 .unwrap();
         let fields = network.fields_of(input.iter().copied().collect(), shape).unwrap();
         for (i, ours) in fields[0].iter().enumerate() {

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Tensor, TensorData};
 use ndarray::{Array5, Axis, s};
 use ndarray_npy::NpzReader;
 use pifpaf::headmeta::{FieldLayout, HeadMeta, PoseHeads, Strides};
@@ -63,7 +63,7 @@ fn losses_and_gradients_equal_openpifpafs() {
     assert_eq!(cases.len(), 3, "{}", dir.display());
     let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
     let metas = [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
-    let device = Device::default();
+    let device = crate::device();
     for case in cases {
         let fixture: Value = serde_json::from_slice(&std::fs::read(&case).unwrap()).unwrap();
         let crop = [fixture["crop"][0].as_u64().unwrap() as usize, fixture["crop"][1].as_u64().unwrap() as usize];

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Tensor, TensorData};
 use ndarray::ArrayD;
 use ndarray_npy::read_npy;
 use pifpaf_nn::{LoadOptions, Network};
@@ -63,7 +63,7 @@ impl HeadDiff {
 
 /// Runs the checkpoint in `dir` on its `input.npy` and compares every head.
 fn compare(dir: &Path, checkpoint: &str, options: LoadOptions) -> Vec<HeadDiff> {
-    let device = Device::default();
+    let device = crate::device();
     let network = Network::from_checkpoint(&dir.join(checkpoint), &device, options).unwrap();
     let input = read(&dir.join("input.npy"));
     let shape: [usize; 4] = input.shape().try_into().unwrap();
@@ -155,7 +155,7 @@ fn tshufflenetv2k30_tracks_two_frames_as_openpifpaf() {
 /// The two-frame check of the tracking network `basenet`'s fixture in `dir`.
 fn assert_tracking_parity(dir: &Path, basenet: &str) {
     use pifpaf_nn::tracking::FeatureCache;
-    let device = Device::default();
+    let device = crate::device();
     let input = |k: usize| {
         let input = read(&dir.join(format!("input_frame{k}.npy")));
         let shape: [usize; 4] = input.shape().try_into().unwrap();

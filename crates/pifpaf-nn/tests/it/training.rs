@@ -40,7 +40,7 @@ fn max_diff(a: Tensor<5>, b: Tensor<5>) -> f32 {
 fn a_network_from_scratch_saves_and_loads_as_it_was() {
     let dir = temp("scratch");
     let path = dir.join("new.safetensors");
-    let device = Device::default();
+    let device = crate::device();
     let saved = factory::from_scratch("shufflenetv2k-mini", &heads(), 7, &path).unwrap();
     let network = Network::from_saved(saved, &device, LoadOptions { fold_batchnorm: false }).unwrap();
     network.to_saved(&network.shell, &path).unwrap().save_safetensors(&path).unwrap();
@@ -68,11 +68,52 @@ fn fixture_targets(device: &Device) -> Vec<Option<HeadTargets>> {
         .collect()
 }
 
+/// Head outputs far out in their tails — background logits whose sigmoid underflows, raw scales
+/// whose softplus underflows (the imputed target scales of cells without one), saturated spreads
+/// — have finite losses and finite gradients, on every device: a GPU's `pow(0, 0)` and
+/// `ln(1 + e^x)` would put a NaN in a masked-out branch, and `0 · NaN` in the gradient.
+#[test]
+fn outputs_in_their_tails_have_finite_losses_and_gradients() {
+    let device = crate::device().autodiff();
+    let targets = fixture_targets(&device);
+    let losses = heads().iter().map(|m| CompositeLoss::new(m, None).unwrap()).collect();
+    let loss = MultiHeadLoss::new(LossConfig::default(), losses, None).unwrap();
+    let outputs: Vec<Tensor<5>> = heads()
+        .iter()
+        .zip(&targets)
+        .map(|(meta, t)| {
+            let layout = meta.layout();
+            let [b, f, h, w] = t.as_ref().unwrap().field_shape();
+            let c = layout.n_components();
+            let values: Vec<f32> = (0..b * f * c * h * w)
+                .map(|i| {
+                    let component = i / (h * w) % c;
+                    match component {
+                        _ if component == layout.confidence(0) => -200.0,
+                        _ if component == layout.spread() => 40.0,
+                        _ if component >= layout.scale(0) => -30.0,
+                        _ => 0.5,
+                    }
+                })
+                .collect();
+            Tensor::<5>::from_data(TensorData::new(values, [b, f, c, h, w]), &device).require_grad()
+        })
+        .collect();
+    let l = loss.forward(outputs.iter().cloned().map(Some).collect(), &targets).unwrap();
+    assert!(l.total_value.is_finite(), "{}", l.total_value);
+    let grads = l.total.backward();
+    for (i, output) in outputs.iter().enumerate() {
+        let grad = output.grad(&grads).unwrap().into_data().try_into_vec::<f32>().unwrap();
+        let bad = grad.iter().filter(|g| !g.is_finite()).count();
+        assert_eq!(bad, 0, "head {i}: {bad} of {} gradients are not finite", grad.len());
+    }
+}
+
 #[test]
 fn training_steps_lower_the_loss_and_the_average_saves() {
     let dir = temp("steps");
     let path = dir.join("trained.safetensors");
-    let device = Device::default().autodiff();
+    let device = crate::device().autodiff();
     let saved = factory::from_scratch("shufflenetv2k-mini", &heads(), 1, &path).unwrap();
     let network = Network::from_saved(saved, &device, LoadOptions { fold_batchnorm: false }).unwrap();
     let losses = heads().iter().map(|m| CompositeLoss::new(m, None).unwrap()).collect();
@@ -80,8 +121,8 @@ fn training_steps_lower_the_loss_and_the_average_saves() {
     let schedule = LrSchedule { lr: 0.02, warm_up_epochs: 0.0, warm_up_start_epoch: -1.0, ..Default::default() };
     let config = TrainConfig { schedule, ..Default::default() };
     let mut trainer = Trainer::new(network, loss, config, 10).unwrap();
-    let targets = fixture_targets(&Device::default());
-    let x = input(225, 321, &Device::default());
+    let targets = fixture_targets(&crate::device());
+    let x = input(225, 321, &crate::device());
     let reports: Vec<_> = (0..6).map(|_| trainer.train_step(x.clone(), &targets).unwrap()).collect();
     let first = reports[0].loss;
     let last = reports[5].loss;
@@ -91,7 +132,7 @@ fn training_steps_lower_the_loss_and_the_average_saves() {
     let averaged = trainer.val_step(x.clone(), &targets).unwrap().loss;
     assert!(averaged.is_finite());
     trainer.save(&path).unwrap();
-    let loaded = Network::from_checkpoint(&path, &Device::default(), LoadOptions::default()).unwrap();
+    let loaded = Network::from_checkpoint(&path, &crate::device(), LoadOptions::default()).unwrap();
     assert_eq!(loaded.shell.forward(x).len(), 2);
 }
 
@@ -99,7 +140,7 @@ fn training_steps_lower_the_loss_and_the_average_saves() {
 fn trainers_refuse_networks_without_autodiff() {
     let path = temp("refuse").join("x.safetensors");
     let saved = factory::from_scratch("shufflenetv2k-mini", &heads(), 0, &path).unwrap();
-    let network = Network::from_saved(saved, &Device::default(), LoadOptions { fold_batchnorm: false }).unwrap();
+    let network = Network::from_saved(saved, &crate::device(), LoadOptions { fold_batchnorm: false }).unwrap();
     let losses = heads().iter().map(|m| CompositeLoss::new(m, None).unwrap()).collect();
     let loss = MultiHeadLoss::new(LossConfig::default(), losses, None).unwrap();
     assert!(Trainer::new(network, loss, TrainConfig::default(), 1).is_err());
@@ -114,7 +155,7 @@ fn head_bias(network: &pifpaf_nn::Shell) -> f32 {
 #[test]
 fn the_average_moves_by_its_decay() {
     let path = temp("ema").join("x.safetensors");
-    let device = Device::default().autodiff();
+    let device = crate::device().autodiff();
     let build = |seed| {
         let saved = factory::from_scratch("shufflenetv2k-mini", &heads(), seed, &path).unwrap();
         Network::from_saved(saved, &device, LoadOptions { fold_batchnorm: false }).unwrap()
@@ -133,7 +174,8 @@ fn the_average_moves_by_its_decay() {
 fn head_params(network: &pifpaf_nn::Shell, i: usize) -> (f32, f32) {
     let conv = &network.head_nets()[i].field().conv;
     let bias = conv.bias.as_ref().unwrap().val().narrow(0, 0, 1).into_scalar();
-    (bias, conv.weight.val().sum().into_scalar())
+    // (as a reduction along one axis: burn's whole-tensor sum crashes lavapipe's compiler)
+    (bias, conv.weight.val().flatten::<1>(0, 3).sum_dim(0).into_scalar())
 }
 
 fn close(a: (f32, f32), b: (f32, f32)) -> bool {
@@ -144,7 +186,7 @@ fn close(a: (f32, f32), b: (f32, f32)) -> bool {
 fn sgd(heads: &[HeadMeta], schedule: LrSchedule, stride_apply: usize, steps_per_epoch: usize) -> Trainer {
     let path = temp("sgd").join("x.safetensors");
     let saved = factory::from_scratch("shufflenetv2k-mini", heads, 3, &path).unwrap();
-    let network = Network::from_saved(saved, &Device::default().autodiff(), LoadOptions { fold_batchnorm: false });
+    let network = Network::from_saved(saved, &crate::device().autodiff(), LoadOptions { fold_batchnorm: false });
     let losses = heads.iter().map(|m| CompositeLoss::new(m, None).unwrap()).collect();
     let loss = MultiHeadLoss::new(LossConfig::default(), losses, None).unwrap();
     let optimizer = pifpaf_nn::train::OptimizerConfig { momentum: 0.0, ..Default::default() };
@@ -156,8 +198,8 @@ fn sgd(heads: &[HeadMeta], schedule: LrSchedule, stride_apply: usize, steps_per_
 fn stride_apply_steps_once_every_n_batches_on_the_summed_gradients() {
     // openpifpaf `Trainer.train`: `apply_gradients = batch_idx % stride_apply == 0`, the
     // gradients of the batches between summed by `backward`
-    let targets = fixture_targets(&Device::default());
-    let x = input(225, 321, &Device::default());
+    let targets = fixture_targets(&crate::device());
+    let x = input(225, 321, &crate::device());
     let constant = LrSchedule { lr: 0.01, warm_up_epochs: 0.0, warm_up_start_epoch: -1.0, ..Default::default() };
     let mut strided = sgd(&heads(), constant, 2, 10);
     let start = head_params(&strided.network().shell, 0);
@@ -204,7 +246,7 @@ fn a_batch_of_one_dataset_trains_its_heads_only() {
         heads().into_iter().chain([HeadMeta::Cif(animal.cif), HeadMeta::Caf(animal.caf)]).collect();
     let schedule = LrSchedule { lr: 0.01, warm_up_epochs: 0.0, warm_up_start_epoch: -1.0, ..Default::default() };
     let mut trainer = sgd(&all, schedule, 1, 10);
-    let device = Device::default();
+    let device = crate::device();
     let x = input(225, 321, &device);
     // people: the fixture's targets; animals: all background
     let people: Vec<Option<HeadTargets>> = fixture_targets(&device).into_iter().chain([None, None]).collect();
@@ -231,7 +273,7 @@ fn a_batch_of_one_dataset_trains_its_heads_only() {
     // the saved network has both datasets' heads, and loads for inference
     let path = temp("two-datasets").join("both.safetensors");
     trainer.save(&path).unwrap();
-    let loaded = Network::from_checkpoint(&path, &Device::default(), LoadOptions::default()).unwrap();
+    let loaded = Network::from_checkpoint(&path, &crate::device(), LoadOptions::default()).unwrap();
     assert_eq!(loaded.heads, all);
     assert_eq!(loaded.shell.forward(x).len(), 4);
 }
@@ -252,7 +294,7 @@ fn two_tracking_datasets() -> Vec<HeadMeta> {
 #[test]
 fn a_shell_with_two_tcaf_heads_runs_each_where_its_meta_is() {
     let path = temp("two-tcaf").join("two.safetensors");
-    let device = Device::default();
+    let device = crate::device();
     let metas = two_tracking_datasets();
     let saved = factory::from_scratch("tshufflenetv2k-mini", &metas, 3, &path).unwrap();
     let network = Network::from_saved(saved, &device, LoadOptions { fold_batchnorm: false }).unwrap();

@@ -86,7 +86,7 @@ pub fn field_seeds(
 }
 
 /// All seeds, highest score first, equal scores in the order the reference's unstable sort
-/// leaves them ([`introsort`](super::introsort)) when `seeds` holds them in type, row, column
+/// leaves them (`introsort`) when `seeds` holds them in type, row, column
 /// order.
 pub fn sort(seeds: &mut [Seed]) {
     super::introsort::sort_by(seeds, |a, b| a.v > b.v);

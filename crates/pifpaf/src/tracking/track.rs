@@ -30,7 +30,7 @@ fn pose_score_weights(n: usize) -> Vec<f64> {
 
 /// The score of one frame pose for tracking: 0 unless its second-best keypoint reaches 0.05,
 /// else its confidences sorted from highest to lowest and weighted by
-/// [`pose_score_weights`]. This is also the score a tracked pose is reported with.
+/// `pose_score_weights`. This is also the score a tracked pose is reported with.
 pub fn pose_score(pose: &Annotation) -> f64 {
     let mut confidences: Vec<f32> = pose.keypoints.iter().map(|k| k.confidence).collect();
     confidences.sort_by(|a, b| b.total_cmp(a));
@@ -108,7 +108,7 @@ impl Track {
         frame.checked_sub(back).and_then(|f| self.pose(f)).map_or(0.0, pose_score)
     }
 
-    /// The weighted mean pose score over the last [`SCORE_FRAMES`] frames up to `frame`, the
+    /// The weighted mean pose score over the last `SCORE_FRAMES` frames up to `frame`, the
     /// current frame weighing `current_importance` and each earlier one 1 (openpifpaf
     /// `TrackAnnotation.score`; soft NMS ranks tracks with the current frame at 0.01).
     pub fn score(&self, frame: u64, current_importance: f64) -> f64 {

@@ -5,7 +5,7 @@
 //!
 //! - Per frame, each predicted pose is given at most one ground-truth pose: its PCKh with a
 //!   ground-truth pose is the share of that pose's annotated joints that it has within half
-//!   the head size ([`GtPose::joint_distance`]); each prediction keeps only the ground-truth
+//!   the head size ([`GtPose::joint_distance`](super::annolist::GtPose::joint_distance)); each prediction keeps only the ground-truth
 //!   pose of its highest PCKh (the first of equals), then each ground-truth pose takes the
 //!   prediction of its highest kept PCKh (the first of equals), if above 0.
 //! - Every predicted joint becomes one detection of its joint, with the joint's score
@@ -14,7 +14,7 @@
 //!   positive otherwise (and in frames without ground-truth poses). Every annotated
 //!   ground-truth joint is one positive, in frames without predictions too.
 //! - Per joint, over all frames: the detections ranked by score (numpy's `argsort`, reversed:
-//!   its order of ties is [`crate::numpy::argsort`]'s, see there), precision and recall after
+//!   its order of ties is `numpy::argsort`'s, see there), precision and recall after
 //!   each, and VOC's AP: the area under the precision envelope (precision made monotone from
 //!   the right, 0 at the start and 0 at recall 1), in percent; the precision and recall after
 //!   the last detection. A joint without detections has AP, precision and recall 0; a joint
