@@ -4,11 +4,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use pifpaf::annotation::{Annotation, InverseTransform};
+use pifpaf::annotation::{Annotation, CocoKeypointResult};
 use pifpaf::decoder::{CifCaf, CifCafConfig};
-use pifpaf::eval::CocoKeypointResult;
 use pifpaf::headmeta::{PoseHeads, Strides};
 use pifpaf::metadata::Dataset;
+use pifpaf::preprocess::InverseTransform;
 use rayon::prelude::*;
 use serde::Serialize;
 

@@ -1,26 +1,18 @@
 //! `pifpaf eval`: a checkpoint over a dataset's validation images and the dataset's metric, as
-//! `python -m openpifpaf.eval` (its image selection, eval preprocessing, 20 poses per image,
-//! its placeholder pose for images without any, `OUT.stats.json` and `--write-predictions`);
-//! PoseTrack's sequences in [`crate::evaluate_posetrack`].
+//! `python -m openpifpaf.eval` (the loop is [`pifpaf_nn::Evaluator`]; here its flags,
+//! `OUT.stats.json` and `--write-predictions`); PoseTrack's sequences through
+//! [`pifpaf_nn::PoseTrackEvaluator`].
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use pifpaf::dataset::coco::CocoKeypoints;
-use pifpaf::decoder::CifCafConfig;
-use pifpaf::eval::crowdpose::CrowdPoseEvaluator;
-use pifpaf::eval::{CocoKeypointResult, KeypointEvalParams, KeypointEvaluator};
 use pifpaf::metadata::Dataset;
-use pifpaf::preprocess::Preprocess;
-use pifpaf_nn::{Network, Predictor};
+use pifpaf_nn::{Evaluated, Evaluator, EvaluatorConfig, PoseTrackConfig, PoseTrackEvaluated, PoseTrackEvaluator};
 
 use crate::decoder_args::DecoderArgs;
-use crate::network::NetworkArgs;
-
-/// Poses scored per image (openpifpaf's `max_per_image`).
-const MAX_PER_IMAGE: usize = 20;
+use crate::network::{self, NetworkArgs};
 
 /// Evaluate a checkpoint on a dataset's validation images.
 ///
@@ -48,10 +40,10 @@ pub struct Args {
     #[arg(long, visible_aliases = ["coco-eval-long-edge", "crowdpose-eval-long-edge", "apollo-eval-long-edge", "animal-eval-long-edge", "posetrack-eval-long-edge"])]
     eval_long_edge: Option<u32>,
     /// PoseTrack 2018 sequence files: a folder, a file or `DIR/*.json` (posetrack2018).
-    #[arg(long, default_value = crate::evaluate_posetrack::DEFAULT_ANNOTATIONS)]
+    #[arg(long, default_value = PoseTrackConfig::DEFAULT_ANNOTATIONS)]
     posetrack2018_eval_annotations: PathBuf,
     /// The folder the sequence files' images are relative to (posetrack2018).
-    #[arg(long, default_value = crate::evaluate_posetrack::DEFAULT_DATA_ROOT)]
+    #[arg(long, default_value = PoseTrackConfig::DEFAULT_DATA_ROOT)]
     posetrack2018_data_root: PathBuf,
     #[command(flatten)]
     tracker: crate::video::TrackerArgs,
@@ -83,170 +75,32 @@ pub struct Args {
     decoder: DecoderArgs,
 }
 
-/// openpifpaf's defaults per dataset: annotations, image directory, eval long edge.
-pub fn defaults(dataset: Dataset) -> Result<(&'static str, &'static str, u32)> {
-    Ok(match dataset {
-        Dataset::CocoKp => {
-            ("data-mscoco/annotations/person_keypoints_val2017.json", "data-mscoco/images/val2017/", 641)
-        }
-        Dataset::CrowdPose => ("data-crowdpose/json/crowdpose_val.json", "data-crowdpose/images/", 641),
-        Dataset::ApolloCar24 => {
-            ("data-apollocar3d/annotations/apollo_keypoints_24_val.json", "data-apollocar3d/images/val/", 0)
-        }
-        Dataset::ApolloCar66 => {
-            ("data-apollocar3d/annotations/apollo_keypoints_66_val.json", "data-apollocar3d/images/val/", 0)
-        }
-        Dataset::AnimalPose => {
-            ("data-animalpose/annotations/animal_keypoints_20_val.json", "data-animalpose/images/val/", 0)
-        }
-        Dataset::PoseTrack => {
-            bail!("PoseTrack is a tracking dataset, evaluated on sequences (`pifpaf eval --dataset posetrack2018`)")
-        }
-    })
-}
-
-/// The metric of a dataset.
-enum Metric {
-    Coco(KeypointEvaluator),
-    CrowdPose(CrowdPoseEvaluator),
-}
-
-impl Metric {
-    /// The stats, their names and the printed table.
-    fn evaluate(&self, results: &[CocoKeypointResult]) -> Result<(Vec<f64>, Vec<&'static str>, String)> {
-        Ok(match self {
-            Self::Coco(metric) => {
-                let stats = metric.evaluate(results)?;
-                (stats.stats.to_vec(), pifpaf::eval::KeypointStats::NAMES.to_vec(), stats.to_string())
-            }
-            Self::CrowdPose(metric) => {
-                let stats = metric.evaluate(results)?;
-                let names = pifpaf::eval::crowdpose::CrowdPoseStats::NAMES.to_vec();
-                (stats.stats.to_vec(), names, stats.to_string())
-            }
-        })
-    }
-}
-
-/// What to evaluate a network on: a dataset's images and how to read them.
-pub struct Evaluation<'a> {
-    /// The dataset, whose sigmas and metric count.
-    pub dataset: Dataset,
-    /// Its annotations.
-    pub annotations: &'a Path,
-    /// Its images.
-    pub image_dir: &'a Path,
-    /// The eval long edge, `None` to keep the images' size.
-    pub long_edge: Option<u32>,
-    /// Images per network batch.
-    pub batch_size: usize,
-    /// Only the first N images.
-    pub n_images: Option<usize>,
-    /// An image needs this many annotated people.
-    pub min_kp_anns: usize,
-    /// The decoder.
-    pub decoder: CifCafConfig,
-    /// Read the dense head too.
-    pub dense: bool,
-}
-
-/// A network's evaluation.
-pub struct Evaluated {
-    /// The metric's numbers, their names and its table.
-    pub stats: Vec<f64>,
-    pub names: Vec<&'static str>,
-    pub table: String,
-    /// The predictions, COCO results.
-    pub results: Vec<CocoKeypointResult>,
-    /// Images, time in the network, in the decoder, in all.
-    pub n_images: usize,
-    pub nn_time: Duration,
-    pub decoder_time: Duration,
-    pub total_time: Duration,
-}
-
-/// openpifpaf's evaluation of `network` on `evaluation`'s images (see the module docs).
-pub fn evaluate(network: Network, evaluation: &Evaluation<'_>, progress: &ProgressBar) -> Result<Evaluated> {
-    let (annotations, dataset) = (evaluation.annotations, evaluation.dataset);
-    // openpifpaf's `CocoDataset` with `annotation_filter`: images with at least `min_kp_anns`
-    // people (not crowds) with a labelled keypoint
-    let pose = dataset.pose();
-    let coco = CocoKeypoints::open(annotations, 1, pose.keypoints.len())?;
-    let mut images = coco.images_with_people(evaluation.min_kp_anns);
-    if let Some(n) = evaluation.n_images {
-        images.truncate(n);
-    }
-    if images.is_empty() {
-        bail!("{}: no image has {} annotated people", annotations.display(), evaluation.min_kp_anns.max(1));
-    }
-    let image_ids: Vec<u64> = images.iter().map(|image| image.id).collect();
-    let paths: Vec<PathBuf> = images.iter().map(|image| evaluation.image_dir.join(&image.file_name)).collect();
-    let params = KeypointEvalParams { image_ids: Some(image_ids.clone()), ..KeypointEvalParams::default() }
-        .with_f32_sigmas(pose.sigmas);
-    let metric = match dataset {
-        Dataset::CrowdPose => Metric::CrowdPose(CrowdPoseEvaluator::new(annotations, &params)?),
-        _ => Metric::Coco(KeypointEvaluator::new(annotations, &params)?),
-    };
-
-    let decoder = network.decoder(evaluation.decoder.clone(), evaluation.dense)?;
-    let long_edge = evaluation.long_edge;
-    let preprocess = Preprocess::eval(long_edge, Preprocess::padding(long_edge, evaluation.batch_size)?)?;
-    let predictor = Predictor::from_parts(network, preprocess, decoder, evaluation.batch_size)?;
-    progress.set_length(paths.len() as u64);
-    let mut results: Vec<CocoKeypointResult> = Vec::new();
-    let (mut nn_time, mut decoder_time) = (Duration::ZERO, Duration::ZERO);
-    let started = Instant::now();
-    for (index, prediction) in predictor.predict_paths(paths.clone(), false) {
-        let prediction = prediction?;
-        nn_time += prediction.timing.network;
-        decoder_time += prediction.timing.decoder;
-        let image_id = image_ids[index];
-        let before = results.len();
-        results.extend(prediction.poses.iter().take(MAX_PER_IMAGE).map(|p| p.to_coco_result(image_id)));
-        if results.len() == before {
-            // openpifpaf's placeholder, so that pycocotools scores the image
-            results.push(CocoKeypointResult {
-                image_id,
-                category_id: 1,
-                keypoints: vec![0.0; 3 * pose.keypoints.len()],
-                score: 0.001,
-                bbox: Some([0.0, 0.0, 1.0, 1.0]),
-            });
-        }
-        progress.inc(1);
-    }
-    let total_time = started.elapsed();
-    let (stats, names, table) = metric.evaluate(&results)?;
-    Ok(Evaluated { stats, names, table, results, n_images: paths.len(), nn_time, decoder_time, total_time })
-}
-
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
     if args.dataset == Dataset::PoseTrack {
         return run_posetrack(args, quiet);
     }
-    let (annotations, image_dir, long_edge) = defaults(args.dataset)?;
-    let annotations = args.val_annotations.clone().unwrap_or_else(|| annotations.into());
-    let image_dir = args.val_image_dir.clone().unwrap_or_else(|| image_dir.into());
-    let long_edge = args.eval_long_edge.unwrap_or(long_edge);
+    let defaults = EvaluatorConfig::new(args.dataset)?;
+    let config = EvaluatorConfig {
+        dataset: args.dataset,
+        annotations: args.val_annotations.clone().unwrap_or(defaults.annotations),
+        image_dir: args.val_image_dir.clone().unwrap_or(defaults.image_dir),
+        long_edge: args.eval_long_edge.map_or(defaults.long_edge, |edge| (edge > 0).then_some(edge)),
+        batch_size: args.batch_size,
+        n_images: args.eval_n_images,
+        min_kp_anns: args.min_kp_anns,
+        decoder: args.decoder.config(),
+        dense_connections: args.dense_connections,
+    };
     let (output, stats_path) = outputs(args);
     if stats_path.exists() && !args.eval_no_skip_existing {
         println!("Output file {} exists already. Exiting.", stats_path.display());
         return Ok(());
     }
     let network = args.network.load(quiet)?;
+    let evaluator = Evaluator::new(network, &config).map_err(network::flagged)?;
     let progress = progress_bar(quiet)?;
-    let evaluation = Evaluation {
-        dataset: args.dataset,
-        annotations: &annotations,
-        image_dir: &image_dir,
-        long_edge: (long_edge > 0).then_some(long_edge),
-        batch_size: args.batch_size,
-        n_images: args.eval_n_images,
-        min_kp_anns: args.min_kp_anns,
-        decoder: args.decoder.config(),
-        dense: args.dense_connections,
-    };
-    let evaluated = evaluate(network, &evaluation, &progress)?;
+    progress.set_length(evaluator.n_images() as u64);
+    let evaluated = evaluator.evaluate(&mut |done, _| progress.set_position(done as u64))?;
     progress.finish_and_clear();
     let Evaluated { stats, names, table, results, n_images, nn_time, decoder_time, total_time } = evaluated;
     println!("{table}");
@@ -317,7 +171,7 @@ fn write_stats(
     Ok(())
 }
 
-/// `--dataset posetrack2018` ([`crate::evaluate_posetrack`]); `--write-predictions` writes
+/// `--dataset posetrack2018` ([`pifpaf_nn::PoseTrackEvaluator`]); `--write-predictions` writes
 /// each sequence's PoseTrack 2018 predictions into the folder `OUT.posetrack/`.
 fn run_posetrack(args: &Args, quiet: bool) -> Result<()> {
     let (output, stats_path) = outputs(args);
@@ -325,17 +179,18 @@ fn run_posetrack(args: &Args, quiet: bool) -> Result<()> {
         println!("Output file {} exists already. Exiting.", stats_path.display());
         return Ok(());
     }
-    let long_edge = args.eval_long_edge.unwrap_or(crate::evaluate_posetrack::DEFAULT_LONG_EDGE);
+    let long_edge = args.eval_long_edge.unwrap_or(PoseTrackConfig::DEFAULT_LONG_EDGE);
     let network = args.network.load(quiet)?;
-    let progress = progress_bar(quiet)?;
-    let evaluation = crate::evaluate_posetrack::PoseTrackEvaluation {
+    let config = PoseTrackConfig {
         files: pifpaf::dataset::posetrack::sequence_files(&args.posetrack2018_eval_annotations)?,
-        data_root: &args.posetrack2018_data_root,
+        data_root: args.posetrack2018_data_root.clone(),
         long_edge: (long_edge > 0).then_some(long_edge),
-        decoder: args.decoder.config(),
-        tracker: &args.tracker,
+        tracker: args.tracker.config(args.decoder.config()),
     };
-    let evaluated = crate::evaluate_posetrack::evaluate(network, &evaluation, &progress)?;
+    let mut evaluator = PoseTrackEvaluator::new(network, &config).map_err(|err| args.tracker.flagged(err))?;
+    let progress = progress_bar(quiet)?;
+    progress.set_length(evaluator.n_images() as u64);
+    let evaluated = evaluator.evaluate(&mut |done, _| progress.set_position(done as u64))?;
     progress.finish_and_clear();
     println!("{}", evaluated.table());
     let n = evaluated.n_images.max(1) as f64;
@@ -354,6 +209,6 @@ fn run_posetrack(args: &Args, quiet: bool) -> Result<()> {
         }
     }
     let times = [evaluated.decoder_time, evaluated.nn_time, evaluated.total_time];
-    let names = crate::evaluate_posetrack::PoseTrackEvaluated::NAMES;
+    let names = PoseTrackEvaluated::NAMES;
     write_stats(args, &stats_path, &evaluated.stats(), &names, evaluated.n_images, times)
 }

@@ -14,7 +14,6 @@ mod eval;
 mod eval_apollo;
 mod eval_posetrack;
 mod evaluate;
-mod evaluate_posetrack;
 mod fields;
 mod network;
 mod plot_log;
@@ -127,7 +126,10 @@ fn main() -> ExitCode {
         (false, 1) => "debug",
         (false, _) => "trace",
     };
-    let filter = EnvFilter::try_from_env("PIFPAF_LOG").unwrap_or_else(|_| EnvFilter::new(level));
+    // wgpu's hardware layer logs errors while it probes graphics APIs a machine lacks (EGL on a
+    // headless server when listing adapters): not pifpaf's errors, which come as its own
+    let filter =
+        EnvFilter::try_from_env("PIFPAF_LOG").unwrap_or_else(|_| EnvFilter::new(format!("{level},wgpu_hal=off")));
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     let result = match cli.command {
         Command::Predict(args) => predict::run(&args, cli.quiet),

@@ -1,9 +1,9 @@
 //! The network flags shared by `fields`, `predict`, `video`, `eval` and `bench forward`, and
 //! loading the network they name on the device they name.
 
-use anyhow::Result;
+use anyhow::{Result, anyhow};
 use indicatif::{ProgressBar, ProgressStyle};
-use pifpaf_nn::{Device, DeviceName, LoadOptions, Network, zoo};
+use pifpaf_nn::{Device, DeviceName, Error, HeadKind, LoadOptions, Network, zoo};
 
 /// Which checkpoint to run.
 #[derive(Debug, Clone, clap::Args)]
@@ -53,8 +53,22 @@ impl NetworkArgs {
             }
             bar.set_position(done);
         };
-        let path = zoo::resolve(&self.checkpoint, &mut progress)?;
+        let path = zoo::resolve(&self.checkpoint, &mut progress).map_err(|err| match err {
+            Error::Checkpoint { .. } => anyhow!("{err}; --checkpoint PATH takes a local file"),
+            err => err.into(),
+        })?;
         bar.finish_and_clear();
         Ok(path)
     }
+}
+
+/// A library error with the flag behind it, where it has one: `--dense-connections` asking for
+/// a head the checkpoint lacks, a `--batch-size` without the `--long-edge` it needs.
+pub fn flagged(err: Error) -> anyhow::Error {
+    let flag = match &err {
+        Error::MissingHead { kind: HeadKind::DenseCaf } => "--dense-connections",
+        Error::Core(pifpaf::Error::Invalid { what, .. }) if what == "batch size" => "--long-edge, --batch-size",
+        _ => return err.into(),
+    };
+    anyhow::Error::new(err).context(flag)
 }

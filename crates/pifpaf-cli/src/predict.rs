@@ -13,7 +13,7 @@ use pifpaf::preprocess::Preprocess;
 use pifpaf_nn::{Prediction, Predictor};
 
 use crate::decoder_args::DecoderArgs;
-use crate::network::NetworkArgs;
+use crate::network::{self, NetworkArgs};
 
 /// Predict poses on images.
 ///
@@ -71,9 +71,9 @@ const JSON: &str = ".predictions.json";
 const JPEG: &str = ".predictions.jpeg";
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
-    let preprocess = Preprocess::predictor(args.long_edge, args.batch_size)?;
+    let preprocess = Preprocess::predictor(args.long_edge, args.batch_size).map_err(|e| network::flagged(e.into()))?;
     let network = args.network.load(quiet)?;
-    let decoder = network.decoder(args.decoder.config(), args.dense_connections)?;
+    let decoder = network.decoder(args.decoder.config(), args.dense_connections).map_err(network::flagged)?;
     let skeleton = network.draw_skeleton()?;
     let predictor = Predictor::from_parts(network, preprocess, decoder, args.batch_size)?;
     for image in &args.images {

@@ -13,7 +13,7 @@ use pifpaf::headmeta::HeadMeta;
 use pifpaf::metadata::Dataset;
 use pifpaf_nn::loss::{LossConfig, MultiHeadLoss};
 use pifpaf_nn::train::{DataParallel, LrSchedule, OptimizerConfig, StepReport, TrainConfig, Trainer};
-use pifpaf_nn::{Device, DeviceName, LoadOptions, Network, factory};
+use pifpaf_nn::{Device, DeviceName, Evaluated, Evaluator, EvaluatorConfig, LoadOptions, Network, factory};
 use serde_json::json;
 
 use crate::train_data::{DataArgs, DataSettings};
@@ -180,7 +180,7 @@ fn suffixed(path: &Path, suffix: &str) -> PathBuf {
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
-    let sets = TrainingSet::parse_combination(&args.dataset)?;
+    let sets = TrainingSet::parse_combination(&args.dataset).context("--dataset")?;
     if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 || args.stride_apply == 0 {
         bail!("--batch-size, --epochs, --val-interval and --stride-apply must be at least 1");
     }
@@ -189,7 +189,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         None => vec![args.device.parse()?],
     };
     DataParallel::check_devices(&names)?;
-    let weights = DatasetWeights::new(&args.dataset_weights, sets.len())?;
+    let weights = DatasetWeights::new(&args.dataset_weights, sets.len()).context("--dataset-weights")?;
     args.data.check(&sets)?;
     let settings = sets.iter().map(|&set| args.data.resolve(set)).collect::<Result<Vec<_>>>()?;
     let device = names[0].device()?.autodiff();
@@ -444,24 +444,19 @@ fn val_coco_ap(
     image_dir: &Path,
     data: &DataSettings,
     device: &Device,
-) -> Result<crate::evaluate::Evaluated> {
+) -> Result<Evaluated> {
     let network = Network::from_checkpoint(checkpoint, device, LoadOptions::default())?;
     if network.shell.tcaf().is_some() {
         bail!("--val-coco-ap: for single-image networks (a tracking network is evaluated on sequences)");
     }
-    let (_, _, long_edge) = crate::evaluate::defaults(dataset)?;
-    let evaluation = crate::evaluate::Evaluation {
-        dataset,
-        annotations,
-        image_dir,
-        long_edge: (long_edge > 0).then_some(long_edge),
-        batch_size: 1,
-        n_images: None,
+    let config = EvaluatorConfig {
+        annotations: annotations.to_owned(),
+        image_dir: image_dir.to_owned(),
         min_kp_anns: data.min_kp_anns,
-        decoder: pifpaf::decoder::CifCafConfig::default(),
-        dense: data.dense,
+        dense_connections: data.dense,
+        ..EvaluatorConfig::new(dataset)?
     };
-    crate::evaluate::evaluate(network, &evaluation, &indicatif::ProgressBar::hidden())
+    Ok(Evaluator::new(network, &config)?.evaluate(&mut |_, _| {})?)
 }
 
 /// openpifpaf's checkpoint name for an epoch: `OUT.epochNNN`.

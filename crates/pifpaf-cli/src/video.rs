@@ -122,17 +122,21 @@ impl TrackerArgs {
     /// The tracker of these flags for `network`, with `preprocess` and the CIF/CAF decoder
     /// `decoder`.
     pub fn tracker(&self, network: Network, preprocess: Preprocess, decoder: CifCafConfig) -> Result<Tracker> {
-        let tracker = Tracker::new(network, preprocess, &self.config(decoder));
+        Tracker::new(network, preprocess, &self.config(decoder)).map_err(|err| self.flagged(err))
+    }
+
+    /// A library error building the tracker, with the flag behind it: `--decoder trackingpose`
+    /// on a network that cannot track.
+    pub fn flagged(&self, err: pifpaf_nn::Error) -> anyhow::Error {
         match self.kind {
-            Some(Decoder::Trackingpose) => {
-                tracker.context("--decoder trackingpose needs a tracking network, e.g. --checkpoint tshufflenetv2k30")
-            }
-            _ => Ok(tracker?),
+            Some(Decoder::Trackingpose) => anyhow::Error::new(err)
+                .context("--decoder trackingpose needs a tracking network, e.g. --checkpoint tshufflenetv2k30"),
+            _ => err.into(),
         }
     }
 
     /// The library's tracker configuration of these flags, with the CIF/CAF decoder `decoder`.
-    fn config(&self, decoder: CifCafConfig) -> TrackerConfig {
+    pub fn config(&self, decoder: CifCafConfig) -> TrackerConfig {
         let distance = match self.posesimilarity_distance {
             Distance::Euclidean => PoseDistance::euclidean(),
             Distance::Euclidean4 => PoseDistance::euclidean4(),

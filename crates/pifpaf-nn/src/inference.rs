@@ -9,7 +9,7 @@ use pifpaf::tracking::{PoseSimilarity, PoseSimilarityConfig, TrackingConfig, Tra
 
 use crate::predictor::PoseDecoder;
 use crate::tracking::FeatureCache;
-use crate::{Error, Network, Result};
+use crate::{Error, HeadKind, Network, Result};
 
 /// The head outputs of a batch as the network leaves them: on its device. A GPU computes them
 /// asynchronously, so holding them here lets the next batch start before they are read;
@@ -150,10 +150,10 @@ impl Network {
                 HeadMeta::Cif(m) => Some((i, m)),
                 _ => None,
             })
-            .ok_or_else(|| missing_head("no CIF head"))?;
+            .ok_or(Error::MissingHead { kind: HeadKind::Cif })?;
         match self.heads.get(i + 1) {
             Some(HeadMeta::Caf(caf)) => Ok((i, cif, caf)),
-            _ => Err(missing_head("no CAF head after the CIF head")),
+            _ => Err(Error::MissingHead { kind: HeadKind::Caf }),
         }
     }
 
@@ -177,7 +177,7 @@ impl Network {
                     HeadMeta::Caf(m) if m.name == "caf25" => Some((i, m)),
                     _ => None,
                 })
-                .ok_or_else(|| missing_head("--dense-connections needs a caf25 head, and the checkpoint has none"))?;
+                .ok_or(Error::MissingHead { kind: HeadKind::DenseCaf })?;
             cafs.push(meta);
             indices.push(i);
         }
@@ -189,7 +189,7 @@ impl Network {
     pub fn tracker(&self, config: TrackingConfig) -> Result<(TrackingPose, [usize; 3])> {
         let (i, cif, caf) = self.cif_caf()?;
         let Some(HeadMeta::Tcaf(tcaf)) = self.heads.get(i + 2) else {
-            return Err(missing_head("no TCAF head after the CAF head: this is not a tracking network"));
+            return Err(Error::MissingHead { kind: HeadKind::Tcaf });
         };
         Ok((TrackingPose::new(cif, caf, tcaf, config)?, [i, i + 1, i + 2]))
     }
@@ -212,10 +212,6 @@ fn check_input(values: &[f32], shape: [usize; 4]) -> Result<()> {
         });
     }
     Ok(())
-}
-
-fn missing_head(reason: &str) -> Error {
-    Error::Input { what: "checkpoint heads".into(), reason: reason.into() }
 }
 
 /// The fields of the one image of a frame's batch.

@@ -8,7 +8,8 @@
 //! Data flows one way: a checkpoint ([`zoo`], [`Network`]) on a [`Device`] ([`DeviceName`]);
 //! images through the preprocessing, the network ([`Shell`]: base network and heads) and the
 //! decoder bound to its heads ([`PoseDecoder`]) — all three together a [`Predictor`], for
-//! single images or streams; video frames through a [`Tracker`]; and for training the
+//! single images or streams; video frames through a [`Tracker`]; a dataset's images through
+//! an [`Evaluator`] and the dataset's metric; and for training the
 //! composite [`loss`] and the [`train::Trainer`].
 //!
 //! Poses on an image with the detector fixture (a ShuffleNetV2K16 whose heads were fitted to six
@@ -37,6 +38,7 @@
 
 pub mod device;
 mod error;
+pub mod evaluator;
 pub mod factory;
 pub mod head;
 mod inference;
@@ -55,7 +57,8 @@ pub mod zoo;
 
 pub use burn::tensor::{Device, Tensor, TensorData};
 pub use device::DeviceName;
-pub use error::{Error, Result};
+pub use error::{Error, HeadKind, Result};
+pub use evaluator::{Evaluated, Evaluator, EvaluatorConfig, PoseTrackConfig, PoseTrackEvaluated, PoseTrackEvaluator};
 pub use inference::DeviceFields;
 pub use model::{Head, LoadOptions, Network, Shell};
 pub use predictor::{PoseDecoder, Prediction, Predictions, Predictor, PredictorConfig, Timing};

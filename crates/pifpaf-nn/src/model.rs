@@ -295,7 +295,9 @@ impl Network {
             return Err(Error::Training(format!("{} parameters have no saved name", collector.unnamed)));
         }
         if let Some(name) = collector.non_finite {
-            return Err(Error::Training(format!("{name} is not finite: training diverged (try a lower --lr)")));
+            return Err(Error::Training(format!(
+                "{name} is not finite: training diverged (try a lower learning rate)"
+            )));
         }
         let mut tensors = collector.tensors;
         tensors.sort_by(|a, b| a.0.cmp(&b.0));

@@ -25,10 +25,10 @@ use std::sync::mpsc::SyncSender;
 use std::time::{Duration, Instant};
 
 use ndarray::Array4;
-use pifpaf::annotation::{Annotation, InverseTransform};
+use pifpaf::annotation::Annotation;
 use pifpaf::decoder::{CifCaf, CifCafConfig};
 use pifpaf::image::RgbImage;
-use pifpaf::preprocess::{Prepared, Preprocess, read_image};
+use pifpaf::preprocess::{InverseTransform, Prepared, Preprocess, read_image};
 
 use crate::pipeline::Pipeline;
 use crate::{DeviceFields, DeviceName, Error, LoadOptions, Network, Result, zoo};

@@ -12,10 +12,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ndarray::Array4;
-use pifpaf::annotation::InverseTransform;
 use pifpaf::decoder::CifCafConfig;
 use pifpaf::image::RgbImage;
-use pifpaf::preprocess::{Prepared, Preprocess};
+use pifpaf::preprocess::{InverseTransform, Prepared, Preprocess};
 use pifpaf::tracking::{
     PoseDistance, PoseSimilarity, PoseSimilarityConfig, TrackConfig, TrackedPose, TrackingConfig, TrackingPose,
 };

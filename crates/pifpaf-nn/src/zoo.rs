@@ -75,7 +75,7 @@ pub fn hash_prefix(file_name: &str) -> Option<&str> {
     })
 }
 
-/// What `--checkpoint` names, as a local file.
+/// A checkpoint as its user names it (openpifpaf's `--checkpoint`), as a local file.
 ///
 /// An existing path is used as is; a URL (`http://`, `https://`) or a published name is fetched
 /// into the cache unless already there, calling `progress(bytes_done, bytes_total)`. Anything
@@ -114,8 +114,8 @@ pub fn resolve(checkpoint: &str, progress: &mut dyn FnMut(u64, Option<u64>)) -> 
     std::fs::create_dir_all(&dir).map_err(|e| fail(format!("cannot create {}: {e}", dir.display())))?;
     download(&url, &cached, hash_prefix(file_name), progress).map_err(|reason| {
         fail(format!(
-            "{reason}. Without a network, download {url} elsewhere and pass the file with --checkpoint PATH \
-             (or place it at {})",
+            "{reason}. Without a network, download {url} elsewhere and give its local path as the \
+             checkpoint (or place it at {})",
             cached.display()
         ))
     })?;

@@ -1,9 +1,26 @@
-//! Poses out of the decoder: keypoints, the instance score, openpifpaf's JSON, and the inverse
-//! of the preprocessing that maps field-input pixels back to the original image.
+//! Poses out of the decoder: keypoints, the instance score, openpifpaf's JSON and the COCO
+//! results format (what `--write-predictions` writes and the evaluations read).
 
 use serde::{Deserialize, Serialize};
 
-use crate::eval::CocoKeypointResult;
+/// One pose in the COCO results format (the list `pycocotools.COCO.loadRes` reads and
+/// openpifpaf's `--write-predictions` writes). Other keys in a results file are ignored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CocoKeypointResult {
+    /// The ground-truth image the pose was detected in.
+    pub image_id: u64,
+    /// The ground-truth category (1, `person`, for COCO).
+    pub category_id: u64,
+    /// `[x, y, v]` per keypoint, flat, in original image pixels. pycocotools ignores `v`.
+    pub keypoints: Vec<f32>,
+    /// The pose's score, which ranks the detections.
+    pub score: f32,
+    /// `[x, y, w, h]`. When present its `w * h` is the pose's area (pycocotools' `loadRes`
+    /// takes a file with boxes as box results); when absent the area is that of the extent
+    /// of every keypoint, confidence-0 ones included (`loadRes`'s keypoint branch).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bbox: Option<[f32; 4]>,
+}
 
 /// One keypoint of a pose, in input pixels.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -120,40 +137,6 @@ impl Annotation {
     }
 }
 
-/// The inverse of a preprocessing's rescale and padding, from the `offset` and `scale` that
-/// openpifpaf records in an image's meta: `x_original = (x_input + offset_x) / scale_x`
-/// (openpifpaf `Annotation.inverse_transform` without rotation and flip).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct InverseTransform {
-    /// Added to input coordinates (negative of the padding on the left and top).
-    pub offset: [f32; 2],
-    /// Rescale factor of the preprocessing, per axis.
-    pub scale: [f32; 2],
-}
-
-impl Default for InverseTransform {
-    fn default() -> Self {
-        Self { offset: [0.0; 2], scale: [1.0; 2] }
-    }
-}
-
-impl InverseTransform {
-    /// `annotation` in original image pixels; joint scales are divided by the horizontal scale.
-    pub fn apply(&self, annotation: &Annotation) -> Annotation {
-        let keypoints = annotation
-            .keypoints
-            .iter()
-            .map(|k| Keypoint {
-                x: (k.x + self.offset[0]) / self.scale[0],
-                y: (k.y + self.offset[1]) / self.scale[1],
-                scale: k.scale / self.scale[0],
-                ..*k
-            })
-            .collect();
-        Annotation { keypoints, ..annotation.clone() }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -184,12 +167,5 @@ mod tests {
         assert!(text.starts_with(r#"{"keypoints":[1.23,5.68,0.01,"#), "{text}");
         let result = serde_json::to_string(&ann.to_coco_result(7)).unwrap();
         assert!(result.starts_with(r#"{"image_id":7,"category_id":1,"keypoints":[1.23,5.68,0.01,"#), "{result}");
-    }
-
-    #[test]
-    fn inverse_transform_removes_padding_then_scale() {
-        let ann = Annotation { keypoints: vec![keypoint(10.0, 20.0, 1.0, 4.0)], score: 1.0, category_id: 1 };
-        let back = InverseTransform { offset: [-2.0, 4.0], scale: [0.5, 0.25] }.apply(&ann);
-        assert_eq!(back.keypoints[0], keypoint(16.0, 96.0, 1.0, 8.0));
     }
 }

@@ -180,6 +180,28 @@ fn bad_arguments_and_evaluation_inputs_are_one_line_errors() {
     assert_fails(&pifpaf(&["frobnicate"]), "frobnicate");
 }
 
+/// The library's errors name no flags; the binary names the flag behind them: a head
+/// `--dense-connections` asks for and the checkpoint lacks, a batch without a long edge.
+#[test]
+fn library_errors_gain_the_flag_that_caused_them() {
+    let detector = shared().join("reference/fixtures/detector/shufflenetv2k16-detector.pkl");
+    let detector = detector.to_str().unwrap();
+    let image = crate::predict::detector_images().swap_remove(0);
+    let predict = |flags: &[&str]| {
+        let mut args = vec!["predict", "--checkpoint", detector, "--device", "cpu", &image];
+        args.extend(flags);
+        pifpaf(&args)
+    };
+    assert_fails(
+        &predict(&["--dense-connections"]),
+        "pifpaf: error: --dense-connections: checkpoint heads: no dense-connection CAF head caf25",
+    );
+    assert_fails(
+        &predict(&["--batch-size", "2"]),
+        "pifpaf: error: --long-edge, --batch-size: invalid batch size: above 1 needs a long edge",
+    );
+}
+
 /// `pifpaf decode` with openpifpaf's decoder flags against openpifpaf decoding the same fields
 /// with the same flags (`reference/fixtures/decoder-options`, made by
 /// `reference/dense_fixture.py --no-dense --decoder-args=...`): every reference pose has one of

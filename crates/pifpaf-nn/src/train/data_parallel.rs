@@ -75,7 +75,7 @@ impl DataParallel {
         {
             let list = devices.iter().map(ToString::to_string).collect::<Vec<_>>().join(",");
             return Err(Error::Device(format!(
-                "--devices {list}: data-parallel training all-reduces the gradients with burn's collective \
+                "devices {list}: data-parallel training all-reduces the gradients with burn's collective \
                  operations, which burn 0.22 has only between CUDA devices ({name} has none); train on one \
                  device, or on CUDA devices with a pifpaf built with `--features cuda`"
             )));

@@ -6,6 +6,7 @@
 //! vulkan`: the same tests on burn's Vulkan kernels, as `.ci/run` does on lavapipe).
 
 mod converted;
+mod evaluator;
 mod hostile;
 mod loss_parity;
 mod network_parity;

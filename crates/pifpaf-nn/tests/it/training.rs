@@ -7,12 +7,14 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{Array4, Axis};
 use ndarray_npy::NpzReader;
+use pifpaf::decoder::CifCafConfig;
 use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides, TrackingHeads};
 use pifpaf::metadata::Dataset;
+use pifpaf::tracking::TrackingConfig;
 use pifpaf_nn::loss::{CompositeLoss, HeadTargets, LossConfig, MultiHeadLoss};
 use pifpaf_nn::tracking::FeatureCache;
 use pifpaf_nn::train::{Ema, LrSchedule, TrainConfig, Trainer};
-use pifpaf_nn::{Head, LoadOptions, Network, factory};
+use pifpaf_nn::{Error, Head, HeadKind, LoadOptions, Network, factory};
 
 fn heads() -> Vec<HeadMeta> {
     let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
@@ -52,6 +54,31 @@ fn a_network_from_scratch_saves_and_loads_as_it_was() {
         assert!(max_diff(a, b) < 1e-4);
     }
     assert!(factory::from_scratch("vgg16", &heads(), 0, &path).is_err());
+}
+
+/// Each decoder finds its heads in the network, or names the one it lacks as a matchable error.
+#[test]
+fn a_decoder_names_the_head_the_network_lacks() {
+    let dir = temp("missing-head");
+    let path = dir.join("new.safetensors");
+    let device = crate::device();
+    let load = |heads: &[HeadMeta]| {
+        let saved = factory::from_scratch("shufflenetv2k-mini", heads, 0, &path).unwrap();
+        Network::from_saved(saved, &device, LoadOptions::default()).unwrap()
+    };
+    let missing = |result: Result<_, Error>| match result {
+        Err(Error::MissingHead { kind }) => Some(kind),
+        Err(other) => panic!("{other}"),
+        Ok(_) => None,
+    };
+    let pose = load(&heads());
+    assert_eq!(missing(pose.decoder(CifCafConfig::default(), false).map(drop)), None);
+    assert_eq!(missing(pose.decoder(CifCafConfig::default(), true).map(drop)), Some(HeadKind::DenseCaf));
+    assert_eq!(missing(pose.tracker(TrackingConfig::default()).map(drop)), Some(HeadKind::Tcaf));
+    let error = pose.tracker(TrackingConfig::default()).map(drop).unwrap_err().to_string();
+    assert_eq!(error, "checkpoint heads: no TCAF head after the CAF head: this is not a tracking network");
+    let cif_only = load(&heads()[..1]);
+    assert_eq!(missing(cif_only.decoder(CifCafConfig::default(), false).map(drop)), Some(HeadKind::Caf));
 }
 
 /// The targets of the encoder fixture `139-321` (`[1, fields, components, 29, 41]`).

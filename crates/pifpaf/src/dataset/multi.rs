@@ -69,7 +69,7 @@ impl TrainingSet {
     /// (the cars' `apollo`, whose flags they would share) and a mix of single images and frame
     /// pairs (a network takes one or the other).
     pub fn parse_combination(text: &str) -> Result<Vec<TrainingSet>> {
-        let fail = |reason: String| Error::invalid(format!("--dataset {text}"), reason);
+        let fail = |reason: String| Error::invalid(format!("datasets {text}"), reason);
         let mut by_length = Self::ALL;
         by_length.sort_by_key(|set| std::cmp::Reverse(set.name().len()));
         let mut sets: Vec<TrainingSet> = Vec::new();
@@ -124,7 +124,7 @@ impl DatasetWeights {
     pub fn new(given: &[f64], n: usize) -> Result<Self> {
         let fail = || {
             Error::invalid(
-                "--dataset-weights",
+                "dataset weights",
                 format!("{given:?}: need {} or {n} positive weights", n.saturating_sub(1)),
             )
         };

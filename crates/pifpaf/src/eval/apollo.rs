@@ -53,7 +53,8 @@ use std::path::{Path, PathBuf};
 use hotcoco::Dataset as CocoDataset;
 use serde::Serialize;
 
-use super::{CocoKeypointResult, read_dataset, read_results};
+use super::{read_dataset, read_results};
+use crate::annotation::CocoKeypointResult;
 use crate::metadata::Dataset;
 use crate::{Error, Result};
 

@@ -34,7 +34,8 @@ use std::sync::Arc;
 use hotcoco::{Annotation, COCO, Dataset};
 use serde::{Deserialize, Serialize};
 
-use super::{CocoKeypointResult, KeypointEvalParams, KeypointEvaluator, MAX_DETS, read_dataset, read_results};
+use super::{KeypointEvalParams, KeypointEvaluator, MAX_DETS, read_dataset, read_results};
+use crate::annotation::CocoKeypointResult;
 use crate::{Error, Result};
 
 /// The box-area factor the released code uses for a person's area (`use_area=False`).

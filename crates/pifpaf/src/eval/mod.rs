@@ -32,26 +32,8 @@ use std::sync::Arc;
 use hotcoco::{Annotation, COCO, COCOeval, Dataset, IouType, Params};
 use serde::{Deserialize, Serialize};
 
+use crate::annotation::CocoKeypointResult;
 use crate::{Error, Result};
-
-/// One pose in the COCO results format (the list `pycocotools.COCO.loadRes` reads and
-/// openpifpaf's `--write-predictions` writes). Other keys in a results file are ignored.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CocoKeypointResult {
-    /// The ground-truth image the pose was detected in.
-    pub image_id: u64,
-    /// The ground-truth category (1, `person`, for COCO).
-    pub category_id: u64,
-    /// `[x, y, v]` per keypoint, flat, in original image pixels. pycocotools ignores `v`.
-    pub keypoints: Vec<f32>,
-    /// The pose's score, which ranks the detections.
-    pub score: f32,
-    /// `[x, y, w, h]`. When present its `w * h` is the pose's area (pycocotools' `loadRes`
-    /// takes a file with boxes as box results); when absent the area is that of the extent
-    /// of every keypoint, confidence-0 ones included (`loadRes`'s keypoint branch).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bbox: Option<[f32; 4]>,
-}
 
 /// What to evaluate: the category, its OKS sigmas and the images.
 #[derive(Debug, Clone, PartialEq)]

@@ -6,10 +6,12 @@
 use std::path::Path;
 
 mod bilinear;
+mod inverse;
 
 use image::RgbImage;
 
-use crate::annotation::InverseTransform;
+pub use inverse::InverseTransform;
+
 use crate::{Error, Result};
 
 /// ImageNet channel means (openpifpaf `transforms.EVAL_TRANSFORM`).
@@ -129,7 +131,10 @@ impl Preprocess {
             (1, _) => Padding::Tight { multiple: 16 },
             (_, Some(size)) => Padding::Square { size },
             (_, None) => {
-                return Err(Error::invalid("batch size", "--long-edge must be given for a batch size above 1"));
+                return Err(Error::invalid(
+                    "batch size",
+                    "above 1 needs a long edge, to which the batch is padded square",
+                ));
             }
         })
     }

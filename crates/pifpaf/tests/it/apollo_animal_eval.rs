@@ -6,8 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
+use pifpaf::annotation::CocoKeypointResult;
 use pifpaf::eval::apollo::{PixelErrorParams, PixelErrorStats, evaluate_pixel_error, evaluate_pixel_error_file};
-use pifpaf::eval::{CocoKeypointResult, KeypointEvalParams, KeypointStats, evaluate_keypoints_file};
+use pifpaf::eval::{KeypointEvalParams, KeypointStats, evaluate_keypoints_file};
 use pifpaf::metadata::Dataset;
 use serde_json::{Value, json};
 

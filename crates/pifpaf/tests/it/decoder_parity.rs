@@ -11,11 +11,12 @@
 
 use std::path::{Path, PathBuf};
 
-use pifpaf::annotation::{Annotation, InverseTransform};
+use pifpaf::annotation::Annotation;
 use pifpaf::decoder::{CifCaf, CifCafConfig};
 use pifpaf::eval::{KeypointEvalParams, evaluate_keypoints};
 use pifpaf::headmeta::{PoseHeads, Strides};
 use pifpaf::metadata::Dataset;
+use pifpaf::preprocess::InverseTransform;
 use serde::Deserialize;
 
 fn shared() -> PathBuf {

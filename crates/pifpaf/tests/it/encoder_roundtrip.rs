@@ -6,14 +6,13 @@
 use std::path::{Path, PathBuf};
 
 use ndarray::{Array4, s};
-use pifpaf::annotation::InverseTransform;
 use pifpaf::dataset::coco::CocoKeypoints;
 use pifpaf::decoder::{CifCaf, CifCafConfig};
 use pifpaf::encoder::{CafEncoder, CifEncoder, GroundTruth};
 use pifpaf::eval::{KeypointEvalParams, evaluate_keypoints};
 use pifpaf::headmeta::{PoseHeads, Strides};
 use pifpaf::metadata::Dataset;
-use pifpaf::preprocess::Preprocess;
+use pifpaf::preprocess::{InverseTransform, Preprocess};
 
 fn shared() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
