@@ -214,9 +214,10 @@ fn check_input(values: &[f32], shape: [usize; 4]) -> Result<()> {
     Ok(())
 }
 
-/// The fields of the one image of a frame's batch.
-fn first_image(mut per_image: Vec<Vec<Array4<f32>>>) -> Result<Vec<Array4<f32>>> {
+/// The fields of the one image of a batch (a frame, a single image).
+pub(crate) fn first_image(per_image: Vec<Vec<Array4<f32>>>) -> Result<Vec<Array4<f32>>> {
     per_image
-        .pop()
-        .ok_or_else(|| Error::Input { what: "frame".into(), reason: "the network returned no fields".into() })
+        .into_iter()
+        .next()
+        .ok_or_else(|| Error::Input { what: "network".into(), reason: "the network returned no fields".into() })
 }

@@ -30,6 +30,7 @@ use pifpaf::decoder::{CifCaf, CifCafConfig};
 use pifpaf::image::RgbImage;
 use pifpaf::preprocess::{InverseTransform, Prepared, Preprocess, read_image};
 
+use crate::inference::first_image;
 use crate::pipeline::Pipeline;
 use crate::{DeviceFields, DeviceName, Error, LoadOptions, Network, Result, zoo};
 
@@ -187,7 +188,7 @@ impl Predictor {
     pub fn predict(&self, image: &RgbImage) -> Result<Prediction> {
         let prepared = self.inner.preprocess.apply(image)?;
         let started = Instant::now();
-        let fields = self.inner.network.fields(&[&prepared])?.pop().ok_or_else(no_fields)?;
+        let fields = first_image(self.inner.network.fields(&[&prepared])?)?;
         let network = started.elapsed();
         self.inner.finish(fields, prepared.transform, None, network)
     }
@@ -284,10 +285,6 @@ impl Inner {
         let timing = Timing { network, decoder: started.elapsed() };
         Ok(Prediction { poses, fields, transform, image, timing })
     }
-}
-
-fn no_fields() -> Error {
-    Error::Input { what: "network".into(), reason: "the network returned no fields".into() }
 }
 
 /// The predictions of [`Predictor::predict_paths`], in order of the paths. Dropping it early

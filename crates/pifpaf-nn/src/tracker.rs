@@ -20,6 +20,7 @@ use pifpaf::tracking::{
 };
 use pifpaf::video::Frame;
 
+use crate::inference::first_image;
 use crate::pipeline::Pipeline;
 use crate::predictor::Timing;
 use crate::tracking::FeatureCache;
@@ -228,12 +229,8 @@ impl Iterator for TrackedFrames<'_> {
         };
         let Launched { frame, transform, fields, network } = launched;
         let (started, index) = (Instant::now(), frame.index);
-        let tracked = fields.to_host().and_then(|fields| {
+        let tracked = fields.to_host().and_then(first_image).and_then(|fields| {
             let copied = Instant::now();
-            let fields = fields.into_iter().next().ok_or_else(|| Error::Input {
-                what: "network".into(),
-                reason: "the network returned no fields".into(),
-            })?;
             let poses = self.decoder.next(&fields)?;
             let timing = Timing { network: network + (copied - started), decoder: copied.elapsed() };
             Ok(TrackedFrame { poses: in_image(poses, &transform), frame, timing })
