@@ -19,7 +19,10 @@ frames=${2:-30}
 cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli
 out=$(mktemp -d)
 image=$root/../shared/data/coco-mini/val2017/000000081988.jpg
-[ -f "$image" ] || image=$(ls "$root"/../shared/data/coco-mini/val2017/*.jpg | head -1)
+if [ ! -f "$image" ]; then
+    val=("$root"/../shared/data/coco-mini/val2017/*.jpg)
+    image=${val[0]}
+fi
 # a camera pan: a 641x427 window moving 3 px a frame
 ffmpeg -v error -y -loop 1 -i "$image" -frames:v "$frames" -r 10 \
     -vf "scale=-2:560,crop=641:427:'min(t*30,in_w-641)':0" -c:v libx264 -crf 18 -pix_fmt yuv420p "$out/pan.mp4"

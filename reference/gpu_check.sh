@@ -45,7 +45,7 @@ fi
 PARITY=${EVAL%% *}
 
 # the Vulkan loader, where the machine lacks it; the NVIDIA driver's Vulkan ICD
-if ! ldconfig -p | grep -q libvulkan.so.1; then
+if ! ldconfig -p | grep libvulkan.so.1 >/dev/null; then
     for f in "$G"/gl/*.deb; do dpkg -x "$f" /; done
     ldconfig
 fi

@@ -33,7 +33,8 @@ for net in shufflenetv2k16 resnet50; do
     for pt in "$W/${net}"_*.pt; do gzip -9 -c "$pt" >"$G/nets/$(basename "$pt").gz"; done
 done
 cp examples/000000081988.jpg "$G/images/"
-find ../shared/data/coco-mini/val2017 -name '*.jpg' | sort | head -n 23 | xargs -I{} cp {} "$G/images/"
+mapfile -t val < <(find ../shared/data/coco-mini/val2017 -name '*.jpg' | sort)
+cp "${val[@]:0:23}" "$G/images/"
 (cd "$G/gl" && apt-get download libvulkan1 >/dev/null)
 gzip -9 "$G/pifpaf"
 rm -rf "$W"
