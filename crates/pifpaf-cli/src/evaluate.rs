@@ -182,7 +182,7 @@ fn run_posetrack(args: &Args, quiet: bool) -> Result<()> {
     let long_edge = args.eval_long_edge.unwrap_or(PoseTrackConfig::DEFAULT_LONG_EDGE);
     let network = args.network.load(quiet)?;
     let config = PoseTrackConfig {
-        files: pifpaf::dataset::posetrack::sequence_files(&args.posetrack2018_eval_annotations)?,
+        files: pifpaf::posetrack::sequence_files(&args.posetrack2018_eval_annotations)?,
         data_root: args.posetrack2018_data_root.clone(),
         long_edge: (long_edge > 0).then_some(long_edge),
         tracker: args.tracker.config(args.decoder.config()),

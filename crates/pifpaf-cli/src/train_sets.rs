@@ -216,7 +216,7 @@ fn open(
     let training = match (set.dataset(), transforms) {
         // PoseTrack: the sequence files (a folder of them, or one) and the data root
         (Dataset::PoseTrack, Transforms::Pairs(config)) => {
-            let files = pifpaf::dataset::posetrack::sequence_files(annotations)?;
+            let files = pifpaf::posetrack::sequence_files(annotations)?;
             let pairs = PoseTrackPairs::open(&files, images, pose.n_keypoints())?;
             TrainingData::posetrack(pairs, pose, heads, config)?
         }

@@ -10,11 +10,10 @@ use clap::ValueEnum;
 use indicatif::{ProgressBar, ProgressStyle};
 use pifpaf::decoder::CifCafConfig;
 use pifpaf::image::RgbImage;
+use pifpaf::posetrack::{PoseTrackImage, PoseTrackWriter};
 use pifpaf::preprocess::Preprocess;
 use pifpaf::tracking::{PoseDistance, TrackConfig, TrackedPose};
-use pifpaf::video::{
-    Frame, FramePredictions, FrameSource, JsonLinesWriter, PoseTrackImage, PoseTrackWriter, SourceOptions, VideoWriter,
-};
+use pifpaf::video::{Frame, FramePredictions, FrameSource, JsonLinesWriter, SourceOptions, VideoWriter};
 use pifpaf_nn::Network;
 use pifpaf_nn::tracker::{TrackedFrame, Tracker, TrackerConfig, TrackingDecoder};
 

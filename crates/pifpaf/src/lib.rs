@@ -42,6 +42,7 @@ pub mod fields;
 pub mod headmeta;
 pub mod metadata;
 mod numpy;
+pub mod posetrack;
 pub mod preprocess;
 pub mod tracking;
 pub mod video;

@@ -7,19 +7,19 @@
 //! through the eval preprocessing (long edge 801, `CenterPadTight(16)`), the network and the
 //! [`Tracker`], with a fresh tracker and feature cache per sequence (openpifpaf's
 //! `LoaderWithReset`); the poses cleaned as openpifpaf's metric writes them
-//! (`pifpaf::video::PoseTrackAnnotation::from_pose`); ground truth and predictions converted
+//! (`pifpaf::posetrack::PoseTrackAnnotation::from_pose`); ground truth and predictions converted
 //! as poseval converts PoseTrack 2018 files (`pifpaf::eval::posetrack::sequence_of_posetrack18`:
 //! head boxes from the ground truth, `head_bottom` as the neck) and scored.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use pifpaf::dataset::posetrack::{SequenceFile, read_sequence_file};
 use pifpaf::eval::posetrack::{
     ApMetrics, Sequence, TrackingMetrics, evaluate_ap, evaluate_tracking, sequence_of_posetrack18,
 };
+use pifpaf::posetrack::{PoseTrack18, PoseTrackImage, PoseTrackWriter};
 use pifpaf::preprocess::{Preprocess, read_image};
-use pifpaf::video::{Frame, PoseTrackImage, PoseTrackWriter};
+use pifpaf::video::Frame;
 
 use crate::tracker::TrackedFrame;
 use crate::{Error, Network, Result, Tracker, TrackerConfig};
@@ -50,7 +50,7 @@ impl PoseTrackConfig {
 pub struct PoseTrackEvaluator {
     tracker: Tracker,
     /// The sequence files, read.
-    files: Vec<(PathBuf, SequenceFile)>,
+    files: Vec<(PathBuf, PoseTrack18)>,
     data_root: PathBuf,
 }
 
@@ -96,11 +96,8 @@ impl PoseTrackEvaluator {
     /// Reads the sequence files and builds the tracker of `network`.
     pub fn new(network: Network, config: &PoseTrackConfig) -> Result<Self> {
         let preprocess = Preprocess::eval(config.long_edge, Preprocess::padding(config.long_edge, 1)?)?;
-        let files = config
-            .files
-            .iter()
-            .map(|path| Ok((path.clone(), read_sequence_file(path)?)))
-            .collect::<Result<Vec<_>>>()?;
+        let files =
+            config.files.iter().map(|path| Ok((path.clone(), PoseTrack18::read(path)?))).collect::<Result<Vec<_>>>()?;
         let tracker = Tracker::new(network, preprocess, &config.tracker)?;
         Ok(Self { tracker, files, data_root: config.data_root.clone() })
     }
@@ -131,9 +128,9 @@ impl PoseTrackEvaluator {
             for tracked in self.tracker.track_frames(frames) {
                 let TrackedFrame { frame, poses, timing } = tracked.map_err(in_sequence)?;
                 let image = &gt.images[frame.index as usize];
-                let id = image.id.unwrap_or(image.frame_id);
                 let (width, height) = frame.image.dimensions();
-                writer.add_frame(PoseTrackImage::new(image.file_name.clone(), id), width, height, &poses);
+                let written = PoseTrackImage::new(image.file_name.clone(), image.image_id());
+                writer.add_frame(written, width, height, &poses);
                 (nn_time, decoder_time, n_images) =
                     (nn_time + timing.network, decoder_time + timing.decoder, n_images + 1);
                 progress(n_images, total);

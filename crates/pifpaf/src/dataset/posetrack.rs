@@ -4,17 +4,17 @@
 //! pair a sample; its annotations read as openpifpaf's `NormalizePosetrack` and
 //! `AddCrowdForIncompleteHead` leave them.
 //!
-//! The files are PoseTrack 2018's, one JSON per sequence: `images` (with `file_name`,
-//! `frame_id`, and `ignore_regions_x` / `ignore_regions_y` polygons) and `annotations` (with
-//! `image_id` equal to a frame's `frame_id`, `track_id`, 17 `keypoints`, `bbox`, `bbox_head`).
+//! The files are PoseTrack 2018's ([`crate::posetrack`]), one JSON per sequence: `images` (with
+//! `file_name`, `frame_id`, and `ignore_regions_x` / `ignore_regions_y` polygons) and
+//! `annotations` (with `image_id` equal to a frame's `frame_id`, `track_id`, 17 `keypoints`,
+//! `bbox`, `bbox_head`).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
-
 use crate::augment::Sample;
 use crate::encoder::rescaler::GroundTruth;
+use crate::posetrack::PoseTrack18;
 use crate::preprocess::read_image;
 use crate::{Error, Result};
 
@@ -23,105 +23,6 @@ pub const INTERVALS: [usize; 3] = [12, 8, 4];
 
 /// The track id of crowd regions (openpifpaf's ignore regions and incomplete heads).
 pub const CROWD_TRACK: i64 = -1;
-
-/// A PoseTrack 2018 sequence file, as read for training here and for evaluation
-/// ([`crate::eval::posetrack`] converts it to poseval's annolist as poseval does). Numbers are
-/// read as JSON's doubles (poseval's); training takes them as `f32`.
-#[derive(Debug, Clone, Default, Deserialize)]
-pub struct SequenceFile {
-    /// The frames, in order.
-    pub images: Vec<ImageEntry>,
-    /// The people of all frames.
-    #[serde(default)]
-    pub annotations: Vec<RawAnnotation>,
-    /// The categories (one, `person`, whose `keypoints` name the keypoints in order).
-    #[serde(default)]
-    pub categories: Vec<Category>,
-}
-
-/// A frame of a sequence file.
-#[derive(Debug, Clone, Default, Deserialize)]
-pub struct ImageEntry {
-    /// The image, relative to the data root.
-    pub file_name: String,
-    /// The frame's id, which annotations' `image_id` name (openpifpaf's reading).
-    pub frame_id: u64,
-    /// The image id, which annotations' `image_id` name (poseval's reading; equal to
-    /// `frame_id` in PoseTrack 2018).
-    #[serde(default)]
-    pub id: Option<u64>,
-    /// Ignore regions: the x coordinates of each polygon.
-    #[serde(default)]
-    pub ignore_regions_x: Vec<Vec<f64>>,
-    /// Ignore regions: the y coordinates of each polygon.
-    #[serde(default)]
-    pub ignore_regions_y: Vec<Vec<f64>>,
-}
-
-/// A person in a frame.
-#[derive(Debug, Clone, Default, Deserialize)]
-pub struct RawAnnotation {
-    /// The frame (its `frame_id`, or its `id` for poseval).
-    pub image_id: u64,
-    /// The person's track.
-    #[serde(default)]
-    pub track_id: i64,
-    /// `x, y, v` per keypoint, `0, 0, 0` where unannotated.
-    #[serde(default)]
-    pub keypoints: Vec<f64>,
-    /// The person's box `[x, y, w, h]`.
-    #[serde(default)]
-    pub bbox: Option<[f64; 4]>,
-    /// The head box `[x, y, w, h]`.
-    #[serde(default)]
-    pub bbox_head: Option<[f64; 4]>,
-    /// Per-keypoint scores (predictions).
-    #[serde(default)]
-    pub scores: Vec<f64>,
-    /// The person's score (predictions).
-    #[serde(default)]
-    pub score: Option<f64>,
-}
-
-/// A category of a sequence file.
-#[derive(Debug, Clone, Default, Deserialize)]
-pub struct Category {
-    /// Its name, `person`.
-    #[serde(default)]
-    pub name: String,
-    /// The names of its keypoints, in the order of an annotation's `keypoints`.
-    #[serde(default)]
-    pub keypoints: Vec<String>,
-}
-
-/// Reads a PoseTrack 2018 sequence file; an error names the file.
-pub fn read_sequence_file(path: &Path) -> Result<SequenceFile> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
-}
-
-/// The sequence files of `pattern`: a file, a folder's `*.json` files, or `DIR/*SUFFIX`
-/// (openpifpaf's `annotations/val/*.json` glob), in name order.
-pub fn sequence_files(pattern: &Path) -> Result<Vec<PathBuf>> {
-    let what = pattern.display().to_string();
-    let name = pattern.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-    let (dir, suffix) = match name.strip_prefix('*') {
-        Some(suffix) if !suffix.contains('*') => (pattern.parent().unwrap_or(Path::new(".")), suffix),
-        Some(_) => return Err(Error::invalid(what, "only DIR/*SUFFIX patterns are read")),
-        None if pattern.is_dir() => (pattern, ".json"),
-        None => return Ok(vec![pattern.to_owned()]),
-    };
-    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(suffix)))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(Error::invalid(what, "no sequence files"));
-    }
-    Ok(files)
-}
 
 /// One frame: its image file and its people (no crowds yet), with their tracks.
 #[derive(Debug, Clone)]
@@ -153,7 +54,7 @@ impl PoseTrackPairs {
     pub fn open(files: &[PathBuf], data_root: &Path, n_keypoints: usize) -> Result<Self> {
         let (mut frames, mut pairs) = (Vec::new(), Vec::new());
         for (sequence, path) in files.iter().enumerate() {
-            let file = read_sequence_file(path)?;
+            let file = PoseTrack18::read(path)?;
             let mut by_frame: HashMap<u64, Vec<(i64, RawPerson)>> = HashMap::new();
             for a in file.annotations {
                 let keypoints: Vec<[f32; 3]> = match a.keypoints.len() {
@@ -271,22 +172,6 @@ fn polygon_box(xs: &[f64], ys: &[f64]) -> Option<[f32; 4]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn sequence_files_are_a_file_a_folder_or_a_glob_in_name_order() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-sequence-files-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        for name in ["b.json", "a.json", "notes.txt"] {
-            std::fs::write(dir.join(name), "{}").unwrap();
-        }
-        let jsons = vec![dir.join("a.json"), dir.join("b.json")];
-        assert_eq!(sequence_files(&dir).unwrap(), jsons);
-        assert_eq!(sequence_files(&dir.join("*.json")).unwrap(), jsons);
-        assert_eq!(sequence_files(&dir.join("*.txt")).unwrap(), [dir.join("notes.txt")]);
-        assert_eq!(sequence_files(&dir.join("b.json")).unwrap(), [dir.join("b.json")]);
-        assert!(sequence_files(&dir.join("*.csv")).unwrap_err().to_string().contains("no sequence files"));
-        assert!(sequence_files(&dir.join("*a*.json")).is_err());
-    }
 
     /// A sequence of `n` 64x48 frames, people in the frames `annotated`, one track each, the
     /// first with an ignore region; written to a temp dir.

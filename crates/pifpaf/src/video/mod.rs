@@ -6,8 +6,8 @@
 //!   JPEG/PNG images, with `--start-frame`, `--max-frames` and `--skip-frames`
 //!   ([`SourceOptions`]).
 //! - [`JsonLinesWriter`] writes openpifpaf.video's `--json-output`, one line per frame.
-//! - [`PoseTrackWriter`] writes a PoseTrack 2018 sequence file as openpifpaf's tracking
-//!   evaluation does, for PoseTrack's `poseval`.
+//! - [`PoseTrackWriter`](crate::posetrack::PoseTrackWriter) writes a PoseTrack 2018 sequence
+//!   file as openpifpaf's tracking evaluation does, for PoseTrack's `poseval`.
 //! - [`VideoWriter`] encodes frames (drawn elsewhere, see [`crate::draw`]) into a video file
 //!   through `ffmpeg` (`--video-output`).
 //!
@@ -20,7 +20,6 @@ mod encode;
 mod ffmpeg;
 mod images;
 mod jsonl;
-mod posetrack;
 mod raw;
 mod source;
 
@@ -28,5 +27,4 @@ pub use encode::VideoWriter;
 pub use ffmpeg::{Ffmpeg, VideoInfo};
 pub use images::IMAGE_EXTENSIONS;
 pub use jsonl::{FramePredictions, JsonLinesWriter, TrackedPoseJson};
-pub use posetrack::{PoseTrack18, PoseTrackAnnotation, PoseTrackCategory, PoseTrackImage, PoseTrackWriter};
 pub use source::{DEFAULT_FPS, Frame, FrameSource, SourceInfo, SourceKind, SourceOptions};

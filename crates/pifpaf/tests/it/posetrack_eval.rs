@@ -150,10 +150,9 @@ fn ap_of_hostile_folders_is_an_error_naming_them() {
 #[test]
 fn perfect_posetrack18_predictions_score_100() {
     use pifpaf::annotation::{Annotation, Keypoint};
-    use pifpaf::dataset::posetrack::SequenceFile;
     use pifpaf::eval::posetrack::sequence_of_posetrack18;
+    use pifpaf::posetrack::{PoseTrack18, PoseTrackCategory, PoseTrackImage, PoseTrackWriter};
     use pifpaf::tracking::TrackedPose;
-    use pifpaf::video::{PoseTrackCategory, PoseTrackImage, PoseTrackWriter};
 
     // two people 200 px apart over five frames, every keypoint but the ears annotated
     let person = |track: u64, frame: u64| -> Vec<f64> {
@@ -186,7 +185,7 @@ fn perfect_posetrack18_predictions_score_100() {
         writer.add_frame(PoseTrackImage::new(file_name, 1000 + frame), 1000, 800, &poses);
     }
     let categories = serde_json::json!([{"name": "person", "keypoints": names}]);
-    let gt: SequenceFile = serde_json::from_value(
+    let gt: PoseTrack18 = serde_json::from_value(
         serde_json::json!({"images": images, "annotations": annotations, "categories": categories}),
     )
     .unwrap();

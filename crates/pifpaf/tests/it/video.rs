@@ -8,11 +8,9 @@ use std::process::Command;
 
 use pifpaf::annotation::{Annotation, Keypoint};
 use pifpaf::image::{Rgb, RgbImage};
+use pifpaf::posetrack::{PoseTrack18, PoseTrackImage, PoseTrackWriter};
 use pifpaf::tracking::TrackedPose;
-use pifpaf::video::{
-    Ffmpeg, FramePredictions, FrameSource, JsonLinesWriter, PoseTrack18, PoseTrackImage, PoseTrackWriter, SourceKind,
-    SourceOptions, VideoWriter,
-};
+use pifpaf::video::{Ffmpeg, FramePredictions, FrameSource, JsonLinesWriter, SourceKind, SourceOptions, VideoWriter};
 
 /// A fresh temporary directory for one test.
 fn temp_dir(name: &str) -> PathBuf {

@@ -67,7 +67,7 @@ pub fn posetrack_sequence(root: &Path) -> PathBuf {
     }
     let dir = root.join("annotations/train");
     std::fs::create_dir_all(&dir).unwrap();
-    let categories = [serde_json::to_value(pifpaf::video::PoseTrackCategory::person()).unwrap()];
+    let categories = [serde_json::to_value(pifpaf::posetrack::PoseTrackCategory::person()).unwrap()];
     let sequence = serde_json::json!({"images": images, "annotations": annotations, "categories": categories});
     std::fs::write(dir.join("seq.json"), sequence.to_string()).unwrap();
     dir

@@ -22,8 +22,7 @@ use std::path::{Path, PathBuf};
 
 use super::annolist::{AnnoFrame, AnnoPoint, AnnoPoints, AnnoRect, Annolist, FrameImage, IgnoreRegion, RegionPoint};
 use super::{NUM_JOINTS, Scalar, Sequence, sequence_of};
-use crate::dataset::posetrack::SequenceFile;
-use crate::video::PoseTrack18;
+use crate::posetrack::PoseTrack18;
 use crate::{Error, Result};
 
 /// poseval's `POSETRACK18_LM_NAMES`: the PoseTrack 2018 keypoint of each joint id.
@@ -47,7 +46,7 @@ pub const KEYPOINT_OF_JOINT: [&str; NUM_JOINTS] = [
 
 /// A PoseTrack 2018 file as poseval converts it (see the module docs); `path` names it in
 /// errors.
-pub fn annolist_from_posetrack18(file: &SequenceFile, path: &Path) -> Result<Annolist> {
+pub fn annolist_from_posetrack18(file: &PoseTrack18, path: &Path) -> Result<Annolist> {
     let invalid = |reason: String| Error::invalid(path.display().to_string(), reason);
     let [category] = file.categories.as_slice() else {
         return Err(invalid(format!("{} categories, poseval takes one (person)", file.categories.len())));
@@ -116,14 +115,12 @@ pub fn annolist_from_posetrack18(file: &SequenceFile, path: &Path) -> Result<Ann
 }
 
 /// The evaluation's sequence of the ground truth `gt` (read from `path`) and predictions as
-/// openpifpaf's metric writes them ([`PoseTrackWriter`](crate::video::PoseTrackWriter)'s
+/// openpifpaf's metric writes them ([`PoseTrackWriter`](crate::posetrack::PoseTrackWriter)'s
 /// document), both converted as poseval converts PoseTrack 2018 files, the predictions with
 /// the ground truth's categories (openpifpaf writes those).
-pub fn sequence_of_posetrack18(gt: &SequenceFile, path: &Path, predictions: &PoseTrack18) -> Result<Sequence> {
+pub fn sequence_of_posetrack18(gt: &PoseTrack18, path: &Path, predictions: &PoseTrack18) -> Result<Sequence> {
     let pred_path = PathBuf::from(format!("{} (predictions)", path.display()));
-    let value = serde_json::to_value(predictions).map_err(|e| Error::json(&pred_path, e))?;
-    let mut pred: SequenceFile = serde_json::from_value(value).map_err(|e| Error::json(&pred_path, e))?;
-    pred.categories = gt.categories.clone();
+    let pred = PoseTrack18 { categories: gt.categories.clone(), ..predictions.clone() };
     let gt_annolist = annolist_from_posetrack18(gt, path)?;
     sequence_of(&gt_annolist, path, &annolist_from_posetrack18(&pred, &pred_path)?, &pred_path)
 }
@@ -131,35 +128,30 @@ pub fn sequence_of_posetrack18(gt: &SequenceFile, path: &Path, predictions: &Pos
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::posetrack::{Category, ImageEntry, RawAnnotation};
+    use crate::posetrack::{PoseTrackAnnotation, PoseTrackCategory, PoseTrackImage};
 
-    fn file() -> SequenceFile {
+    fn file() -> PoseTrack18 {
         let mut keypoints = vec![0.0; 51];
         keypoints[..3].copy_from_slice(&[10.0, 20.0, 1.0]); // nose
         keypoints[3..6].copy_from_slice(&[11.0, 30.0, 0.0]); // head bottom, not visible but placed
         keypoints[9..12].copy_from_slice(&[5.0, 5.0, 1.0]); // an ear: no joint
-        SequenceFile {
+        PoseTrack18 {
             images: vec![
-                ImageEntry { file_name: "a/0.jpg".into(), frame_id: 7, id: Some(7), ..Default::default() },
-                ImageEntry {
-                    file_name: "a/1.jpg".into(),
-                    frame_id: 8,
-                    id: Some(8),
+                PoseTrackImage::new("a/0.jpg", 7),
+                PoseTrackImage {
                     ignore_regions_x: vec![vec![0.0, 9.0, 9.0]],
                     ignore_regions_y: vec![vec![0.0, 0.0, 9.0]],
+                    ..PoseTrackImage::new("a/1.jpg", 8)
                 },
             ],
-            annotations: vec![RawAnnotation {
+            annotations: vec![PoseTrackAnnotation {
                 image_id: 7,
                 track_id: 3,
                 keypoints,
                 bbox_head: Some([1.0, 2.0, 10.0, 20.0]),
                 ..Default::default()
             }],
-            categories: vec![Category {
-                name: "person".into(),
-                keypoints: crate::metadata::Dataset::PoseTrack.pose().keypoints.iter().map(|k| k.to_string()).collect(),
-            }],
+            categories: vec![PoseTrackCategory::person()],
         }
     }
 
