@@ -3,10 +3,7 @@
 //! checkpoint either tool fetched serves both — and checked against the SHA-256 prefix in the
 //! file name, as `torch.hub.load_state_dict_from_url(check_hash=True)` does.
 
-use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-
-use sha2::{Digest, Sha256};
 
 use crate::{Error, Result};
 
@@ -124,12 +121,16 @@ pub fn resolve(checkpoint: &str, progress: &mut dyn FnMut(u64, Option<u64>)) -> 
 
 /// Downloads `url` to `dest` through a `.partial` file that becomes `dest` only complete and
 /// with the expected hash prefix.
+#[cfg(feature = "download")]
 fn download(
     url: &str,
     dest: &Path,
     hash_prefix: Option<&str>,
     progress: &mut dyn FnMut(u64, Option<u64>),
 ) -> std::result::Result<(), String> {
+    use sha2::{Digest, Sha256};
+    use std::io::{Read, Write};
+
     let partial = dest.with_extension("partial");
     let result = (|| {
         let config = ureq::Agent::config_builder()
@@ -171,6 +172,17 @@ fn download(
         let _ = std::fs::remove_file(&partial);
     }
     result
+}
+
+/// Without the `download` feature nothing is fetched.
+#[cfg(not(feature = "download"))]
+fn download(
+    url: &str,
+    _: &Path,
+    _: Option<&str>,
+    _: &mut dyn FnMut(u64, Option<u64>),
+) -> std::result::Result<(), String> {
+    Err(format!("cannot download {url}: downloads are not built in (pifpaf-nn's `download` feature)"))
 }
 
 #[cfg(test)]

@@ -160,19 +160,8 @@ fn segment(image: &mut RgbImage, from: (f32, f32), to: (f32, f32), width: f32, c
 
 /// Writes `image` as a JPEG (quality 90, libjpeg-turbo) to `path`.
 pub fn write_jpeg(image: &RgbImage, path: &Path) -> Result<()> {
-    let encoded = std::panic::catch_unwind(|| -> std::io::Result<Vec<u8>> {
-        let mut compress = mozjpeg::Compress::new(mozjpeg::ColorSpace::JCS_RGB);
-        compress.set_size(image.width() as usize, image.height() as usize);
-        compress.set_quality(90.0);
-        let mut started = compress.start_compress(Vec::new())?;
-        started.write_scanlines(image.as_raw())?;
-        started.finish()
-    });
-    let bytes = match encoded {
-        Ok(Ok(bytes)) => bytes,
-        Ok(Err(e)) => return Err(Error::Image { path: path.to_owned(), reason: format!("cannot encode: {e}") }),
-        Err(_) => return Err(Error::Image { path: path.to_owned(), reason: "libjpeg failed to encode".into() }),
-    };
+    let bytes = crate::jpeg::encode(image, 90)
+        .map_err(|e| Error::Image { path: path.to_owned(), reason: format!("cannot encode: {e}") })?;
     std::fs::write(path, bytes).map_err(|e| Error::io(path, e))
 }
 

@@ -26,6 +26,15 @@
 //! println!("{}", serde_json::to_string(&poses[0].to_json())?);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
+//!
+//! # Features
+//!
+//! All on by default; a program that wants only the decoder, the tracker and the fields turns
+//! them off (`default-features = false`) and compiles no C code:
+//! - `jpeg`: JPEG images through libjpeg-turbo, pixel-equal to Pillow ([`jpeg`]); without it
+//!   PNG images still read and a JPEG is refused with the file named.
+//! - `eval`: the datasets' metrics ([`eval`], COCO AP through `hotcoco`).
+//! - `convert`: the Animal-Pose and ApolloCar3D conversions (`dataset::convert`).
 #![warn(missing_docs)]
 
 pub mod annotation;
@@ -37,9 +46,11 @@ pub mod decoder;
 pub mod draw;
 pub mod encoder;
 mod error;
+#[cfg(feature = "eval")]
 pub mod eval;
 pub mod fields;
 pub mod headmeta;
+pub mod jpeg;
 pub mod metadata;
 mod numpy;
 pub mod posetrack;

@@ -37,6 +37,7 @@ pub(crate) fn around(value: f64, digits: i32) -> f64 {
     (value * factor).round_ties_even() / factor
 }
 
+#[cfg(feature = "eval")]
 /// numpy's `argsort` (its default `quicksort`) of float64 values in numpy's portable
 /// implementation (`aquicksort`: introsort with a median-of-three pivot, insertion sort
 /// below 16 elements, heap sort past `2 log2 n` levels; NaN last), which orders equal values
@@ -117,6 +118,7 @@ pub(crate) fn argsort(values: &[f64]) -> Vec<usize> {
     order
 }
 
+#[cfg(feature = "eval")]
 /// numpy's `aheapsort` of the indices `order` by `less`.
 fn heap_sort(order: &mut [usize], less: &impl Fn(usize, usize) -> bool) {
     // 1-based heap positions, as numpy's
@@ -170,6 +172,7 @@ mod tests {
     }
 
     /// numpy 1.26's `v.argsort()` with `NPY_DISABLE_CPU_FEATURES` naming the AVX-512 features.
+    #[cfg(feature = "eval")]
     #[test]
     fn argsorts_ties_like_numpy() {
         let numpy: [(usize, &[usize]); 3] = [
@@ -202,6 +205,7 @@ mod tests {
         assert_eq!(argsort(&[]), Vec::<usize>::new());
     }
 
+    #[cfg(feature = "eval")]
     #[test]
     fn heap_sort_sorts() {
         let values = [3.0, 1.0, 2.0, 3.0, 0.5, 2.0, 9.0];

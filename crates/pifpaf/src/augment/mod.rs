@@ -478,18 +478,7 @@ fn shift_hue(image: &mut RgbImage, shift: f32) {
 
 /// `JpegCompression(quality)`: encodes and decodes the image (libjpeg, as Pillow).
 fn jpeg_artefacts(image: &RgbImage, quality: u8) -> Result<RgbImage> {
-    let fail = |reason: String| Error::invalid("JPEG artefacts", reason);
-    let (w, h) = image.dimensions();
-    let bytes = std::panic::catch_unwind(|| -> std::io::Result<Vec<u8>> {
-        let mut compress = mozjpeg::Compress::new(mozjpeg::ColorSpace::JCS_RGB);
-        compress.set_size(w as usize, h as usize);
-        compress.set_quality(f32::from(quality));
-        let mut started = compress.start_compress(Vec::new())?;
-        started.write_scanlines(image.as_raw())?;
-        started.finish()
-    })
-    .map_err(|_| fail("the encoder failed".into()))?
-    .map_err(|e| fail(e.to_string()))?;
+    let bytes = crate::jpeg::encode(image, quality).map_err(|reason| Error::invalid("JPEG artefacts", reason))?;
     crate::preprocess::decode_image(&bytes, std::path::Path::new("<augmented>"))
 }
 

@@ -4,6 +4,7 @@
 //! Animal-Pose and ApolloCar3D downloads into COCO keypoint files ([`convert`]).
 
 pub mod coco;
+#[cfg(feature = "convert")]
 pub mod convert;
 pub mod multi;
 pub mod posetrack;

@@ -262,13 +262,13 @@ pub fn read_image(path: &Path) -> Result<RgbImage> {
 
 /// Decodes an encoded image held in memory as [`read_image`] does; `name` is used in errors.
 ///
-/// JPEGs go through libjpeg-turbo (as mozjpeg), the decoder Pillow uses, so that pixels equal
-/// openpifpaf's exactly; a JPEG that ends before its end-of-image marker is an error, as in
-/// Pillow. Other formats go through the `image` crate.
+/// JPEGs go through libjpeg-turbo ([`crate::jpeg`]), the decoder Pillow uses, so that pixels
+/// equal openpifpaf's exactly; a JPEG that ends before its end-of-image marker is an error, as
+/// in Pillow. Other formats go through the `image` crate.
 pub fn decode_image(bytes: &[u8], name: &Path) -> Result<RgbImage> {
     let fail = |reason: String| Error::Image { path: name.to_owned(), reason };
-    if bytes.starts_with(&[0xFF, 0xD8]) {
-        return decode_jpeg(bytes).map_err(fail);
+    if crate::jpeg::is_jpeg(bytes) {
+        return crate::jpeg::decode_rgb(bytes, MAX_SIDE).map_err(fail);
     }
     let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes));
     let mut limits = image::Limits::default();
@@ -277,41 +277,6 @@ pub fn decode_image(bytes: &[u8], name: &Path) -> Result<RgbImage> {
     reader.limits(limits);
     let reader = reader.with_guessed_format().map_err(|e| fail(e.to_string()))?;
     Ok(reader.decode().map_err(|e| fail(e.to_string()))?.into_rgb8())
-}
-
-fn decode_jpeg(bytes: &[u8]) -> std::result::Result<RgbImage, String> {
-    // In entropy-coded data every 0xFF is followed by 0x00 or a restart marker, so the last
-    // end-of-image marker after the last start-of-scan is the file's own.
-    let last_scan = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]).ok_or("no image data in the JPEG")?;
-    if !bytes[last_scan..].windows(2).any(|w| w == [0xFF, 0xD9]) {
-        return Err("the JPEG is truncated (no end-of-image marker)".into());
-    }
-    // libjpeg reports fatal errors by unwinding (`resume_unwind`, no panic message); catch them.
-    let decoded = std::panic::catch_unwind(|| -> std::io::Result<(usize, usize, Vec<u8>)> {
-        let decompress = mozjpeg::Decompress::new_mem(bytes)?;
-        let (w, h) = decompress.size();
-        if w > MAX_SIDE as usize || h > MAX_SIDE as usize {
-            return Err(std::io::Error::other(format!(
-                "{w}x{h} pixels is beyond the {MAX_SIDE} pixels a side accepted"
-            )));
-        }
-        let mut started = decompress.rgb()?;
-        let pixels = started.read_scanlines::<u8>()?;
-        started.finish()?;
-        Ok((w, h, pixels))
-    });
-    let (w, h, pixels) = match decoded {
-        Ok(result) => result.map_err(|e| e.to_string())?,
-        Err(payload) => {
-            let message = payload
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()));
-            return Err(message.unwrap_or_else(|| "libjpeg failed".into()));
-        }
-    };
-    let (w, h) = (u32::try_from(w).map_err(|e| e.to_string())?, u32::try_from(h).map_err(|e| e.to_string())?);
-    RgbImage::from_raw(w, h, pixels).ok_or_else(|| "libjpeg returned fewer pixels than the image has".into())
 }
 
 #[cfg(test)]

@@ -51,20 +51,8 @@ pub(super) fn crowd_annotations(mask: &Path, image_id: u64) -> Result<Vec<Annota
 fn read_gray(path: &Path) -> Result<(usize, usize, Vec<u8>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let fail = |reason: String| Error::Image { path: path.to_owned(), reason };
-    if bytes.starts_with(&[0xFF, 0xD8]) {
-        let decoded = std::panic::catch_unwind(|| -> std::io::Result<(usize, usize, Vec<u8>)> {
-            let decompress = mozjpeg::Decompress::new_mem(&bytes)?;
-            let (w, h) = decompress.size();
-            let mut started = decompress.grayscale()?;
-            let pixels = started.read_scanlines::<u8>()?;
-            started.finish()?;
-            Ok((w, h, pixels))
-        });
-        let (w, h, pixels) = decoded.map_err(|_| fail("libjpeg failed".into()))?.map_err(|e| fail(e.to_string()))?;
-        if pixels.len() != w * h {
-            return Err(fail("libjpeg returned fewer pixels than the image has".into()));
-        }
-        return Ok((w, h, pixels));
+    if crate::jpeg::is_jpeg(&bytes) {
+        return crate::jpeg::decode_gray(&bytes, crate::preprocess::MAX_SIDE).map_err(fail);
     }
     let image = image::ImageReader::new(std::io::Cursor::new(&bytes))
         .with_guessed_format()

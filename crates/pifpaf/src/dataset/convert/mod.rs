@@ -134,13 +134,10 @@ pub fn write_json(path: &Path, file: &CocoFile) -> Result<()> {
 pub fn image_size(path: &Path) -> Result<(u32, u32)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let fail = |reason: String| Error::Image { path: path.to_owned(), reason };
-    if bytes.starts_with(&[0xFF, 0xD8]) {
-        // libjpeg reports fatal errors by unwinding; catch them.
-        let size = std::panic::catch_unwind(|| mozjpeg::Decompress::new_mem(&bytes).map(|d| d.size()))
-            .map_err(|_| fail("libjpeg cannot read the JPEG header".into()))?
-            .map_err(|e| fail(e.to_string()))?;
+    if crate::jpeg::is_jpeg(&bytes) {
+        let (w, h) = crate::jpeg::size(&bytes).map_err(fail)?;
         let side = |s: usize| u32::try_from(s).map_err(|e| fail(e.to_string()));
-        return Ok((side(size.0)?, side(size.1)?));
+        return Ok((side(w)?, side(h)?));
     }
     image::ImageReader::new(std::io::Cursor::new(&bytes))
         .with_guessed_format()
