@@ -20,7 +20,6 @@ mod plot_log;
 mod predict;
 mod train;
 mod train_data;
-mod train_sets;
 mod video;
 
 use std::process::ExitCode;

@@ -2,22 +2,15 @@
 //! or on several at once (openpifpaf's `--dataset a-b`), with openpifpaf's recipe and flag
 //! names, writing a checkpoint after every epoch.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use pifpaf::dataset::multi::{DatasetWeights, TrainingSet, schedule};
-use pifpaf::headmeta::HeadMeta;
-use pifpaf::metadata::Dataset;
-use pifpaf_nn::loss::{LossConfig, MultiHeadLoss};
-use pifpaf_nn::train::{DataParallel, LrSchedule, OptimizerConfig, StepReport, TrainConfig, Trainer};
-use pifpaf_nn::{Device, DeviceName, Evaluated, Evaluator, EvaluatorConfig, LoadOptions, Network, factory};
-use serde_json::json;
+use pifpaf::dataset::multi::{DatasetWeights, TrainingSet};
+use pifpaf_nn::train::{LrSchedule, OptimizerConfig, TrainConfig};
+use pifpaf_nn::{DeviceName, Error, NetworkSource, RunSetting, TrainingProgress, TrainingRun, TrainingRunConfig};
 
-use crate::train_data::{DataArgs, DataSettings};
-use crate::train_sets::{Part, head_metas, head_ranges, loaders, next_batch};
+use crate::train_data::DataArgs;
 
 /// Train a network on a keypoint dataset (openpifpaf's `python -m openpifpaf.train` flags).
 #[derive(Debug, clap::Args)]
@@ -137,365 +130,100 @@ pub struct Args {
     data: DataArgs,
 }
 
-/// What `--resume` reads: the last finished epoch and where its state is.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-struct State {
-    epoch: usize,
-    step: usize,
-    steps_per_epoch: usize,
-    seed: u64,
-    /// `--dataset` of the run (absent from the states of older runs).
-    #[serde(default)]
-    dataset: Option<String>,
-    /// `--stride-apply` of the run (absent from the states of older runs).
-    #[serde(default)]
-    stride_apply: Option<usize>,
-    params: PathBuf,
-    optimizer: PathBuf,
-}
-
-impl State {
-    fn path(out: &Path) -> PathBuf {
-        suffixed(out, ".state.json")
-    }
-
-    fn read(out: &Path) -> Result<Self> {
-        let path = Self::path(out);
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("--resume: cannot read {} (no finished epoch to resume from?)", path.display()))?;
-        serde_json::from_str(&text).with_context(|| format!("--resume: {} is malformed", path.display()))
-    }
-
-    /// Writes the state file atomically, after the files it names.
-    fn write(&self, out: &Path) -> Result<()> {
-        Ok(pifpaf::atomic::write(&Self::path(out), serde_json::to_string(self)?.as_bytes())?)
-    }
-}
-
-/// `path` with `suffix` appended to its file name.
-fn suffixed(path: &Path, suffix: &str) -> PathBuf {
-    let mut name = path.as_os_str().to_owned();
-    name.push(suffix);
-    PathBuf::from(name)
-}
-
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let sets = TrainingSet::parse_combination(&args.dataset).context("--dataset")?;
-    if args.batch_size == 0 || args.epochs == 0 || args.val_interval == 0 || args.stride_apply == 0 {
-        bail!("--batch-size, --epochs, --val-interval and --stride-apply must be at least 1");
-    }
-    let names = match &args.devices {
+    let devices = match &args.devices {
         Some(list) => DeviceName::parse_list(list)?,
         None => vec![args.device.parse()?],
     };
-    DataParallel::check_devices(&names)?;
     let weights = DatasetWeights::new(&args.dataset_weights, sets.len()).context("--dataset-weights")?;
     args.data.check(&sets)?;
-    let settings = sets.iter().map(|&set| args.data.resolve(set)).collect::<Result<Vec<_>>>()?;
-    let device = names[0].device()?.autodiff();
-    // the batch of a step, split among the devices
-    let step_batch = args.batch_size * names.len();
-    let resumed = args.resume.then(|| State::read(&args.out)).transpose()?;
-    let unfolded = LoadOptions { fold_batchnorm: false };
-    let network = match (&resumed, &args.checkpoint) {
-        (Some(state), _) => Network::from_checkpoint(&state.params, &device, unfolded)?,
-        (None, Some(path)) => Network::from_checkpoint(path, &device, unfolded)?,
-        (None, None) => {
-            // openpifpaf's `MultiDataModule.head_metas`: every dataset's heads, in order
-            let mut metas = Vec::new();
-            for (&set, data) in sets.iter().zip(&settings) {
-                metas.extend(head_metas(set, data)?);
-            }
-            let saved = factory::from_scratch(&args.basenet, &metas, args.seed, &args.out)?;
-            Network::from_saved(saved, &device, unfolded)?
-        }
-    };
-    let heads = network.heads.clone();
-    let ranges = head_ranges(&heads, &sets)?;
-    let parts = sets
-        .iter()
-        .zip(settings)
-        .zip(ranges)
-        .map(|((&set, data), range)| Part::open(set, data, &heads, range, args.cocokpst_max_shift))
-        .collect::<Result<Vec<_>>>()?;
-    let mut batches = Vec::with_capacity(parts.len());
-    for part in &parts {
-        let n = part.train.len() / step_batch;
-        if n == 0 {
-            bail!("{}: {} training images make no batch of {step_batch}", part.set, part.train.len());
-        }
-        batches.push(n);
-    }
-    let mut order = schedule(&batches, &weights);
-    order.truncate(args.train_batches.unwrap_or(usize::MAX));
-    let steps_per_epoch = order.len();
-    if steps_per_epoch == 0 {
-        bail!("--train-batches 0: no batch to train");
-    }
-
-    let mut losses = Vec::new();
-    for part in &parts {
-        losses.extend(part.losses(&heads)?);
-    }
-    let lambdas = (!args.lambdas.is_empty()).then(|| args.lambdas.clone());
-    let loss = MultiHeadLoss::new(LossConfig::default(), losses, lambdas)?;
-    let config = TrainConfig {
-        optimizer: OptimizerConfig {
-            momentum: args.momentum,
-            nesterov: !args.no_nesterov,
-            weight_decay: args.weight_decay,
-            adam: args.adam,
-            beta2: args.beta2,
-            adam_eps: args.adam_eps,
-            clip_grad_value: args.clip_grad_value,
+    let sets = sets.iter().map(|&set| Ok((set, args.data.resolve(set)?))).collect::<Result<Vec<_>>>()?;
+    let config = TrainingRunConfig {
+        sets,
+        weights,
+        network: match &args.checkpoint {
+            Some(path) => NetworkSource::Checkpoint(path.clone()),
+            None => NetworkSource::Scratch(args.basenet.clone()),
         },
-        schedule: LrSchedule {
-            lr: args.lr,
-            decay: args.lr_decay.clone(),
-            decay_factor: args.lr_decay_factor,
-            decay_epochs: args.lr_decay_epochs,
-            warm_up_start_epoch: args.lr_warm_up_start_epoch,
-            warm_up_epochs: args.lr_warm_up_epochs,
-            warm_up_factor: args.lr_warm_up_factor,
-            ..Default::default()
+        max_shift: args.cocokpst_max_shift,
+        epochs: args.epochs,
+        train_batches: args.train_batches,
+        val_batches: args.val_batches,
+        val_interval: args.val_interval,
+        val_coco_ap: args.val_coco_ap,
+        batch_size: args.batch_size,
+        devices,
+        train: TrainConfig {
+            optimizer: OptimizerConfig {
+                momentum: args.momentum,
+                nesterov: !args.no_nesterov,
+                weight_decay: args.weight_decay,
+                adam: args.adam,
+                beta2: args.beta2,
+                adam_eps: args.adam_eps,
+                clip_grad_value: args.clip_grad_value,
+            },
+            schedule: LrSchedule {
+                lr: args.lr,
+                decay: args.lr_decay.clone(),
+                decay_factor: args.lr_decay_factor,
+                decay_epochs: args.lr_decay_epochs,
+                warm_up_start_epoch: args.lr_warm_up_start_epoch,
+                warm_up_epochs: args.lr_warm_up_epochs,
+                warm_up_factor: args.lr_warm_up_factor,
+                ..Default::default()
+            },
+            ema_decay: args.ema,
+            stride_apply: args.stride_apply,
         },
-        ema_decay: args.ema,
-        stride_apply: args.stride_apply,
+        lambdas: (!args.lambdas.is_empty()).then(|| args.lambdas.clone()),
+        seed: args.seed,
+        out: args.out.clone(),
+        resume: args.resume,
+        log_args: format!("{args:?}"),
     };
-    let mut trainer = DataParallel::new(network, loss, config, steps_per_epoch, &names)?;
-    let mut first_epoch = 0;
-    if let Some(state) = &resumed {
-        if state.steps_per_epoch != steps_per_epoch || state.seed != args.seed {
-            bail!(
-                "--resume: the run had {} steps an epoch and seed {}, these flags give {steps_per_epoch} and {}",
-                state.steps_per_epoch,
-                state.seed,
-                args.seed
-            );
-        }
-        let run = (state.dataset.as_deref().unwrap_or(&args.dataset), state.stride_apply.unwrap_or(args.stride_apply));
-        if run != (args.dataset.as_str(), args.stride_apply) {
-            bail!("--resume: the run had --dataset {} --stride-apply {}, give the same", run.0, run.1);
-        }
-        if state.epoch >= args.epochs {
-            bail!("--resume: {} epochs are done already; ask for more with --epochs", state.epoch);
-        }
-        trainer.restore(&state.optimizer, state.step)?;
-        first_epoch = state.epoch;
-    }
-    let mut log = Log::open(&args.out, resumed.is_some())?;
-    log.write(&json!({"type": "config", "field_names": trainer.main().loss().names(), "resumed_at_epoch": first_epoch, "args": format!("{args:?}")}))?;
+    let mut run = TrainingRun::new(config).map_err(flagged)?;
 
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((steps_per_epoch * args.epochs) as u64) };
-    bar.set_position((steps_per_epoch * first_epoch) as u64);
+    let steps = run.steps_per_epoch();
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new((steps * args.epochs) as u64) };
+    bar.set_position((steps * run.first_epoch()) as u64);
     let style = ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg} {elapsed} ({eta} left)");
     bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
-    let devices = trainer.devices();
-    let n_losses = trainer.main().loss().names().len();
-    for epoch in first_epoch..args.epochs {
-        bar.set_prefix(format!("epoch {}/{}", epoch + 1, args.epochs));
-        trainer.start_epoch();
-        let started = Instant::now();
-        let mut means = Means::new(n_losses);
-        let mut last = Instant::now();
-        let mut loaders = loaders(&parts, &order, |part| Some(&part.train), (step_batch, args.seed), epoch, true);
-        for (i, &d) in order.iter().enumerate() {
-            let batch = next_batch(&mut loaders[d], &parts[d])?;
-            let data_time = last.elapsed().as_secs_f64();
-            let shards = batch.split(devices.len())?;
-            let shards = shards
-                .iter()
-                .zip(&devices)
-                .map(|(shard, device)| parts[d].tensors(shard, &heads, device))
-                .collect::<Result<Vec<_>>>()?;
-            let report = trainer.train_step(shards)?;
-            means.add(&report);
-            bar.set_message(format!("loss {:.3}", report.loss));
-            bar.inc(1);
-            log.write(&json!({
-                "type": "train", "epoch": epoch, "batch": i, "n_batches": steps_per_epoch,
-                "time": round(last.elapsed().as_secs_f64()), "data_time": round(data_time),
-                "lr": report.lr, "loss": round(report.loss), "head_losses": rounded(&report.head_losses),
-                "dataset": parts[d].set.name(), "optimizer_step": report.applied,
-            }))?;
-            last = Instant::now();
-        }
-        let checkpoint = epoch_path(&args.out, epoch + 1);
-        trainer.main().save(&checkpoint)?;
-        log.write(&json!({
-            "type": "train-epoch", "epoch": epoch + 1, "loss": round(means.total / steps_per_epoch as f64),
-            "head_losses": means.heads(), "time": round(started.elapsed().as_secs_f64()),
-            "checkpoint": checkpoint.display().to_string(),
-        }))?;
-        if (epoch + 1) % args.val_interval == 0 && parts.iter().any(|p| p.val.is_some()) {
-            let mut line = validate(trainer.main(), &parts, &weights, &heads, (step_batch, args), epoch, &devices[0])?;
-            line["epoch"] = json!(epoch + 1);
-            let first = &parts[0];
-            if args.val_coco_ap
-                && let Some((annotations, image_dir)) = &first.data.val
-            {
-                let evaluated =
-                    val_coco_ap(&checkpoint, first.set.dataset(), annotations, image_dir, &first.data, &devices[0])?;
-                line["coco_stats"] = json!(evaluated.stats);
-                line["coco_text_labels"] = json!(evaluated.names);
-                bar.suspend(|| {
-                    eprintln!("epoch {}: {}", epoch + 1, evaluated.table.lines().next().unwrap_or_default())
-                });
+    let summary = run
+        .run(&mut |progress| match progress {
+            TrainingProgress::Epoch { epoch, epochs } => bar.set_prefix(format!("epoch {}/{epochs}", epoch + 1)),
+            TrainingProgress::Step { report } => {
+                bar.set_message(format!("loss {:.3}", report.loss));
+                bar.inc(1);
             }
-            log.write(&line)?;
-        }
-        // after the validation, which updates the BatchNorm statistics (as openpifpaf's, in
-        // training mode): a resumed run goes on from where this one would
-        let state = State {
-            epoch: epoch + 1,
-            step: trainer.main().step(),
-            steps_per_epoch,
-            seed: args.seed,
-            dataset: Some(args.dataset.clone()),
-            stride_apply: Some(args.stride_apply),
-            params: suffixed(&checkpoint, ".state"),
-            optimizer: suffixed(&checkpoint, ".optim"),
-        };
-        trainer.main().save_state(&state.params, &state.optimizer)?;
-        state.write(&args.out)?;
-        if epoch > 0 {
-            let previous = epoch_path(&args.out, epoch);
-            let _ = std::fs::remove_file(suffixed(&previous, ".state"));
-            let _ = std::fs::remove_file(suffixed(&previous, ".optim"));
-        }
-    }
+            TrainingProgress::CocoAp { epoch, evaluated } => {
+                bar.suspend(|| eprintln!("epoch {epoch}: {}", evaluated.table.lines().next().unwrap_or_default()))
+            }
+        })
+        .map_err(flagged)?;
     bar.finish_and_clear();
-    std::fs::copy(epoch_path(&args.out, args.epochs), &args.out)
-        .with_context(|| format!("cannot write {}", args.out.display()))?;
     if !quiet {
-        eprintln!("wrote {} ({} batches)", args.out.display(), trainer.main().step());
+        eprintln!("wrote {} ({} batches)", summary.checkpoint.display(), summary.steps);
     }
     Ok(())
 }
 
-/// The validation losses of the averaged network on the datasets with validation data, their
-/// batches alternating as in training (openpifpaf's `MultiDataModule.val_loader`), at most
-/// `--val-batches` of them: a `val-epoch` log line.
-fn validate(
-    trainer: &Trainer,
-    parts: &[Part],
-    weights: &DatasetWeights,
-    heads: &[HeadMeta],
-    (batch_size, args): (usize, &Args),
-    epoch: usize,
-    device: &Device,
-) -> Result<serde_json::Value> {
-    let started = Instant::now();
-    let validated: Vec<usize> = (0..parts.len()).filter(|&i| parts[i].val.is_some()).collect();
-    let shares: Vec<f64> = validated.iter().map(|&i| weights.values()[i]).collect();
-    let batches: Vec<usize> =
-        validated.iter().map(|&i| parts[i].val.as_ref().map_or(0, |v| v.len() / batch_size)).collect();
-    let mut order: Vec<usize> =
-        schedule(&batches, &DatasetWeights::new(&shares, shares.len())?).into_iter().map(|k| validated[k]).collect();
-    order.truncate(args.val_batches.unwrap_or(usize::MAX));
-    let mut loaders = loaders(parts, &order, |part| part.val.as_ref(), (batch_size, args.seed), epoch, false);
-    let mut means = Means::new(trainer.loss().names().len());
-    for &d in &order {
-        let batch = next_batch(&mut loaders[d], &parts[d])?;
-        let (images, targets) = parts[d].tensors(&batch, heads, device)?;
-        means.add(&trainer.val_step(images, &targets)?);
-    }
-    let n = order.len().max(1) as f64;
-    Ok(json!({
-        "type": "val-epoch", "loss": round(means.total / n), "head_losses": means.heads(),
-        "time": round(started.elapsed().as_secs_f64()),
-    }))
-}
-
-/// The mean losses of an epoch: the total over its batches, each head loss over the batches it
-/// was computed in (openpifpaf's `head_epoch_counts`).
-struct Means {
-    total: f64,
-    sums: Vec<f64>,
-    counts: Vec<usize>,
-}
-
-impl Means {
-    fn new(n: usize) -> Self {
-        Self { total: 0.0, sums: vec![0.0; n], counts: vec![0; n] }
-    }
-
-    fn add(&mut self, report: &StepReport) {
-        self.total += report.loss;
-        for ((sum, count), loss) in self.sums.iter_mut().zip(&mut self.counts).zip(&report.head_losses) {
-            if let Some(loss) = loss {
-                *sum += loss;
-                *count += 1;
-            }
-        }
-    }
-
-    fn heads(&self) -> Vec<f64> {
-        self.sums.iter().zip(&self.counts).map(|(s, &c)| round(s / c.max(1) as f64)).collect()
-    }
-}
-
-/// The COCO AP (the dataset's metric) of the network saved at `checkpoint` on the validation
-/// images, as `pifpaf eval` scores it.
-fn val_coco_ap(
-    checkpoint: &Path,
-    dataset: Dataset,
-    annotations: &Path,
-    image_dir: &Path,
-    data: &DataSettings,
-    device: &Device,
-) -> Result<Evaluated> {
-    let network = Network::from_checkpoint(checkpoint, device, LoadOptions::default())?;
-    if network.shell.tcaf().is_some() {
-        bail!("--val-coco-ap: for single-image networks (a tracking network is evaluated on sequences)");
-    }
-    let config = EvaluatorConfig {
-        annotations: annotations.to_owned(),
-        image_dir: image_dir.to_owned(),
-        min_kp_anns: data.min_kp_anns,
-        dense_connections: data.dense,
-        ..EvaluatorConfig::new(dataset)?
+/// A library error with the flag behind it, where it has one: a run setting's error says the
+/// flag in place of the setting.
+fn flagged(err: Error) -> anyhow::Error {
+    let Error::Run { setting, reason } = &err else {
+        return crate::network::flagged(err);
     };
-    Ok(Evaluator::new(network, &config)?.evaluate(&mut |_, _| {})?)
-}
-
-/// openpifpaf's checkpoint name for an epoch: `OUT.epochNNN`.
-fn epoch_path(out: &Path, epoch: usize) -> PathBuf {
-    suffixed(out, &format!(".epoch{epoch:03}"))
-}
-
-fn round(v: f64) -> f64 {
-    (v * 1e5).round() / 1e5
-}
-
-/// Head losses rounded for the log, `None` (JSON `null`) where a head had no targets.
-fn rounded(losses: &[Option<f64>]) -> Vec<Option<f64>> {
-    losses.iter().map(|l| l.map(round)).collect()
-}
-
-/// The JSON-lines training log (openpifpaf's `OUT.log`), flushed after every line.
-struct Log {
-    file: std::io::BufWriter<std::fs::File>,
-    path: PathBuf,
-}
-
-impl Log {
-    /// `OUT.log`, continued when `append`.
-    fn open(out: &Path, append: bool) -> Result<Self> {
-        let path = suffixed(out, ".log");
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .write(true)
-            .append(append)
-            .truncate(!append)
-            .open(&path)
-            .with_context(|| format!("cannot create {}", path.display()))?;
-        Ok(Self { file: std::io::BufWriter::new(file), path })
-    }
-
-    fn write(&mut self, value: &serde_json::Value) -> Result<()> {
-        writeln!(self.file, "{value}")
-            .and_then(|()| self.file.flush())
-            .with_context(|| format!("cannot write {}", self.path.display()))
-    }
+    let flag = match setting {
+        RunSetting::Dataset => "--dataset",
+        RunSetting::Dense => "--with-dense",
+        RunSetting::Augmentation => "--no-augmentation",
+        RunSetting::Counts => "--batch-size, --epochs, --val-interval, --stride-apply",
+        RunSetting::BatchSize => "--batch-size",
+        RunSetting::TrainBatches => "--train-batches",
+        RunSetting::Resume => "--resume",
+        RunSetting::ValCocoAp => "--val-coco-ap",
+    };
+    anyhow::anyhow!("{flag}: {reason}")
 }

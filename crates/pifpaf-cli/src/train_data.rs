@@ -10,6 +10,7 @@ use clap::{Arg, ArgAction, ArgMatches, Command, value_parser};
 use pifpaf::augment::AugmentConfig;
 use pifpaf::dataset::multi::TrainingSet;
 use pifpaf::metadata::{Dataset, TrainingDefaults};
+use pifpaf_nn::train::DataSettings;
 
 /// One data setting.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -338,31 +339,6 @@ impl clap::FromArgMatches for DataArgs {
         }
         Ok(())
     }
-}
-
-/// The data flags resolved for one dataset.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DataSettings {
-    /// The dataset's defaults.
-    pub defaults: &'static TrainingDefaults,
-    /// Training annotations and images.
-    pub train: (PathBuf, PathBuf),
-    /// Validation annotations and images, when validating.
-    pub val: Option<(PathBuf, PathBuf)>,
-    /// The heads' upsample stride.
-    pub upsample: usize,
-    /// The dense head too.
-    pub dense: bool,
-    /// The training augmentation; `None`: rescale and pad to `square_edge` only.
-    pub augment: Option<AugmentConfig>,
-    /// Side of the square training images.
-    pub square_edge: u32,
-    /// Images need this many annotated people.
-    pub min_kp_anns: usize,
-    /// The encoders' b_min in pixels.
-    pub bmin: f64,
-    /// The CIF and CAF fields' training weights, if any.
-    pub training_weights: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 impl DataArgs {

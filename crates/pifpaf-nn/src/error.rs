@@ -47,6 +47,14 @@ pub enum Error {
         /// What failed.
         error: Box<Error>,
     },
+    /// A training run's settings do not fit its data, its network or the run it resumes.
+    #[error("{setting}: {reason}")]
+    Run {
+        /// The setting at fault.
+        setting: RunSetting,
+        /// What is wrong.
+        reason: String,
+    },
     /// An input tensor does not fit the network.
     #[error("{what}: {reason}")]
     Input {
@@ -55,6 +63,50 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+}
+
+impl Error {
+    /// An [`Error::Run`].
+    pub(crate) fn unfit(setting: RunSetting, reason: impl Into<String>) -> Self {
+        Self::Run { setting, reason: reason.into() }
+    }
+}
+
+/// The setting of a [`TrainingRunConfig`](crate::train::TrainingRunConfig) that an
+/// [`Error::Run`] is about (the CLI names its flag).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunSetting {
+    /// The datasets (`sets`) and the network's heads for them.
+    Dataset,
+    /// A dataset's dense head (`DataSettings::dense`).
+    Dense,
+    /// A dataset's augmentation (`DataSettings::augment`).
+    Augmentation,
+    /// The counts that must be at least 1: batch size, epochs, validation interval, stride.
+    Counts,
+    /// The batch size for the data.
+    BatchSize,
+    /// The cap on the training batches of an epoch.
+    TrainBatches,
+    /// The run to resume (`resume`, its state file).
+    Resume,
+    /// The COCO AP validation (`val_coco_ap`).
+    ValCocoAp,
+}
+
+impl std::fmt::Display for RunSetting {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Dataset => "dataset",
+            Self::Dense => "dense head",
+            Self::Augmentation => "augmentation",
+            Self::Counts => "batch size, epochs, validation interval and stride",
+            Self::BatchSize => "batch size",
+            Self::TrainBatches => "training batches",
+            Self::Resume => "resume",
+            Self::ValCocoAp => "COCO AP validation",
+        })
+    }
 }
 
 /// A head a decoder looks for, as [`Error::MissingHead`] names it: openpifpaf's decoders take

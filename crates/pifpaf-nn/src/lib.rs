@@ -57,9 +57,10 @@ pub mod zoo;
 
 pub use burn::tensor::{Device, Tensor, TensorData};
 pub use device::DeviceName;
-pub use error::{Error, HeadKind, Result};
+pub use error::{Error, HeadKind, Result, RunSetting};
 pub use evaluator::{Evaluated, Evaluator, EvaluatorConfig, PoseTrackConfig, PoseTrackEvaluated, PoseTrackEvaluator};
 pub use inference::DeviceFields;
 pub use model::{Head, LoadOptions, Network, Shell};
 pub use predictor::{PoseDecoder, Prediction, Predictions, Predictor, PredictorConfig, Timing};
 pub use tracker::{TrackedFrame, Tracker, TrackerConfig};
+pub use train::{NetworkSource, TrainingProgress, TrainingRun, TrainingRunConfig, TrainingSummary};

@@ -501,7 +501,7 @@ fn a_checkpoint_of_another_dataset_is_refused() {
     ]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(!run.status.success());
-    assert!(stderr.contains("not for --dataset crowdpose"), "{stderr}");
+    assert!(stderr.contains("--dataset: the network's head") && stderr.contains("not for crowdpose"), "{stderr}");
 }
 
 #[test]

@@ -7,7 +7,9 @@
 
 pub mod data_parallel;
 pub mod ema;
+pub mod run;
 pub mod schedule;
+pub mod sets;
 
 use std::path::Path;
 
@@ -21,7 +23,9 @@ use crate::loss::{HeadTargets, Losses, MultiHeadLoss};
 use crate::{Error, Network, Result, Shell};
 pub use data_parallel::DataParallel;
 pub use ema::Ema;
+pub use run::{NetworkSource, TrainingProgress, TrainingRun, TrainingRunConfig, TrainingSummary};
 pub use schedule::LrSchedule;
+pub use sets::{DataSettings, head_metas, head_ranges};
 
 /// The optimizer's settings, with openpifpaf's CLI names and defaults (the paper's recipe is
 /// `--momentum 0.95 --weight-decay 1e-5`).

@@ -11,6 +11,7 @@ mod hostile;
 mod loss_parity;
 mod network_parity;
 mod training;
+mod training_run;
 
 use pifpaf_nn::{Device, DeviceName};
 

@@ -1,12 +1,11 @@
-//! The datasets of a `pifpaf train` run (openpifpaf `MultiDataModule`): each one's heads, as
-//! its data module builds them, at its place in the network's heads, and its training and
-//! validation data encoded for those heads only.
+//! The datasets of a training run (openpifpaf `MultiDataModule`): each one's heads, as its data
+//! module builds them, at its place in the network's heads, and its training and validation
+//! data encoded for those heads only.
 
 use std::ops::Range;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use anyhow::{Result, bail};
 use pifpaf::augment::AugmentConfig;
 use pifpaf::augment::pair::PairConfig;
 use pifpaf::dataset::coco::CocoKeypoints;
@@ -14,15 +13,41 @@ use pifpaf::dataset::multi::TrainingSet;
 use pifpaf::dataset::posetrack::PoseTrackPairs;
 use pifpaf::dataset::training::{Batch, Loader, TrainingData, Transforms};
 use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides, TrackingHeads};
-use pifpaf::metadata::{Dataset, Rotations};
-use pifpaf_nn::loss::{CompositeLoss, HeadTargets};
-use pifpaf_nn::{Device, Tensor, TensorData};
+use pifpaf::metadata::{Dataset, Rotations, TrainingDefaults};
 
-use crate::train_data::DataSettings;
+use crate::loss::{CompositeLoss, HeadTargets};
+use crate::{Device, Error, Result, RunSetting, Tensor, TensorData};
 
+/// One dataset's data and encoding settings, resolved from its data module's defaults
+/// ([`TrainingDefaults`]) and what the user set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DataSettings {
+    /// The dataset's defaults.
+    pub defaults: &'static TrainingDefaults,
+    /// Training annotations and images.
+    pub train: (PathBuf, PathBuf),
+    /// Validation annotations and images, when validating.
+    pub val: Option<(PathBuf, PathBuf)>,
+    /// The heads' upsample stride.
+    pub upsample: usize,
+    /// The dense head too.
+    pub dense: bool,
+    /// The training augmentation; `None`: rescale and pad to `square_edge` only.
+    pub augment: Option<AugmentConfig>,
+    /// Side of the square training images.
+    pub square_edge: u32,
+    /// Images need this many annotated people.
+    pub min_kp_anns: usize,
+    /// The encoders' b_min in pixels.
+    pub bmin: f64,
+    /// The CIF and CAF fields' training weights, if any.
+    pub training_weights: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+/// A run setting that does not fit.
 /// One dataset of a run.
 #[derive(Debug)]
-pub struct Part {
+pub(crate) struct Part {
     /// The dataset.
     pub set: TrainingSet,
     /// Its data settings.
@@ -35,13 +60,35 @@ pub struct Part {
     pub val: Option<Arc<TrainingData>>,
 }
 
+impl DataSettings {
+    /// `dataset`'s data module defaults (openpifpaf's: its square edge, upsample stride,
+    /// augmentation, `min_kp_anns`, `bmin`), training on the annotations and images of `train`,
+    /// no validation.
+    pub fn new(dataset: Dataset, train: (PathBuf, PathBuf)) -> Result<Self> {
+        let defaults = TrainingDefaults::of(dataset)
+            .ok_or_else(|| Error::unfit(RunSetting::Dataset, format!("{dataset}: not trainable here yet")))?;
+        Ok(Self {
+            defaults,
+            train,
+            val: None,
+            upsample: defaults.upsample_stride,
+            dense: false,
+            augment: Some(AugmentConfig::for_dataset(defaults)),
+            square_edge: defaults.square_edge,
+            min_kp_anns: defaults.min_kp_anns,
+            bmin: defaults.bmin,
+            training_weights: None,
+        })
+    }
+}
+
 /// The heads `set`'s data module builds (openpifpaf's `head_metas`): CIF, CAF, the dense CAF
 /// when asked for, and for frame pairs a TCAF.
 pub fn head_metas(set: TrainingSet, data: &DataSettings) -> Result<Vec<HeadMeta>> {
     let strides = Strides::new(16, data.upsample)?;
     let dataset = set.dataset();
     Ok(match set.pairs() {
-        true if data.dense => bail!("--with-dense: not with frame pairs yet"),
+        true if data.dense => return Err(Error::unfit(RunSetting::Dense, "not with frame pairs yet")),
         true => {
             let heads = TrackingHeads::for_pose(set.headmeta_dataset(), dataset.pose(), strides);
             vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf), HeadMeta::Tcaf(heads.tcaf)]
@@ -56,7 +103,7 @@ pub fn head_metas(set: TrainingSet, data: &DataSettings) -> Result<Vec<HeadMeta>
 }
 
 /// Where each dataset's heads are among `heads` (a network's): all of them for one dataset; for
-/// several, the datasets' heads in `--dataset` order, each a run of heads with the dataset's
+/// several, the datasets' heads in the run's order, each a run of heads with the dataset's
 /// head-meta name, as openpifpaf's `MultiDataModule` concatenates them.
 pub fn head_ranges(heads: &[HeadMeta], sets: &[TrainingSet]) -> Result<Vec<Range<usize>>> {
     if let [set] = sets {
@@ -69,14 +116,16 @@ pub fn head_ranges(heads: &[HeadMeta], sets: &[TrainingSet]) -> Result<Vec<Range
         let n = heads[start..].iter().take_while(|h| h.dataset() == set.headmeta_dataset()).count();
         if n == 0 {
             let found: Vec<String> = heads.iter().map(|h| format!("{}.{}", h.dataset(), h.name())).collect();
-            bail!("the network's heads ({}) have none of {set} at head {start}", found.join(", "));
+            let reason = format!("the network's heads ({}) have none of {set} at head {start}", found.join(", "));
+            return Err(Error::unfit(RunSetting::Dataset, reason));
         }
         check_heads(&heads[start..start + n], set)?;
         ranges.push(start..start + n);
         start += n;
     }
     if start != heads.len() {
-        bail!("the network has {} heads after those of --dataset's datasets", heads.len() - start);
+        let reason = format!("the network has {} heads after those of the datasets", heads.len() - start);
+        return Err(Error::unfit(RunSetting::Dataset, reason));
     }
     Ok(ranges)
 }
@@ -92,12 +141,13 @@ fn check_heads(heads: &[HeadMeta], set: TrainingSet) -> Result<()> {
             _ => true,
         };
         if !fits {
-            bail!(
-                "the network's head {} is for {} ({} fields), not for --dataset {set}",
+            let reason = format!(
+                "the network's head {} is for {} ({} fields), not for {set}",
                 head.name(),
                 head.dataset(),
                 head.layout().n_fields
             );
+            return Err(Error::unfit(RunSetting::Dataset, reason));
         }
     }
     Ok(())
@@ -117,7 +167,7 @@ impl Part {
         let pairs = set.pairs() || own.iter().any(|h| matches!(h, HeadMeta::Tcaf(_)));
         let edge = data.square_edge;
         let (transforms, val_transforms) = match (pairs, data.augment.clone()) {
-            (true, None) => bail!("--no-augmentation: not for frame pairs yet"),
+            (true, None) => return Err(Error::unfit(RunSetting::Augmentation, "not for frame pairs yet")),
             (true, Some(augment)) => {
                 // single images turn as CocoKpSt's and blur after the pad; PoseTrack's pairs
                 // keep their data module's rotations and have no blur
@@ -140,7 +190,7 @@ impl Part {
     }
 
     /// The losses of this dataset's heads, with its fields' training weights.
-    pub fn losses(&self, heads: &[HeadMeta]) -> pifpaf_nn::Result<Vec<CompositeLoss>> {
+    pub fn losses(&self, heads: &[HeadMeta]) -> Result<Vec<CompositeLoss>> {
         heads[self.heads.clone()]
             .iter()
             .map(|meta| {
@@ -176,8 +226,8 @@ impl Part {
 
 /// Every dataset's batches of `epoch` (of the data `data` picks), `batch_size` a batch, as many
 /// as `order` takes of it; each dataset's order shuffled from `seed` and its place in
-/// `--dataset` (the first's from `seed` itself, as a run on one dataset).
-pub fn loaders<'a>(
+/// the run (the first's from `seed` itself, as a run on one dataset).
+pub(crate) fn loaders<'a>(
     parts: &'a [Part],
     order: &[usize],
     data: impl Fn(&'a Part) -> Option<&'a Arc<TrainingData>>,
@@ -197,10 +247,10 @@ pub fn loaders<'a>(
 }
 
 /// The next batch of `part`'s loader.
-pub fn next_batch(loader: &mut Option<Loader>, part: &Part) -> Result<Batch> {
+pub(crate) fn next_batch(loader: &mut Option<Loader>, part: &Part) -> Result<Batch> {
     match loader.as_mut().and_then(Iterator::next) {
         Some(batch) => Ok(batch?),
-        None => bail!("{}: the data loader ended early", part.set),
+        None => Err(Error::Training(format!("{}: the data loader ended early", part.set))),
     }
 }
 
@@ -220,7 +270,9 @@ fn open(
             let pairs = PoseTrackPairs::open(&files, images, pose.n_keypoints())?;
             TrainingData::posetrack(pairs, pose, heads, config)?
         }
-        (Dataset::PoseTrack, _) => bail!("--dataset posetrack2018 trains a tracking network on frame pairs"),
+        (Dataset::PoseTrack, _) => {
+            return Err(Error::unfit(RunSetting::Dataset, "posetrack2018 trains a tracking network on frame pairs"));
+        }
         (_, transforms) => {
             let coco = CocoKeypoints::open(annotations, data.defaults.category_id, pose.n_keypoints())?;
             TrainingData::new(coco, images, pose, heads, transforms, data.min_kp_anns)?
@@ -249,6 +301,6 @@ mod tests {
         assert!(err.contains("none of animal at head 2"), "{err}");
         let crowd = TrainingSet::Dataset(Dataset::CrowdPose);
         let err = head_ranges(&heads[..2], &[crowd]).unwrap_err().to_string();
-        assert!(err.contains("not for --dataset crowdpose"), "{err}");
+        assert!(err.contains("not for crowdpose"), "{err}");
     }
 }
