@@ -9,8 +9,9 @@
 //! images through the preprocessing, the network ([`Shell`]: base network and heads) and the
 //! decoder bound to its heads ([`PoseDecoder`]) — all three together a [`Predictor`], for
 //! single images or streams; video frames through a [`Tracker`]; a dataset's images through
-//! an [`Evaluator`] and the dataset's metric; and for training the
-//! composite [`loss`] and the [`train::Trainer`].
+//! an [`Evaluator`] and the dataset's metric; and for training a [`TrainingRun`] (epochs,
+//! log, checkpoints, validation, resume) over the composite [`loss`] and the step
+//! [`train::Trainer`].
 //!
 //! Poses on an image with the detector fixture (a ShuffleNetV2K16 whose heads were fitted to six
 //! coco-mini images), as `pifpaf predict` gives them:
