@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use pifpaf::dataset::multi::{DatasetWeights, TrainingSet};
+use pifpaf_nn::factory::HeadConsolidation;
 use pifpaf_nn::train::{LrSchedule, OptimizerConfig, TrainConfig};
 use pifpaf_nn::{DeviceName, Error, NetworkSource, RunSetting, TrainingProgress, TrainingRun, TrainingRunConfig};
 
@@ -36,9 +37,14 @@ pub struct Args {
     /// shufflenetv2k-mini (small, for quick CPU runs).
     #[arg(long, default_value = "shufflenetv2k16", conflicts_with = "checkpoint")]
     basenet: String,
-    /// Fine-tune this checkpoint (openpifpaf .pkl or pifpaf .safetensors) instead.
+    /// Fine-tune this checkpoint instead: openpifpaf .pkl or pifpaf .safetensors, a published
+    /// name (shufflenetv2k16, ...) or a URL, fetched on first use.
     #[arg(long)]
-    checkpoint: Option<PathBuf>,
+    checkpoint: Option<String>,
+    /// What the checkpoint's heads become: `keep` them, `create` fresh ones for the datasets,
+    /// or `filter_and_extend` (keep the heads of the datasets' heads, fresh ones for the others).
+    #[arg(long, value_enum, default_value = "filter_and_extend")]
+    head_consolidation: Consolidation,
     /// Epochs.
     #[arg(long, default_value_t = 1)]
     epochs: usize,
@@ -143,8 +149,13 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         sets,
         weights,
         network: match &args.checkpoint {
-            Some(path) => NetworkSource::Checkpoint(path.clone()),
+            Some(checkpoint) => NetworkSource::Checkpoint(checkpoint.clone()),
             None => NetworkSource::Scratch(args.basenet.clone()),
+        },
+        head_consolidation: match args.head_consolidation {
+            Consolidation::Keep => HeadConsolidation::Keep,
+            Consolidation::Create => HeadConsolidation::Create,
+            Consolidation::FilterAndExtend => HeadConsolidation::FilterAndExtend,
         },
         max_shift: args.cocokpst_max_shift,
         epochs: args.epochs,
@@ -207,6 +218,15 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         eprintln!("wrote {} ({} batches)", summary.checkpoint.display(), summary.steps);
     }
     Ok(())
+}
+
+/// openpifpaf's `--head-consolidation` values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+#[value(rename_all = "snake_case")]
+enum Consolidation {
+    Keep,
+    Create,
+    FilterAndExtend,
 }
 
 /// A library error with the flag behind it, where it has one: a run setting's error says the

@@ -2,6 +2,9 @@
 //! freshly initialized tensors of a named base network with the heads of some head metas, as a
 //! [`SavedModel`] that [`Network::from_saved`](crate::Network::from_saved) builds like any
 //! checkpoint — so a network trained from scratch saves and loads as a converted checkpoint.
+//! And a checkpoint's heads made to fit a training run's head metas
+//! ([`consolidate_heads`], openpifpaf's `--head-consolidation`): fine-tuning a published base
+//! network on new keypoints.
 //!
 //! Initialization is PyTorch's default: convolution weights and biases uniform in
 //! `±1 / sqrt(fan_in)` (`kaiming_uniform_(a = sqrt(5))`), BatchNorm `γ = 1, β = 0`, running
@@ -104,19 +107,134 @@ pub fn from_scratch(basenet: &str, heads: &[HeadMeta], seed: u64, path: &Path) -
     let head_names: Vec<String> = (0..heads.len()).map(|i| i.to_string()).collect();
     for (name, meta) in head_names.iter().zip(heads) {
         let path = format!("head_nets.{name}");
-        match (meta, tracking) {
-            (HeadMeta::Tcaf(_), _) => b.tcaf(&path, meta, features),
-            (_, true) => {
-                b.head(&format!("{path}.head"), meta, features);
-                b.module(&path, "TBaseSingleImage", &["head".into()], json!({}));
-            }
-            (_, false) => b.head(&path, meta, features),
+        match meta {
+            HeadMeta::Tcaf(_) => b.tcaf(&path, meta, features),
+            _ => b.single_image_head(&path, meta, features, tracking),
         }
     }
     b.module("head_nets", "ModuleList", &head_names, json!({}));
     b.module("", "Shell", &["base_net".into(), "head_nets".into()], json!({}));
     let metas = heads.iter().map(untyped).collect();
     Ok(SavedModel::from_parts(path, format!("{basenet} from scratch (seed {seed})"), b.tree, metas, b.tensors)?)
+}
+
+/// What a checkpoint's heads become when a training run's datasets have head metas of their own
+/// (openpifpaf's `--head-consolidation`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum HeadConsolidation {
+    /// The checkpoint's heads as they are (the run fails unless they are the datasets').
+    Keep,
+    /// Fresh heads for every head meta, on the checkpoint's base network.
+    Create,
+    /// Per head meta, the checkpoint's head of the same dataset and name, else a fresh one
+    /// (openpifpaf's default).
+    #[default]
+    FilterAndExtend,
+}
+
+/// `saved` with the heads of `heads` as `strategy` makes them (fresh ones drawn from `seed`),
+/// its base network as it is; `path` is where it will be saved. Fresh TCAF heads are not made
+/// (a tracking network is trained from scratch).
+pub fn consolidate_heads(
+    mut saved: SavedModel,
+    heads: &[HeadMeta],
+    strategy: HeadConsolidation,
+    seed: u64,
+    path: &Path,
+) -> Result<SavedModel> {
+    if strategy == HeadConsolidation::Keep {
+        return Ok(saved);
+    }
+    let existing = saved.heads()?;
+    let checkpoint = saved.path().to_owned();
+    let fail = |reason: String| Error::Architecture { path: checkpoint.clone(), module: "head_nets".into(), reason };
+    let tracking = saved.tree().get("base_net").is_some_and(|m| m.class == "TrackingBase");
+    // a single-image head's 1x1 convolution, where a tracking network wraps it
+    let single = |i: usize| if tracking { format!("head_nets.{i}.head") } else { format!("head_nets.{i}") };
+    let features = existing
+        .iter()
+        .position(|m| !matches!(m, HeadMeta::Tcaf(_)))
+        .and_then(|i| saved.shape(&format!("{}.conv.weight", single(i))))
+        .and_then(|shape| shape.get(1).copied())
+        .ok_or_else(|| fail("no single-image head to read the base network's features from".into()))?;
+    let stride = existing.first().map(|m| m.strides().base());
+    if let Some(head) = heads.iter().find(|h| Some(h.strides().base()) != stride) {
+        return Err(fail(format!(
+            "head {} has base stride {}, the network {stride:?}",
+            head.name(),
+            head.strides().base()
+        )));
+    }
+    let mut b = Builder {
+        tree: ModuleTree::default(),
+        tensors: Vec::new(),
+        rng: StdRng::seed_from_u64(seed),
+        first_tcaf: None,
+    };
+    let copies: Vec<(usize, usize)> = heads
+        .iter()
+        .enumerate()
+        .filter_map(|(i, meta)| match strategy {
+            HeadConsolidation::FilterAndExtend => existing
+                .iter()
+                .position(|e| (e.dataset(), e.name()) == (meta.dataset(), meta.name()))
+                .map(|old| (i, old)),
+            _ => None,
+        })
+        .collect();
+    // the base network, and the kept heads under their new index
+    let moved = |name: &str| -> Option<String> {
+        if name == "base_net" || name.starts_with("base_net.") {
+            return Some(name.to_owned());
+        }
+        copies.iter().find_map(|&(i, old)| {
+            let old = format!("head_nets.{old}");
+            let rest = name.strip_prefix(&old)?;
+            (rest.is_empty() || rest.starts_with('.')).then(|| format!("head_nets.{i}{rest}"))
+        })
+    };
+    for (name, node) in saved.tree().iter() {
+        if let Some(new) = moved(name) {
+            b.tree.insert(&new, node.clone());
+        }
+    }
+    let tensors: Vec<(String, Vec<usize>)> =
+        saved.tensors().into_iter().map(|(name, shape)| (name.to_owned(), shape.to_vec())).collect();
+    for (name, shape) in tensors {
+        if let Some(new) = moved(&name) {
+            let values = saved.read_f32(&name)?;
+            b.tensors.push((new, shape, values));
+        }
+    }
+    let mut metas = Vec::with_capacity(heads.len());
+    for (i, meta) in heads.iter().enumerate() {
+        match copies.iter().find(|&&(new, _)| new == i) {
+            Some(&(_, old)) => metas.push(untyped(&existing[old])),
+            None if matches!(meta, HeadMeta::Tcaf(_)) => {
+                return Err(fail(format!("no fresh TCAF head {} on a checkpoint: train it from scratch", meta.name())));
+            }
+            None => {
+                b.single_image_head(&format!("head_nets.{i}"), meta, features, tracking);
+                metas.push(untyped(meta));
+            }
+        }
+    }
+    let head_names: Vec<String> = (0..heads.len()).map(|i| i.to_string()).collect();
+    b.module("head_nets", "ModuleList", &head_names, json!({}));
+    b.module("", "Shell", &["base_net".into(), "head_nets".into()], json!({}));
+    let source = format!("{} with heads for {}", saved.source(), head_datasets(heads));
+    Ok(SavedModel::from_parts(path, source, b.tree, metas, b.tensors)?)
+}
+
+/// The datasets of `heads`, in order, each once.
+fn head_datasets(heads: &[HeadMeta]) -> String {
+    let mut names: Vec<&str> = Vec::new();
+    for head in heads {
+        if !names.contains(&head.dataset()) {
+            names.push(head.dataset());
+        }
+    }
+    names.join(", ")
 }
 
 /// Channels each frame's features are reduced to in the TCAF head (openpifpaf
@@ -279,6 +397,17 @@ impl Builder {
         self.head(&format!("{path}.head"), meta, 2 * TCAF_REDUCED);
         let children = ["feature_reduction", "feature_compute", "head"].map(String::from);
         self.module(path, "Tcaf", &children, json!({}));
+    }
+
+    /// A single-image head at `path`: a `CompositeField4`, wrapped as `TBaseSingleImage` in a
+    /// tracking network.
+    fn single_image_head(&mut self, path: &str, meta: &HeadMeta, features: usize, tracking: bool) {
+        if tracking {
+            self.head(&format!("{path}.head"), meta, features);
+            self.module(path, "TBaseSingleImage", &["head".into()], json!({}));
+        } else {
+            self.head(path, meta, features);
+        }
     }
 
     /// openpifpaf's `CompositeField4`: dropout (p 0), 1x1 convolution with bias, pixel shuffle.

@@ -474,7 +474,7 @@ fn animals_train_and_validate() {
 }
 
 #[test]
-fn a_checkpoint_of_another_dataset_is_refused() {
+fn a_checkpoint_of_another_dataset_gets_fresh_heads_or_is_refused() {
     let dir = temp_dir("train-mismatch");
     let annotations = subset(&dir, 2);
     let out = dir.join("coco.pt");
@@ -482,26 +482,48 @@ fn a_checkpoint_of_another_dataset_is_refused() {
     let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/crowdpose/ground_truth.json");
-    let crowdpose = subset_of(&fixture, &dir, 2, "crowdpose.json");
+    let crowdpose = subset_of(&fixture, &dir, 2, "crowdpose.json").display().to_string();
     let images = shared().join("data/coco-mini/val2017").display().to_string();
-    let (checkpoint, tuned) = (out.display().to_string(), dir.join("tuned.pt").display().to_string());
-    let run = pifpaf(&[
+    let (checkpoint, tuned) = (out.display().to_string(), dir.join("tuned.pt"));
+    let tuned_arg = tuned.display().to_string();
+    let base = [
         "train",
         "--dataset",
         "crowdpose",
         "--train-annotations",
-        &crowdpose.display().to_string(),
+        &crowdpose,
         "--train-image-dir",
         &images,
+        "--square-edge",
+        "161",
+        "--upsample",
+        "2",
+        "--batch-size",
+        "2",
         "--checkpoint",
         &checkpoint,
         "--out",
-        &tuned,
+        &tuned_arg,
         "--quiet",
-    ]);
+    ];
+    // the checkpoint's COCO heads kept: refused
+    let run = pifpaf(&[&base[..], &["--head-consolidation", "keep"]].concat());
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(!run.status.success());
     assert!(stderr.contains("--dataset: the network's head") && stderr.contains("not for crowdpose"), "{stderr}");
+
+    // openpifpaf's default: fresh CrowdPose heads on the checkpoint's base network
+    let run = pifpaf(&base);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (coco, tuned) = (SavedModel::open(&out).unwrap(), SavedModel::open(&tuned).unwrap());
+    let heads: Vec<(String, String)> =
+        tuned.heads().unwrap().iter().map(|h| (h.dataset().to_owned(), h.name().to_owned())).collect();
+    assert_eq!(heads, [("crowdpose".into(), "cif".into()), ("crowdpose".into(), "caf".into())]);
+    let base_net = |m: &SavedModel| -> Vec<String> {
+        m.tensors().iter().map(|(n, _)| n.to_string()).filter(|n| n.starts_with("base_net.")).collect()
+    };
+    assert_eq!(base_net(&coco), base_net(&tuned));
+    assert_eq!(tuned.shape("head_nets.0.conv.weight").unwrap()[0], 14 * 5 * 4, "14 keypoints, upsample 2");
 }
 
 #[test]

@@ -16,10 +16,13 @@ use serde_json::json;
 
 use super::sets::{DataSettings, Part, head_metas, head_ranges, loaders, next_batch};
 use super::{DataParallel, StepReport, TrainConfig};
+use crate::factory::HeadConsolidation;
 use crate::loss::{LossConfig, MultiHeadLoss};
 use crate::{
-    Device, DeviceName, Error, Evaluated, Evaluator, EvaluatorConfig, LoadOptions, Network, Result, RunSetting, factory,
+    Device, DeviceName, Error, Evaluated, Evaluator, EvaluatorConfig, LoadOptions, Network, Result, RunSetting,
+    factory, zoo,
 };
+use pifpaf::checkpoint::saved::SavedModel;
 
 /// Where a run's network comes from (a resumed run's comes from its state instead).
 #[derive(Debug, Clone, PartialEq)]
@@ -27,8 +30,10 @@ pub enum NetworkSource {
     /// A new network of this base network (`shufflenetv2k16`, ..., `shufflenetv2k-mini`) with
     /// every dataset's heads, in order (openpifpaf's `MultiDataModule.head_metas`).
     Scratch(String),
-    /// A checkpoint to fine-tune (openpifpaf `.pkl` or pifpaf `.safetensors`).
-    Checkpoint(PathBuf),
+    /// A checkpoint to fine-tune (openpifpaf `.pkl` or pifpaf `.safetensors`, a published
+    /// name or a URL, fetched on first use), its heads consolidated with the datasets' as
+    /// [`TrainingRunConfig::head_consolidation`] says.
+    Checkpoint(String),
 }
 
 /// A training run's settings, with openpifpaf's defaults where it has them.
@@ -41,6 +46,10 @@ pub struct TrainingRunConfig {
     pub weights: DatasetWeights,
     /// The network.
     pub network: NetworkSource,
+    /// What a checkpoint's heads become for the datasets' heads (openpifpaf's
+    /// `--head-consolidation`, `filter_and_extend` by default: the heads of the same dataset
+    /// and name kept, fresh ones for the others).
+    pub head_consolidation: HeadConsolidation,
     /// The largest synthetic camera shift between the frames of a `cocokpst` pair, in pixels.
     pub max_shift: f64,
     /// Epochs.
@@ -82,6 +91,7 @@ impl TrainingRunConfig {
             sets,
             weights,
             network: NetworkSource::Scratch("shufflenetv2k16".into()),
+            head_consolidation: HeadConsolidation::default(),
             max_shift: 30.0,
             epochs: 1,
             train_batches: None,
@@ -165,14 +175,23 @@ impl TrainingRun {
         let step_batch = config.batch_size * config.devices.len();
         let resumed = config.resume.then(|| State::read(&config.out)).transpose()?;
         let unfolded = LoadOptions { fold_batchnorm: false };
+        // openpifpaf's `MultiDataModule.head_metas`: every dataset's heads, in order
+        let mut metas = Vec::new();
+        for (set, data) in &config.sets {
+            metas.extend(head_metas(*set, data)?);
+        }
         let network = match (&resumed, &config.network) {
             (Some(state), _) => Network::from_checkpoint(&state.params, &device, unfolded)?,
-            (None, NetworkSource::Checkpoint(path)) => Network::from_checkpoint(path, &device, unfolded)?,
+            (None, NetworkSource::Checkpoint(checkpoint)) => {
+                let saved = SavedModel::open(&zoo::resolve(checkpoint, &mut |_, _| {})?)?;
+                let (strategy, seed) = (config.head_consolidation, config.seed);
+                Network::from_saved(
+                    factory::consolidate_heads(saved, &metas, strategy, seed, &config.out)?,
+                    &device,
+                    unfolded,
+                )?
+            }
             (None, NetworkSource::Scratch(basenet)) => {
-                let mut metas = Vec::new();
-                for (set, data) in &config.sets {
-                    metas.extend(head_metas(*set, data)?);
-                }
                 let saved = factory::from_scratch(basenet, &metas, config.seed, &config.out)?;
                 Network::from_saved(saved, &device, unfolded)?
             }

@@ -115,3 +115,58 @@ fn a_run_validates_logs_and_resumes_to_the_same_network() {
     let error = TrainingRun::new(TrainingRunConfig { batch_size: 0, ..config(part, 1) }).err().unwrap();
     assert!(matches!(error, Error::Run { setting: RunSetting::Counts, .. }), "{error}");
 }
+
+/// openpifpaf's `--head-consolidation` on the detector fixture (a COCO ShuffleNetV2K16, heads
+/// upsampled 2x): the
+/// base network as it was, the heads of the same dataset and name kept under their new place,
+/// fresh heads for the others, and the network builds.
+#[test]
+fn a_checkpoints_heads_are_consolidated_as_openpifpafs() {
+    use pifpaf::headmeta::{HeadMeta, PoseHeads, Strides};
+    use pifpaf_nn::factory::{HeadConsolidation, consolidate_heads};
+    use pifpaf_nn::{LoadOptions, Network};
+
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/fixtures/detector");
+    let checkpoint = root.join("shufflenetv2k16-detector.pkl");
+    let pose = |dataset| {
+        let heads = PoseHeads::new(dataset, Strides::new(16, 2).unwrap(), false).unwrap();
+        [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)]
+    };
+    // the animal heads first, then COCO's
+    let metas: Vec<HeadMeta> = pose(Dataset::AnimalPose).into_iter().chain(pose(Dataset::CocoKp)).collect();
+    let out = temp("consolidate").join("both.safetensors");
+    let mut original = SavedModel::open(&checkpoint).unwrap();
+    let saved = SavedModel::open(&checkpoint).unwrap();
+    let mut both = consolidate_heads(saved, &metas, HeadConsolidation::FilterAndExtend, 1, &out).unwrap();
+    let names: Vec<(String, String)> =
+        both.heads().unwrap().iter().map(|h| (h.dataset().to_owned(), h.name().to_owned())).collect();
+    assert_eq!(
+        names,
+        [("animal", "cif"), ("animal", "caf"), ("cocokp", "cif"), ("cocokp", "caf")].map(|(d, n)| (d.into(), n.into()))
+    );
+    let tensors: Vec<String> = original.tensors().iter().map(|(n, _)| n.to_string()).collect();
+    for name in tensors {
+        let new = match name.strip_prefix("head_nets.") {
+            Some(rest) => format!("head_nets.{}{}", rest[..1].parse::<usize>().unwrap() + 2, &rest[1..]),
+            None => name.clone(),
+        };
+        assert!(original.read_f32(&name).unwrap() == both.read_f32(&new).unwrap(), "{name} -> {new}");
+    }
+    let fresh = both.read_f32("head_nets.0.conv.weight").unwrap();
+    assert_eq!(both.shape("head_nets.0.conv.weight").unwrap(), [20 * 5 * 4, 1392, 1, 1]);
+    assert!(fresh.iter().all(|w| w.abs() <= 1.0 / 1392f32.sqrt()) && fresh.iter().any(|&w| w != 0.0));
+    let network = Network::from_saved(both, &DeviceName::Cpu.device().unwrap(), LoadOptions::default()).unwrap();
+    assert_eq!(network.heads.len(), 4);
+
+    // `create` makes every head fresh; `keep` leaves the checkpoint as it is
+    let saved = SavedModel::open(&checkpoint).unwrap();
+    let mut created = consolidate_heads(saved, &metas[2..], HeadConsolidation::Create, 1, &out).unwrap();
+    let (a, b) =
+        (original.read_f32("head_nets.0.conv.weight").unwrap(), created.read_f32("head_nets.0.conv.weight").unwrap());
+    assert_eq!(a.len(), b.len());
+    assert!(a != b);
+    let saved = SavedModel::open(&checkpoint).unwrap();
+    let kept = consolidate_heads(saved, &metas[..2], HeadConsolidation::Keep, 1, &out).unwrap();
+    assert_eq!(kept.heads().unwrap().len(), 2);
+    assert_eq!(kept.heads().unwrap()[0].dataset(), "cocokp");
+}

@@ -38,6 +38,11 @@ impl ModuleTree {
         self.modules.get(path)
     }
 
+    /// Every module with its path, in path order.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, &ModuleNode)> {
+        self.modules.iter().map(|(path, node)| (path.as_str(), node))
+    }
+
     /// Number of modules.
     pub fn len(&self) -> usize {
         self.modules.len()
