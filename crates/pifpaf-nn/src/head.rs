@@ -95,16 +95,18 @@ impl CompositeField4 {
         let layout = meta.layout();
         let upsample = meta.strides().upsample();
         let conv_path = format!("{path}.conv");
-        let unit = ConvBn::load(loader, &conv_path, None, false)?;
+        // burn's convolution: the head's output is reshaped, not run by the CPU kernels
+        let unit = ConvBn::load(loader, &conv_path, None, false, false)?;
         let expected = layout.n_fields * layout.n_components() * upsample * upsample;
-        let [out, ..] = unit.conv.weight.dims();
-        if out != expected || unit.conv.kernel_size != [1, 1] || unit.conv.stride != [1, 1] {
+        let (out, kernel) = (unit.geometry.out_channels, unit.geometry.kernel);
+        let Some(conv) = unit.conv.filter(|_| out == expected && kernel == [1, 1] && unit.geometry.stride == [1, 1])
+        else {
             return Err(loader.fail(
                 &conv_path,
                 format!("a {}x{} conv to {out} channels does not make {} fields of {} components upsampled {upsample}x ({expected} channels)",
-                    unit.conv.kernel_size[0], unit.conv.kernel_size[1], layout.n_fields, layout.n_components()),
+                    kernel[0], kernel[1], layout.n_fields, layout.n_components()),
             ));
-        }
+        };
         let p = match loader.exists(&format!("{path}.dropout")) {
             true => loader.float(&format!("{path}.dropout"), "p")?,
             false => 0.0,
@@ -114,7 +116,7 @@ impl CompositeField4 {
         }
         Ok(Self {
             dropout: DropoutConfig::new(p).init(),
-            conv: unit.conv,
+            conv,
             upsample: (upsample > 1).then_some(PixelShuffle { upscale_factor: upsample }),
             n_fields: layout.n_fields,
             n_confidences: layout.n_confidences,

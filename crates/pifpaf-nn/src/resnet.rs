@@ -46,7 +46,7 @@ impl ResidualBlock {
         let convs = (1..=n_convs)
             .map(|i| {
                 let (conv, bn) = (format!("{path}.conv{i}"), format!("{path}.bn{i}"));
-                ConvBn::load(loader, &conv, Some(&bn), i < n_convs)
+                ConvBn::load(loader, &conv, Some(&bn), i < n_convs, true)
             })
             .collect::<Result<Vec<_>>>()?;
         let downsample = match loader.exists(&format!("{path}.downsample")) {

@@ -47,8 +47,8 @@ impl TcafFeatures {
             let part_path = format!("{path}.{part}");
             let mut units = ConvBn::load_sequential(loader, &part_path)?;
             match (units.pop(), units.is_empty()) {
-                (Some(unit), true) if unit.relu && unit.conv.kernel_size == [1, 1] => {
-                    let [out, input, ..] = unit.conv.weight.dims();
+                (Some(unit), true) if unit.relu && unit.geometry.kernel == [1, 1] => {
+                    let (input, out) = unit.channels();
                     match in_channels {
                         Some(expected) if expected != input => Err(loader.fail(
                             &part_path,
@@ -61,7 +61,7 @@ impl TcafFeatures {
             }
         };
         let feature_reduction = single("feature_reduction", None)?;
-        let [reduced, ..] = feature_reduction.conv.weight.dims();
+        let reduced = feature_reduction.channels().1;
         let feature_compute = single("feature_compute", Some(2 * reduced))?;
         Ok(Self { feature_reduction, feature_compute })
     }

@@ -12,10 +12,14 @@ use crate::Result;
 use crate::loader::Loader;
 
 /// `Conv2d` -> optional `BatchNorm2d` -> optional `ReLU`, as openpifpaf's networks chain them.
+///
+/// Exactly one of `conv` and `cpu` holds the weights: a network folded for inference on the
+/// CPU keeps its 1x1 and depth-wise convolutions once, in the [`CpuConv`] that runs them.
 #[derive(Module, Debug)]
 pub struct ConvBn {
-    /// The convolution (with the folded BatchNorm's bias when `bn` is `None` after folding).
-    pub conv: Conv2d,
+    /// burn's convolution (with the folded BatchNorm's bias when `bn` is `None` after
+    /// folding); `None` where `cpu` runs instead.
+    pub conv: Option<Conv2d>,
     /// The BatchNorm, absent when folded or when the PyTorch module had none.
     pub bn: Option<BatchNorm>,
     /// Whether a ReLU follows.
@@ -24,6 +28,28 @@ pub struct ConvBn {
     /// (with its ReLU) as a [`CpuConv`], which runs instead of burn's convolution.
     #[module(skip)]
     pub cpu: Option<CpuConv>,
+    /// The convolution's channels, kernel, stride, padding and dilation.
+    #[module(skip)]
+    pub geometry: ConvGeometry,
+}
+
+/// A convolution's shape, as PyTorch's `Conv2d` attributes give it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvGeometry {
+    /// Input channels.
+    pub in_channels: usize,
+    /// Output channels.
+    pub out_channels: usize,
+    /// Groups.
+    pub groups: usize,
+    /// `[height, width]` of the kernel.
+    pub kernel: [usize; 2],
+    /// `[height, width]` stride.
+    pub stride: [usize; 2],
+    /// `[height, width]` zero padding on each side.
+    pub padding: [usize; 2],
+    /// `[height, width]` dilation.
+    pub dilation: [usize; 2],
 }
 
 impl ConvBn {
@@ -33,10 +59,12 @@ impl ConvBn {
     /// - `x`: `[batch, channels_in, height, width]`
     /// - output: `[batch, channels_out, height_out, width_out]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        if let Some(cpu) = &self.cpu {
-            return cpu.forward(x);
-        }
-        let mut x = self.conv.forward(x);
+        let conv = match (&self.cpu, &self.conv) {
+            (Some(cpu), _) => return cpu.forward(x),
+            (None, Some(conv)) => conv,
+            (None, None) => unreachable!("a unit without CPU kernel keeps burn's convolution"),
+        };
+        let mut x = conv.forward(x);
         if let Some(bn) = &self.bn {
             x = bn.forward(x);
         }
@@ -45,8 +73,15 @@ impl ConvBn {
 
     /// Loads the PyTorch `Conv2d` at `conv` and the `BatchNorm2d` at `bn`; folds the BatchNorm
     /// (`w' = w γ / sqrt(σ² + ε)`, `b' = β + (b - μ) γ / sqrt(σ² + ε)`, in f64) when the loader
-    /// is set to.
-    pub(crate) fn load(loader: &mut Loader, conv: &str, bn: Option<&str>, relu: bool) -> Result<Self> {
+    /// is set to, and then, on the CPU and where `cpu_kernels` allows, hands the weights to a
+    /// [`CpuConv`].
+    pub(crate) fn load(
+        loader: &mut Loader,
+        conv: &str,
+        bn: Option<&str>,
+        relu: bool,
+        cpu_kernels: bool,
+    ) -> Result<Self> {
         let out_channels = loader.int(conv, "out_channels")?;
         let in_channels = loader.int(conv, "in_channels")?;
         let groups = loader.int(conv, "groups")?;
@@ -115,14 +150,16 @@ impl ConvBn {
                 }
             }
         };
-        let cpu = (bn.is_none() && loader.fold_batchnorm && *loader.device() == Device::flex())
+        let geometry =
+            ConvGeometry { in_channels, out_channels, groups, kernel: kernel_size, stride, padding, dilation };
+        let cpu = (cpu_kernels && bn.is_none() && loader.fold_batchnorm && *loader.device() == Device::flex())
             .then(|| {
                 let bias = bias.clone().unwrap_or_else(|| vec![0.0; out_channels]);
                 let sizes = [out_channels, in_channels, groups];
                 CpuConv::new(&weight, &bias, sizes, [kernel_size, stride, padding, dilation], relu)
             })
             .flatten();
-        let conv = Conv2d {
+        let conv = cpu.is_none().then(|| Conv2d {
             weight: loader.param(&format!("{conv}.weight"), weight, shape),
             bias: bias.map(|b| loader.param(&bias_name, b, [out_channels])),
             stride,
@@ -130,8 +167,8 @@ impl ConvBn {
             dilation,
             groups,
             padding: PaddingConfig2d::Explicit(padding[0], padding[1], padding[0], padding[1]),
-        };
-        Ok(Self { conv, bn, relu, cpu })
+        });
+        Ok(Self { conv, bn, relu, cpu, geometry })
     }
 
     /// Loads a PyTorch `Sequential` of `Conv2d`, `BatchNorm2d` and `ReLU` modules (nested
@@ -154,7 +191,7 @@ impl ConvBn {
             i += 1 + usize::from(bn.is_some());
             let relu = flat.get(i).is_some_and(|(_, c)| c == "ReLU");
             i += usize::from(relu);
-            units.push(Self::load(loader, conv, bn.as_deref(), relu)?);
+            units.push(Self::load(loader, conv, bn.as_deref(), relu, true)?);
         }
         Ok(units)
     }
@@ -175,17 +212,15 @@ pub(crate) fn leaves(loader: &Loader, path: &str) -> Result<Vec<(String, String)
 impl ConvBn {
     /// `(input, output)` channels.
     pub fn channels(&self) -> (usize, usize) {
-        let [out, per_group, _, _] = self.conv.weight.dims();
-        (per_group * self.conv.groups, out)
+        (self.geometry.in_channels, self.geometry.out_channels)
     }
 
     /// The output size for an input of `(height, width)` (zero where the kernel does not fit).
     pub fn output_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
-        let PaddingConfig2d::Explicit(top, left, bottom, right) = self.conv.padding else { return (0, 0) };
-        let (kernel, stride, dilation) = (self.conv.kernel_size, self.conv.stride, self.conv.dilation);
+        let ConvGeometry { kernel, stride, padding, dilation, .. } = self.geometry;
         (
-            output_length(h, kernel[0], stride[0], top + bottom, dilation[0]),
-            output_length(w, kernel[1], stride[1], left + right, dilation[1]),
+            output_length(h, kernel[0], stride[0], 2 * padding[0], dilation[0]),
+            output_length(w, kernel[1], stride[1], 2 * padding[1], dilation[1]),
         )
     }
 }

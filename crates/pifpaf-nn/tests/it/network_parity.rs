@@ -186,3 +186,20 @@ fn assert_tracking_parity(dir: &Path, basenet: &str) {
         assert!(!alone.holds(), "frame 2's TCAF without the previous frame is as close ({})", alone.diff);
     }
 }
+
+/// A network folded for inference on the CPU holds the weights of the 1x1 and depth-wise
+/// convolutions once, in the CPU kernels that run them: burn keeps only the input block's 3x3
+/// convolution and the heads (issue 17's "weights once").
+#[test]
+fn a_network_folded_for_the_cpu_keeps_its_weights_once() {
+    use burn::module::Module;
+    use pifpaf_nn::DeviceName;
+
+    let checkpoint = fixtures().join("shufflenetv2k16/shufflenetv2k16.pkl");
+    let device = DeviceName::Cpu.device().unwrap();
+    let folded = Network::from_checkpoint(&checkpoint, &device, LoadOptions::default()).unwrap();
+    let unfolded = Network::from_checkpoint(&checkpoint, &device, LoadOptions { fold_batchnorm: false }).unwrap();
+    let (burn, all) = (folded.shell.num_params(), unfolded.shell.num_params());
+    // the heads' 1x1 convolutions to 340 and 684 channels from 1392: 1.43 million
+    assert!(all > 9_000_000 && burn < 1_500_000, "burn holds {burn} of {all} parameters");
+}
