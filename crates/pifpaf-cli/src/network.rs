@@ -40,25 +40,7 @@ impl NetworkArgs {
 
     /// The local file of the checkpoint, downloaded with a progress bar if needed.
     pub fn resolve(&self, quiet: bool) -> Result<std::path::PathBuf> {
-        let bar = ProgressBar::hidden();
-        let mut progress = |done: u64, total: Option<u64>| {
-            if bar.is_hidden() && !quiet {
-                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-                let style = ProgressStyle::with_template("downloading {msg} {bar:40} {bytes}/{total_bytes} {eta} left");
-                bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
-                bar.set_message(self.checkpoint.clone());
-            }
-            if let Some(total) = total {
-                bar.set_length(total);
-            }
-            bar.set_position(done);
-        };
-        let path = zoo::resolve(&self.checkpoint, &mut progress).map_err(|err| match err {
-            Error::Checkpoint { .. } => anyhow!("{err}; --checkpoint PATH takes a local file"),
-            err => err.into(),
-        })?;
-        bar.finish_and_clear();
-        Ok(path)
+        resolve_checkpoint(&self.checkpoint, quiet)
     }
 }
 
@@ -71,4 +53,28 @@ pub fn flagged(err: Error) -> anyhow::Error {
         _ => return err.into(),
     };
     anyhow::Error::new(err).context(flag)
+}
+
+/// The local file of `checkpoint` (a path, a published name or a URL), downloaded with a
+/// progress bar if needed.
+pub fn resolve_checkpoint(checkpoint: &str, quiet: bool) -> Result<std::path::PathBuf> {
+    let bar = ProgressBar::hidden();
+    let mut progress = |done: u64, total: Option<u64>| {
+        if bar.is_hidden() && !quiet {
+            bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            let style = ProgressStyle::with_template("downloading {msg} {bar:40} {bytes}/{total_bytes} {eta} left");
+            bar.set_style(style.unwrap_or_else(|_| ProgressStyle::default_bar()));
+            bar.set_message(checkpoint.to_owned());
+        }
+        if let Some(total) = total {
+            bar.set_length(total);
+        }
+        bar.set_position(done);
+    };
+    let path = zoo::resolve(checkpoint, &mut progress).map_err(|err| match err {
+        Error::Checkpoint { .. } => anyhow!("{err}; --checkpoint PATH takes a local file"),
+        err => err.into(),
+    })?;
+    bar.finish_and_clear();
+    Ok(path)
 }

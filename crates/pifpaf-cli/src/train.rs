@@ -149,7 +149,11 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
         sets,
         weights,
         network: match &args.checkpoint {
-            Some(checkpoint) => NetworkSource::Checkpoint(checkpoint.clone()),
+            // fetched here, with a progress bar
+            Some(checkpoint) => {
+                let path = crate::network::resolve_checkpoint(checkpoint, quiet)?;
+                NetworkSource::Checkpoint(path.display().to_string())
+            }
             None => NetworkSource::Scratch(args.basenet.clone()),
         },
         head_consolidation: match args.head_consolidation {
