@@ -3,7 +3,7 @@
 Writes ``reference/fixtures/metas.json``: one entry per pifpaf ``Dataset`` (keyed by
 ``Dataset::name()``), each built the way openpifpaf's own data module builds it (``CocoKp``,
 ``CrowdPose``, ``Posetrack2018``, ``ApolloKp`` with and without ``--apollo-use-24-kps``,
-``AnimalKp``), not read from the constants files directly. Per entry:
+``AnimalKp``, ``Wholebody``), not read from the constants files directly. Per entry:
 
 - ``dataset``: the dataset string the head metas carry (``Cif.dataset``);
 - ``keypoints``, ``sigmas``, ``pose``, ``draw_skeleton``, ``score_weights`` of the CIF meta
@@ -16,6 +16,16 @@ Writes ``reference/fixtures/metas.json``: one entry per pifpaf ``Dataset`` (keye
   name keypoints the dataset lacks: CrowdPose and PoseTrack reuse COCO's);
 - ``hflip_indices``: the keypoint permutation ``transforms.HFlip`` applies, 0-based;
 - ``categories``: the categories the data module evaluates with, for information.
+
+The ``wholebody`` entry has two more keys:
+
+- ``local_centrality_weights``: ``constants.training_weights_local_centrality``, the CIF
+  training weights ``--wholebody-apply-local-centrality-weights`` selects (the CAF weights
+  are derived from them per bone, as ``Wholebody.__init__`` does);
+- ``eval``: the ``Wholebody`` class attributes that set its data and evaluation
+  (``annotations``, ``image_dir`` and ``long_edge`` are ``eval_annotations``,
+  ``eval_image_dir`` and ``eval_long_edge``; ``train_annotations``, ``train_image_dir``,
+  ``square_edge``, ``bmin``, ``min_kp_anns``, ``upsample_stride`` under their own names).
 
 The script asserts that the CIF and CAF metas of a dataset agree on keypoints, sigmas and pose.
 
@@ -32,7 +42,7 @@ import pathlib
 
 import numpy as np
 import openpifpaf
-from openpifpaf.plugins import animalpose, apollocar3d, coco, crowdpose, posetrack
+from openpifpaf.plugins import animalpose, apollocar3d, coco, crowdpose, posetrack, wholebody
 from openpifpaf.transforms.hflip import _HorizontalSwap
 
 OUT = pathlib.Path(__file__).resolve().parent / 'fixtures' / 'metas.json'
@@ -101,6 +111,27 @@ def apollo(n_keypoints):
     return entry(module.head_metas, module.hflip, module.car_categories)
 
 
+def wholebody_entry():
+    module_class = wholebody.wholebody.Wholebody
+    constants = wholebody.constants
+    assert module_class.weights is None
+    meta = entry(module_class().head_metas, constants.HFLIP, ['person'])
+    meta['local_centrality_weights'] = floats(constants.training_weights_local_centrality)
+    assert len(meta['local_centrality_weights']) == len(meta['keypoints'])
+    meta['eval'] = {
+        'annotations': module_class.eval_annotations,
+        'image_dir': module_class.eval_image_dir,
+        'long_edge': module_class.eval_long_edge,
+        'train_annotations': module_class.train_annotations,
+        'train_image_dir': module_class.train_image_dir,
+        'square_edge': module_class.square_edge,
+        'bmin': module_class.bmin,
+        'min_kp_anns': module_class.min_kp_anns,
+        'upsample_stride': module_class.upsample_stride,
+    }
+    return meta
+
+
 def main():
     assert openpifpaf.__version__.startswith('0.13.11'), openpifpaf.__version__
     metas = {
@@ -114,6 +145,7 @@ def main():
         'apollo-66': apollo(66),
         'animal': entry(animalpose.AnimalKp().head_metas, animalpose.constants.HFLIP,
                         animalpose.constants.ANIMAL_CATEGORIES),
+        'wholebody': wholebody_entry(),
     }
 
     OUT.parent.mkdir(parents=True, exist_ok=True)

@@ -183,7 +183,7 @@ fn decoder_case(case: &Path, bench: &DecoderBench) -> Result<()> {
         if meta.force_complete_pose {
             config = config.with_force_complete(0.001);
         }
-        let decoder = decoder(Dataset::CocoKp, meta.stride, false, config)?;
+        let decoder = decoder(Dataset::COCOKP, meta.stride, false, config)?;
         let fields = pifpaf::fields::read_npz(&image.join("fields.npz"), &["cif", "caf"])?;
         let mut best = f64::INFINITY;
         for _ in 0..bench.repeat.max(1) {

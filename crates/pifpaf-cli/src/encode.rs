@@ -37,7 +37,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2)?, args.dense_connections)?;
+    let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(16, 2)?, args.dense_connections)?;
     let coco = CocoKeypoints::open(&args.annotations, 1, heads.cif.keypoints.len())?;
     let entry = coco
         .image(args.image_id)

@@ -1,15 +1,19 @@
-//! `pifpaf eval-coco`: COCO keypoint AP/AR, or CrowdPose's with `--dataset crowdpose`.
+//! `pifpaf eval-coco`: COCO keypoint AP/AR, CrowdPose's with `--dataset crowdpose`,
+//! COCO-WholeBody's with `--dataset wholebody`.
 
 use std::path::PathBuf;
 
 use anyhow::Result;
 use pifpaf::eval::crowdpose::evaluate_crowdpose_file;
-use pifpaf::eval::{KeypointEvalParams, evaluate_keypoints_file};
-use pifpaf::metadata::Dataset;
+use pifpaf::eval::wholebody::WholebodyEvaluator;
+use pifpaf::eval::{KeypointEvalParams, evaluate_keypoints_file, read_results};
+use pifpaf::metadata::{Dataset, KeypointMetric};
 
 /// COCO keypoint AP/AR (pycocotools' 10 numbers, maxDets 20) of a results file; with
 /// `--dataset crowdpose`, CrowdPose's 9 (xtcocotools' `keypoints_crowd`, as the released
-/// crowdposetools: AP, AP50, AP75, AR, AR50, AR75, AP easy / medium / hard).
+/// crowdposetools: AP, AP50, AP75, AR, AR50, AR75, AP easy / medium / hard); with
+/// `--dataset wholebody`, COCO-WholeBody's 10 over 133 keypoints (openpifpaf's
+/// `WholebodyMetric`: the ground truth's parts joined, every image scored).
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Ground truth in COCO keypoint format (CrowdPose's, with `crowdIndex`, for crowdpose).
@@ -18,7 +22,8 @@ pub struct Args {
     /// Results in COCO results format.
     #[arg(long)]
     predictions: PathBuf,
-    /// Dataset whose OKS sigmas are used; `crowdpose` also selects CrowdPose's evaluation.
+    /// Dataset whose OKS sigmas are used; `crowdpose` and `wholebody` also select their
+    /// evaluations.
     #[arg(long, default_value = "cocokp")]
     dataset: Dataset,
     /// OKS sigmas, one per keypoint, in place of the dataset's.
@@ -35,12 +40,20 @@ pub fn run(args: &Args) -> Result<()> {
     if let Some(sigmas) = &args.sigmas {
         params.sigmas = Some(sigmas.clone());
     }
-    let (stats, table): (Vec<f64>, String) = if args.dataset == Dataset::CrowdPose {
-        let stats = evaluate_crowdpose_file(&args.gt, &args.predictions, &params)?;
-        (stats.stats.to_vec(), stats.to_string())
-    } else {
-        let stats = evaluate_keypoints_file(&args.gt, &args.predictions, &params)?;
-        (stats.stats.to_vec(), stats.to_string())
+    let metric = args.dataset.evaluation().map_or(KeypointMetric::Coco, |e| e.metric);
+    let (stats, table): (Vec<f64>, String) = match metric {
+        KeypointMetric::CrowdPose => {
+            let stats = evaluate_crowdpose_file(&args.gt, &args.predictions, &params)?;
+            (stats.stats.to_vec(), stats.to_string())
+        }
+        KeypointMetric::Wholebody => {
+            let stats = WholebodyEvaluator::new(&args.gt, &params)?.evaluate(&read_results(&args.predictions)?)?;
+            (stats.stats.to_vec(), stats.to_string())
+        }
+        KeypointMetric::Coco => {
+            let stats = evaluate_keypoints_file(&args.gt, &args.predictions, &params)?;
+            (stats.stats.to_vec(), stats.to_string())
+        }
     };
     if args.json {
         println!("{}", serde_json::json!({ "stats": stats }));

@@ -30,7 +30,7 @@ pub struct Args {
 
 fn parse_car(name: &str) -> Result<Dataset, String> {
     match name.parse::<Dataset>() {
-        Ok(dataset @ (Dataset::ApolloCar24 | Dataset::ApolloCar66)) => Ok(dataset),
+        Ok(dataset) if [Dataset::APOLLOCAR_24, Dataset::APOLLOCAR_66].contains(&dataset) => Ok(dataset),
         _ => Err(format!("`{name}` is not apollo-24 or apollo-66")),
     }
 }

@@ -11,6 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pifpaf::metadata::Dataset;
 use pifpaf_nn::{Evaluated, Evaluator, EvaluatorConfig, PoseTrackConfig, PoseTrackEvaluated, PoseTrackEvaluator};
 
+use crate::dataset_spec::DatasetSpecArgs;
 use crate::decoder_args::DecoderArgs;
 use crate::network::{self, NetworkArgs};
 
@@ -22,22 +23,24 @@ use crate::network::{self, NetworkArgs};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The dataset: `cocokp`, `crowdpose` (CrowdPose's own metric), `apollo-24`, `apollo-66`,
-    /// `animal`, or `posetrack2018` (a tracking network over each sequence, poseval's AP and
-    /// MOTA).
+    /// `animal`, `wholebody` (COCO-WholeBody's AP over 133 keypoints), `posetrack2018` (a
+    /// tracking network over each sequence, poseval's AP and MOTA), or a --dataset-spec's name.
     #[arg(long, default_value = "cocokp")]
-    dataset: Dataset,
+    dataset: String,
+    #[command(flatten)]
+    dataset_spec: DatasetSpecArgs,
     #[command(flatten)]
     network: NetworkArgs,
     /// The annotations (default: openpifpaf's path for the dataset).
-    #[arg(long, visible_aliases = ["cocokp-val-annotations", "crowdpose-val-annotations", "apollo-val-annotations", "animal-val-annotations"])]
+    #[arg(long, visible_aliases = ["cocokp-val-annotations", "crowdpose-val-annotations", "apollo-val-annotations", "animal-val-annotations", "wholebody-val-annotations"])]
     val_annotations: Option<PathBuf>,
     /// The image directory (default: openpifpaf's path for the dataset).
-    #[arg(long, visible_aliases = ["cocokp-val-image-dir", "crowdpose-image-dir", "apollo-val-image-dir", "animal-val-image-dir"])]
+    #[arg(long, visible_aliases = ["cocokp-val-image-dir", "crowdpose-image-dir", "apollo-val-image-dir", "animal-val-image-dir", "wholebody-val-image-dir"])]
     val_image_dir: Option<PathBuf>,
     /// Rescale the long edge to this many pixels; 0 keeps the images as they are (default:
     /// openpifpaf's for the dataset, 641 for people, 801 for PoseTrack and 0 for cars and
     /// animals).
-    #[arg(long, visible_aliases = ["coco-eval-long-edge", "crowdpose-eval-long-edge", "apollo-eval-long-edge", "animal-eval-long-edge", "posetrack-eval-long-edge"])]
+    #[arg(long, visible_aliases = ["coco-eval-long-edge", "crowdpose-eval-long-edge", "apollo-eval-long-edge", "animal-eval-long-edge", "posetrack-eval-long-edge", "wholebody-eval-long-edge"])]
     eval_long_edge: Option<u32>,
     /// PoseTrack 2018 sequence files: a folder, a file or `DIR/*.json` (posetrack2018).
     #[arg(long, default_value = PoseTrackConfig::DEFAULT_ANNOTATIONS)]
@@ -76,12 +79,13 @@ pub struct Args {
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
-    if args.dataset == Dataset::PoseTrack {
+    let dataset = args.dataset_spec.dataset(&args.dataset)?;
+    if dataset == Dataset::POSETRACK {
         return run_posetrack(args, quiet);
     }
-    let defaults = EvaluatorConfig::new(args.dataset)?;
+    let defaults = EvaluatorConfig::new(dataset)?;
     let config = EvaluatorConfig {
-        dataset: args.dataset,
+        dataset,
         annotations: args.val_annotations.clone().unwrap_or(defaults.annotations),
         image_dir: args.val_image_dir.clone().unwrap_or(defaults.image_dir),
         long_edge: args.eval_long_edge.map_or(defaults.long_edge, |edge| (edge > 0).then_some(edge)),
@@ -133,10 +137,8 @@ fn progress_bar(quiet: bool) -> Result<ProgressBar> {
 
 /// The output prefix `OUT` and `OUT.stats.json`.
 fn outputs(args: &Args) -> (PathBuf, PathBuf) {
-    let output = args
-        .output
-        .clone()
-        .unwrap_or_else(|| format!("{}.eval-{}", args.network.checkpoint, args.dataset.name()).into());
+    let output =
+        args.output.clone().unwrap_or_else(|| format!("{}.eval-{}", args.network.checkpoint, args.dataset).into());
     let stats_path = PathBuf::from(format!("{}.stats.json", output.display()));
     (output, stats_path)
 }
@@ -156,7 +158,7 @@ fn write_stats(
         "text_labels": names,
         "args": std::env::args().collect::<Vec<_>>(),
         "version": env!("CARGO_PKG_VERSION"),
-        "dataset": args.dataset.name(),
+        "dataset": args.dataset,
         "checkpoint": args.network.checkpoint,
         "n_images": n_images,
         "decoder_time": decoder_time.as_secs_f64(),

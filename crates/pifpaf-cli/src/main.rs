@@ -5,6 +5,7 @@ mod bench;
 mod checkpoint;
 mod convert;
 mod convert_dataset;
+mod dataset_spec;
 mod decode;
 mod decode_tracking;
 mod decoder_args;

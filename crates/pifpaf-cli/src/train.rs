@@ -7,6 +7,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use pifpaf::dataset::multi::{DatasetWeights, TrainingSet};
+
+use crate::dataset_spec::DatasetSpecArgs;
 use pifpaf_nn::factory::HeadConsolidation;
 use pifpaf_nn::train::{LrSchedule, OptimizerConfig, TrainConfig};
 use pifpaf_nn::{DeviceName, Error, NetworkSource, RunSetting, TrainingProgress, TrainingRun, TrainingRunConfig};
@@ -16,10 +18,11 @@ use crate::train_data::DataArgs;
 /// Train a network on a keypoint dataset (openpifpaf's `python -m openpifpaf.train` flags).
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The dataset: `cocokp`, `crowdpose`, `apollo-24`, `apollo-66`, `animal`, `posetrack2018`
-    /// (frame pairs 4, 8 and 12 frames apart, for tracking networks), or `cocokpst`
-    /// (COCO's single images as frame pairs with synthetic camera shifts, for tracking
-    /// networks: `--basenet tshufflenetv2k16`). Several joined by `-` (`cocokp-animal`) train
+    /// The dataset: `cocokp`, `crowdpose`, `apollo-24`, `apollo-66`, `animal`, `wholebody`
+    /// (COCO-WholeBody's 133 keypoints), `posetrack2018` (frame pairs 4, 8 and 12 frames apart,
+    /// for tracking networks), `cocokpst` (COCO's single images as frame pairs with synthetic
+    /// camera shifts, for tracking networks: `--basenet tshufflenetv2k16`), or the `name` of a
+    /// --dataset-spec file (`custom` by default). Several joined by `-` (`cocokp-animal`) train
     /// one network with every dataset's heads, each batch from one dataset.
     #[arg(long, default_value = "cocokp")]
     dataset: String,
@@ -133,11 +136,13 @@ pub struct Args {
     #[arg(long, conflicts_with = "checkpoint")]
     resume: bool,
     #[command(flatten)]
+    dataset_spec: DatasetSpecArgs,
+    #[command(flatten)]
     data: DataArgs,
 }
 
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
-    let sets = TrainingSet::parse_combination(&args.dataset).context("--dataset")?;
+    let sets = TrainingSet::parse_combination(&args.dataset, args.dataset_spec.read()?).context("--dataset")?;
     let devices = match &args.devices {
         Some(list) => DeviceName::parse_list(list)?,
         None => vec![args.device.parse()?],

@@ -4,6 +4,7 @@
 //! dataset against its [`TrainingDefaults`].
 
 use std::path::{Path, PathBuf};
+use std::sync::LazyLock;
 
 use anyhow::{Result, bail};
 use clap::{Arg, ArgAction, ArgMatches, Command, value_parser};
@@ -32,164 +33,140 @@ enum Field {
     Blur,
 }
 
-/// A data flag: its generic name (`None`: only a data module's), its help, and the data
-/// modules' spellings of it.
+/// A data flag: the generic name of its setting, whether that name is a flag of its own (it
+/// sets every dataset of a run), and its help. The data modules' spellings come from their
+/// specs ([`spellings`]).
 struct Flag {
     field: Field,
-    generic: Option<&'static str>,
+    name: &'static str,
+    generic: bool,
     help: &'static str,
-    modules: &'static [(&'static str, &'static str)],
 }
 
-/// Every data flag, as openpifpaf's data modules spell them (`plugins/*/`'s `cli`).
+/// Every data flag, by the names of [`pifpaf::metadata::MODULE_FLAGS`].
 const FLAGS: &[Flag] = &[
     Flag {
         field: Field::TrainAnnotations,
-        generic: Some("train-annotations"),
+        name: "train-annotations",
+        generic: true,
         help: "Training annotations, COCO keypoint JSON (for posetrack2018 a folder of sequence files) [default: openpifpaf's path for the dataset]",
-        modules: &[
-            ("cocokp", "cocokp-train-annotations"),
-            ("crowdpose", "crowdpose-train-annotations"),
-            ("apollo", "apollo-train-annotations"),
-            ("animal", "animal-train-annotations"),
-            ("posetrack2018", "posetrack2018-train-annotations"),
-        ],
     },
     Flag {
         field: Field::TrainImageDir,
-        generic: Some("train-image-dir"),
+        name: "train-image-dir",
+        generic: true,
         help: "Training images [default: openpifpaf's path; CrowdPose's one image directory; PoseTrack's data root, which the sequence files' image names are relative to]",
-        modules: &[
-            ("cocokp", "cocokp-train-image-dir"),
-            ("crowdpose", "crowdpose-image-dir"),
-            ("apollo", "apollo-train-image-dir"),
-            ("animal", "animal-train-image-dir"),
-            ("posetrack2018", "posetrack2018-data-root"),
-        ],
     },
     Flag {
         field: Field::ValAnnotations,
-        generic: Some("val-annotations"),
+        name: "val-annotations",
+        generic: true,
         help: "Validation annotations (validation runs when given)",
-        modules: &[
-            ("cocokp", "cocokp-val-annotations"),
-            ("crowdpose", "crowdpose-val-annotations"),
-            ("apollo", "apollo-val-annotations"),
-            ("animal", "animal-val-annotations"),
-        ],
     },
     Flag {
         field: Field::ValImageDir,
-        generic: Some("val-image-dir"),
+        name: "val-image-dir",
+        generic: true,
         help: "Validation images [default: openpifpaf's path; for crowdpose the training images]",
-        modules: &[
-            ("cocokp", "cocokp-val-image-dir"),
-            ("apollo", "apollo-val-image-dir"),
-            ("animal", "animal-val-image-dir"),
-        ],
     },
     Flag {
         field: Field::SquareEdge,
-        generic: Some("square-edge"),
+        name: "square-edge",
+        generic: true,
         help: "Side of the square training images [default: 385 for people, 513 for cars and animals]",
-        modules: &[
-            ("cocokp", "cocokp-square-edge"),
-            ("crowdpose", "crowdpose-square-edge"),
-            ("apollo", "apollo-square-edge"),
-            ("animal", "animal-square-edge"),
-        ],
     },
     Flag {
         field: Field::Upsample,
-        generic: Some("upsample"),
+        name: "upsample",
+        generic: true,
         help: "Head upsample stride (sub-pixel convolution) [default: 1]",
-        modules: &[
-            ("cocokp", "cocokp-upsample"),
-            ("crowdpose", "crowdpose-upsample"),
-            ("apollo", "apollo-upsample"),
-            ("animal", "animal-upsample"),
-        ],
     },
     Flag {
         field: Field::ExtendedScale,
-        generic: Some("extended-scale"),
+        name: "extended-scale",
+        generic: true,
         help: "Rescale over the dataset's extended scale range",
-        modules: &[
-            ("cocokp", "cocokp-extended-scale"),
-            ("crowdpose", "crowdpose-extended-scale"),
-            ("apollo", "apollo-extended-scale"),
-            ("animal", "animal-extended-scale"),
-        ],
     },
     Flag {
         field: Field::RescaleImages,
-        generic: Some("rescale-images"),
+        name: "rescale-images",
+        generic: true,
         help: "Overall rescale factor of the images (multiplies the scale range) [default: 1]",
-        modules: &[
-            ("cocokp", "cocokp-rescale-images"),
-            ("crowdpose", "crowdpose-rescale-images"),
-            ("apollo", "apollo-rescale-images"),
-            ("animal", "animal-rescale-images"),
-        ],
     },
     Flag {
         field: Field::NoAugmentation,
-        generic: Some("no-augmentation"),
+        name: "no-augmentation",
+        generic: true,
         help: "Train without augmentation (rescale and pad only)",
-        modules: &[
-            ("cocokp", "cocokp-no-augmentation"),
-            ("crowdpose", "crowdpose-no-augmentation"),
-            ("apollo", "apollo-no-augmentation"),
-            ("animal", "animal-no-augmentation"),
-        ],
     },
     Flag {
         field: Field::MinKpAnns,
-        generic: Some("min-kp-anns"),
+        name: "min-kp-anns",
+        generic: true,
         help: "Skip images with fewer annotated people [default: 1]",
-        modules: &[
-            ("cocokp", "cocokp-min-kp-anns"),
-            ("crowdpose", "crowdpose-min-kp-anns"),
-            ("apollo", "apollo-min-kp-anns"),
-            ("animal", "animal-min-kp-anns"),
-        ],
     },
     Flag {
         field: Field::Bmin,
-        generic: Some("bmin"),
+        name: "bmin",
+        generic: true,
         help: "The encoders' b_min in pixels [default: 0.1 for people, 1 for cars and animals]",
-        modules: &[("cocokp", "cocokp-bmin"), ("apollo", "apollo-bmin"), ("animal", "animal-bmin")],
     },
     Flag {
         field: Field::WithDense,
-        generic: Some("with-dense"),
+        name: "with-dense",
+        generic: true,
         help: "Also train the dense-connection head (cocokp)",
-        modules: &[("cocokp", "cocokp-with-dense")],
     },
     Flag {
         field: Field::OrientationInvariant,
-        generic: Some("orientation-invariant"),
+        name: "orientation-invariant",
+        generic: true,
         help: "Probability of a rotation by a multiple of 90 degrees (RotateBy90; not for posetrack2018, whose pairs turn as openpifpaf's) [default: 0]",
-        modules: &[
-            ("cocokp", "cocokp-orientation-invariant"),
-            ("crowdpose", "crowdpose-orientation-invariant"),
-            ("apollo", "apollo-orientation-invariant"),
-            ("animal", "animal-orientation-invariant"),
-        ],
     },
     Flag {
         field: Field::Blur,
-        generic: Some("blur"),
+        name: "blur",
+        generic: true,
         help: "Probability of a Gaussian blur of up to 5 pixels (for cocokpst pairs half of it horizontal only) [default: 0]",
-        modules: &[("cocokp", "cocokp-blur"), ("apollo", "apollo-blur"), ("animal", "animal-blur")],
     },
     Flag {
         field: Field::LocalCentralityWeights,
-        generic: None,
-        help: "Weigh the CIF and CAF fields by the cars' local centrality (apollo-66)",
-        modules: &[("apollo", "apollo-apply-local-centrality-weights")],
+        name: "apply-local-centrality-weights",
+        generic: false,
+        help: "Weigh the CIF and CAF fields by the keypoints' local centrality (apollo-66, wholebody)",
     },
 ];
+
+/// Every data module's spelling of a data flag: (field, module, flag without `--`), generated
+/// from the built-in datasets' [`TrainingDefaults`] (`--{module}-{name}`, or the module's own
+/// spelling), each module once (the cars share `apollo`).
+fn spellings() -> &'static [(Field, &'static str, &'static str)] {
+    static SPELLINGS: LazyLock<Vec<(Field, &'static str, &'static str)>> = LazyLock::new(|| {
+        let mut modules: Vec<&'static TrainingDefaults> = Vec::new();
+        for defaults in Dataset::ALL.iter().filter_map(|d| d.training()) {
+            if !modules.iter().any(|m| m.module == defaults.module) {
+                modules.push(defaults);
+            }
+        }
+        let mut spellings = Vec::new();
+        for flag in FLAGS {
+            for defaults in modules.iter().filter(|m| m.has_module_flag(flag.name)) {
+                let long = match defaults.flag_spellings.iter().find(|(name, _)| *name == flag.name) {
+                    Some((_, long)) => *long,
+                    None => &*Box::leak(format!("{}-{}", defaults.module, flag.name).into_boxed_str()),
+                };
+                spellings.push((flag.field, defaults.module, long));
+            }
+        }
+        spellings
+    });
+    &SPELLINGS
+}
+
+/// The data modules' spellings of `field`: (module, flag).
+fn modules_of(field: Field) -> impl Iterator<Item = (&'static str, &'static str)> {
+    spellings().iter().filter(move |(f, _, _)| *f == field).map(|&(_, module, long)| (module, long))
+}
 
 /// The values of the data flags of one scope: the generic flags, or one data module's.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -290,18 +267,15 @@ impl clap::Args for DataArgs {
     fn augment_args(cmd: Command) -> Command {
         let mut cmd = cmd.next_help_heading("Dataset (a data module's spelling sets one dataset of a combination)");
         for flag in FLAGS {
-            let spellings: Vec<String> = flag.modules.iter().map(|(_, long)| format!("--{long}")).collect();
-            if let Some(generic) = flag.generic {
+            let spellings: Vec<String> = modules_of(flag.field).map(|(_, long)| format!("--{long}")).collect();
+            if flag.generic {
                 let help = format!("{}; per dataset: {}", flag.help, spellings.join(", "));
-                cmd = cmd.arg(arg(flag.field, generic, help));
+                cmd = cmd.arg(arg(flag.field, flag.name, help));
             }
-            for (module, long) in flag.modules {
+            for (module, long) in modules_of(flag.field) {
                 // a module's spelling of a generic flag: listed in the generic flag's help
-                let help = match flag.generic {
-                    Some(_) => format!("{} ({module})", flag.help),
-                    None => flag.help.to_owned(),
-                };
-                cmd = cmd.arg(arg(flag.field, long, help).hide(flag.generic.is_some()));
+                let help = format!("{} ({module})", flag.help);
+                cmd = cmd.arg(arg(flag.field, long, help).hide(flag.generic));
             }
         }
         cmd
@@ -322,10 +296,10 @@ impl clap::FromArgMatches for DataArgs {
     fn update_from_arg_matches(&mut self, matches: &ArgMatches) -> Result<(), clap::Error> {
         let given = |id: &str| matches.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
         for flag in FLAGS {
-            if let Some(generic) = flag.generic.filter(|id| given(id)) {
-                self.generic.read(flag.field, matches, generic);
+            if flag.generic && given(flag.name) {
+                self.generic.read(flag.field, matches, flag.name);
             }
-            for &(module, long) in flag.modules.iter().filter(|(_, long)| given(long)) {
+            for (module, long) in modules_of(flag.field).filter(|(_, long)| given(long)) {
                 let index = match self.modules.iter().position(|(m, _)| *m == module) {
                     Some(index) => index,
                     None => {
@@ -362,7 +336,7 @@ impl DataArgs {
             if let Some((field, _)) = paths.iter().find(|(_, given)| *given) {
                 let own: Vec<String> =
                     sets.iter().filter_map(|set| spelling(*field, module_of(*set))).map(|s| format!("--{s}")).collect();
-                let generic = FLAGS.iter().find(|f| f.field == *field).and_then(|f| f.generic).unwrap_or_default();
+                let generic = FLAGS.iter().find(|f| f.field == *field).map_or("", |f| f.name);
                 bail!("--{generic}: with several datasets give each its own ({})", own.join(", "));
             }
         }
@@ -373,7 +347,7 @@ impl DataArgs {
     /// given, openpifpaf's defaults for the others.
     pub fn resolve(&self, set: TrainingSet) -> Result<DataSettings> {
         let dataset = set.dataset();
-        let Some(defaults) = TrainingDefaults::of(dataset) else {
+        let Some(defaults) = dataset.training() else {
             bail!("--dataset {dataset}: not trainable here yet");
         };
         let own = self.modules.iter().find(|(module, _)| *module == defaults.module).map(|(_, values)| values);
@@ -382,7 +356,8 @@ impl DataArgs {
         let train_images = path(&values.train_image_dir, defaults.train_image_dir);
         let train = (path(&values.train_annotations, defaults.train_annotations), train_images.clone());
         let val_image_flag = display(Field::ValImageDir, defaults.module);
-        let val = match (&values.val_annotations, &values.val_image_dir, defaults.val_image_dir) {
+        let val_annotations = values.val_annotations.clone().or(defaults.val_annotations.map(PathBuf::from));
+        let val = match (&val_annotations, &values.val_image_dir, defaults.val_image_dir) {
             (None, None, _) => None,
             (None, Some(_), _) => bail!("{val_image_flag} without {}", display(Field::ValAnnotations, defaults.module)),
             (Some(a), Some(d), _) => Some((a.clone(), d.clone())),
@@ -406,7 +381,7 @@ impl DataArgs {
             p => Err(anyhow::anyhow!("{} {p}: not a probability (from 0 to 1)", display(field, defaults.module))),
         };
         let mut rotations = defaults.rotations;
-        if defaults.dataset != Dataset::PoseTrack {
+        if !dataset.frame_pairs() {
             rotations.by90 = probability(values.orientation_invariant, Field::OrientationInvariant)?;
         }
         let blur = probability(values.blur, Field::Blur)?;
@@ -421,7 +396,15 @@ impl DataArgs {
             false => None,
             true => match defaults.training_weights(dataset.pose()) {
                 Some(weights) => Some(weights),
-                None => bail!("--apollo-apply-local-centrality-weights: only with --dataset apollo-66"),
+                None => {
+                    let with: Vec<&str> = Dataset::ALL
+                        .iter()
+                        .filter(|d| d.training().is_some_and(|t| t.local_centrality_weights.is_some()))
+                        .map(|d| d.name())
+                        .collect();
+                    let flag = display(Field::LocalCentralityWeights, defaults.module);
+                    bail!("{flag}: {dataset} has no local centrality weights (only {})", with.join(" and "))
+                }
             },
         };
         let bmin = values.bmin.unwrap_or(defaults.bmin);
@@ -445,21 +428,20 @@ impl DataArgs {
 
 /// The openpifpaf data module whose flags `set` reads (`cocokp`'s for `cocokpst`).
 fn module_of(set: TrainingSet) -> &'static str {
-    TrainingDefaults::of(set.dataset()).map_or("", |defaults| defaults.module)
+    set.dataset().training().map_or("", |defaults| defaults.module)
 }
 
-/// The data module's spelling of `field`, if it has one (CrowdPose's one image directory for
-/// both image flags, PoseTrack's data root for the training images).
+/// The data module's spelling of `field`, if it has one. A module without a flag for the
+/// validation images validates on its training images (CrowdPose's one image directory).
 fn spelling(field: Field, module: &str) -> Option<&'static str> {
-    let field = if (module, field) == ("crowdpose", Field::ValImageDir) { Field::TrainImageDir } else { field };
-    let flag = FLAGS.iter().find(|f| f.field == field)?;
-    flag.modules.iter().find(|(m, _)| *m == module).map(|(_, long)| *long)
+    let own = |field| modules_of(field).find(|(m, _)| *m == module).map(|(_, long)| long);
+    own(field).or_else(|| (field == Field::ValImageDir).then(|| own(Field::TrainImageDir)).flatten())
 }
 
 /// `--` and the flag that sets `field` for the data module: its own spelling, else the
 /// generic one.
 fn display(field: Field, module: &str) -> String {
-    let generic = FLAGS.iter().find(|f| f.field == field).and_then(|f| f.generic).unwrap_or_default();
+    let generic = FLAGS.iter().find(|f| f.field == field).map_or("", |f| f.name);
     format!("--{}", spelling(field, module).unwrap_or(generic))
 }
 
@@ -496,12 +478,12 @@ mod tests {
 
     #[test]
     fn unset_flags_take_the_datasets_defaults() {
-        let car = resolve(Dataset::ApolloCar66, &[]).unwrap();
+        let car = resolve(Dataset::APOLLOCAR_66, &[]).unwrap();
         assert_eq!((car.square_edge, car.upsample, car.min_kp_anns, car.bmin), (513, 1, 1, 1.0));
         assert_eq!(car.augment.as_ref().unwrap().scale_range, (0.33, 1.33));
         assert_eq!(car.augment.unwrap().min_size, Some(32.0));
         assert!(car.train.0.ends_with("apollo_keypoints_66_train.json"));
-        let people = resolve(Dataset::CrowdPose, &["--crowdpose-extended-scale"]).unwrap();
+        let people = resolve(Dataset::CROWDPOSE, &["--crowdpose-extended-scale"]).unwrap();
         assert_eq!((people.square_edge, people.bmin), (385, 0.1));
         assert_eq!(people.augment.unwrap().scale_range, (0.25, 2.0));
     }
@@ -509,7 +491,7 @@ mod tests {
     #[test]
     fn aliases_set_the_generic_flags() {
         let animal = resolve(
-            Dataset::AnimalPose,
+            Dataset::ANIMALPOSE,
             &[
                 "--animal-square-edge",
                 "161",
@@ -522,29 +504,29 @@ mod tests {
         )
         .unwrap();
         assert_eq!((animal.square_edge, animal.upsample, animal.bmin, animal.augment), (161, 2, 0.5, None));
-        let coco = resolve(Dataset::CocoKp, &["--cocokp-with-dense", "--cocokp-min-kp-anns", "3"]).unwrap();
+        let coco = resolve(Dataset::COCOKP, &["--cocokp-with-dense", "--cocokp-min-kp-anns", "3"]).unwrap();
         assert!(coco.dense);
         assert_eq!(coco.min_kp_anns, 3);
     }
 
     #[test]
     fn crowdpose_validates_in_its_one_image_directory() {
-        let people = resolve(Dataset::CrowdPose, &["--crowdpose-val-annotations", "val.json"]).unwrap();
+        let people = resolve(Dataset::CROWDPOSE, &["--crowdpose-val-annotations", "val.json"]).unwrap();
         let (annotations, images) = people.val.unwrap();
         assert_eq!((annotations.as_path(), images), (Path::new("val.json"), people.train.1));
     }
 
     #[test]
     fn bad_settings_name_their_flag() {
-        let err = resolve(Dataset::AnimalPose, &["--apollo-apply-local-centrality-weights"]).unwrap_err();
+        let err = resolve(Dataset::ANIMALPOSE, &["--apollo-apply-local-centrality-weights"]).unwrap_err();
         assert!(err.to_string().contains("a flag of apollo, which --dataset animal does not train"), "{err}");
-        let err = resolve(Dataset::ApolloCar24, &["--apollo-apply-local-centrality-weights"]).unwrap_err();
+        let err = resolve(Dataset::APOLLOCAR_24, &["--apollo-apply-local-centrality-weights"]).unwrap_err();
         assert!(err.to_string().contains("apollo-66"), "{err}");
-        let car = resolve(Dataset::ApolloCar66, &["--apollo-apply-local-centrality-weights"]).unwrap();
+        let car = resolve(Dataset::APOLLOCAR_66, &["--apollo-apply-local-centrality-weights"]).unwrap();
         assert_eq!(car.training_weights.unwrap().0.len(), 66);
-        let err = resolve(Dataset::ApolloCar24, &["--val-annotations", "v.json"]).unwrap_err();
+        let err = resolve(Dataset::APOLLOCAR_24, &["--val-annotations", "v.json"]).unwrap_err();
         assert!(err.to_string().contains("--apollo-val-image-dir"), "{err}");
-        let posetrack = resolve(Dataset::PoseTrack, &[]).unwrap();
+        let posetrack = resolve(Dataset::POSETRACK, &[]).unwrap();
         assert_eq!(posetrack.augment.unwrap().absolute_reference, Some(801));
     }
 
@@ -568,7 +550,7 @@ mod tests {
             "--cocokp-with-dense",
         ];
         let data = Cli::try_parse_from(all).unwrap().data;
-        let sets = [TrainingSet::Dataset(Dataset::CocoKp), TrainingSet::Dataset(Dataset::CrowdPose)];
+        let sets = [TrainingSet::Dataset(Dataset::COCOKP), TrainingSet::Dataset(Dataset::CROWDPOSE)];
         data.check(&sets).unwrap();
         let (coco, crowd) = (data.resolve(sets[0]).unwrap(), data.resolve(sets[1]).unwrap());
         assert_eq!((coco.train.0.as_path(), coco.square_edge, coco.dense), (Path::new("people.json"), 129, true));
@@ -585,7 +567,7 @@ mod tests {
     #[test]
     fn missing_data_names_the_datasets_flag() {
         let data = Cli::try_parse_from(["pifpaf"]).unwrap().data;
-        let err = data.resolve(TrainingSet::Dataset(Dataset::CrowdPose)).unwrap_err().to_string();
+        let err = data.resolve(TrainingSet::Dataset(Dataset::CROWDPOSE)).unwrap_err().to_string();
         assert!(err.contains("(set it with --crowdpose-image-dir)"), "{err}");
         let err = data.resolve(TrainingSet::CocoKpSt).unwrap_err().to_string();
         assert!(err.contains("(set it with --cocokp-train-image-dir)"), "{err}");

@@ -37,6 +37,8 @@ published! {
     "shufflenetv2k16-apollo-66" => ASSETS, "v0.1.0/sk16_apollo_66kp.pkl";
     "shufflenetv2k30-apollo-66" => ASSETS, "v0.1.0/sk30_apollo_66kp.pkl";
     "shufflenetv2k30-animalpose" => VITA, "v0.12.9/shufflenetv2k30-210511-120906-animal.pkl.epoch400";
+    "shufflenetv2k16-wholebody" => ASSETS, "v0.1.0/sk16_wholebody.pkl";
+    "shufflenetv2k30-wholebody" => ASSETS, "v0.1.0/sk30_wholebody.pkl";
     "tshufflenetv2k30" => TORCHHUB, "v0.12.10/tshufflenetv2k30-210628-075118-posetrack2018-cocokpst-slurm668247-o25-3d734bb8.pkl";
 }
 
@@ -188,6 +190,27 @@ fn download(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every published checkpoint pifpaf knows has openpifpaf's URL
+    /// (`reference/checkpoint_urls_fixture.py`); those it leaves out are of architectures
+    /// (MobileNet) or datasets (COCO detection, nuScenes) it does not build.
+    #[test]
+    fn published_urls_are_openpifpafs() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../reference/fixtures/checkpoint_urls.json");
+        let urls: std::collections::BTreeMap<String, String> =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        for published in PUBLISHED {
+            assert_eq!(Some(&published.url()), urls.get(published.name), "{}", published.name);
+        }
+        let left_out: Vec<&str> =
+            urls.keys().map(String::as_str).filter(|name| Published::find(name).is_none()).collect();
+        assert!(
+            left_out
+                .iter()
+                .all(|name| name.starts_with("mobilenet") || name.ends_with("-cocodet") || name.ends_with("-nuscenes")),
+            "{left_out:?}"
+        );
+    }
 
     #[test]
     fn hash_prefixes_follow_torch_hub() {

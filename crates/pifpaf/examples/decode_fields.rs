@@ -16,7 +16,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let path = args.next().ok_or("usage: decode_fields FIELDS.npz [STRIDE]")?;
     let stride: usize = args.next().map_or(Ok(8), |s| s.parse())?;
-    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(stride, 1)?, false)?;
+    let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(stride, 1)?, false)?;
     let decoder = CifCaf::new(&heads.cif, &[&heads.caf], CifCafConfig::default())?;
     let fields = pifpaf::fields::read_npz(path.as_ref(), &["cif", "caf"])?;
     let poses = decoder.decode(fields[0].view(), &[fields[1].view()])?;

@@ -16,7 +16,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let dir = args.next().ok_or("usage: track SEQUENCE_DIR [STRIDE]")?;
     let stride: usize = args.next().map_or(Ok(8), |s| s.parse())?;
-    let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(stride, 1)?);
+    let heads = TrackingHeads::new(Dataset::POSETRACK, Strides::new(stride, 1)?);
     let mut tracker = TrackingPose::new(&heads.cif, &heads.caf, &heads.tcaf, TrackingConfig::default())?;
     for (frame, file) in pifpaf::fields::sequence_frames(dir.as_ref())?.iter().enumerate() {
         let fields = pifpaf::fields::read_npz(file, &["cif", "caf", "tcaf"])?;

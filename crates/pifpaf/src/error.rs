@@ -91,6 +91,15 @@ pub enum Error {
         /// What is wrong with it.
         reason: String,
     },
+    /// A dataset spec file ([`crate::metadata::custom`]) is malformed or describes an
+    /// inconsistent pose.
+    #[error("{path}: dataset spec: {reason}")]
+    Spec {
+        /// The spec file.
+        path: PathBuf,
+        /// What is wrong with it, naming the key.
+        reason: String,
+    },
     /// The COCO evaluation could not run.
     #[error("COCO evaluation: {0}")]
     Eval(String),

@@ -405,7 +405,7 @@ mod tests {
 
     #[test]
     fn dense_heads_concatenate_after_the_sparse_skeleton() {
-        let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), true).unwrap();
+        let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(16, 2).unwrap(), true).unwrap();
         let dense = heads.dense.as_ref().unwrap();
         let both = CafMeta::concatenate(&[&heads.caf, dense]).unwrap();
         assert_eq!(both.skeleton.len(), 19 + 25);

@@ -17,7 +17,7 @@
 //! use pifpaf::headmeta::{PoseHeads, Strides};
 //! use pifpaf::metadata::Dataset;
 //!
-//! let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(8, 1)?, false)?;
+//! let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(8, 1)?, false)?;
 //! let decoder = CifCaf::new(&heads.cif, &[&heads.caf], CifCafConfig::default())?;
 //! let path = "../../../shared/reference/fixtures/decoder/val-clean/109313/fields.npz";
 //! let fields = pifpaf::fields::read_npz(path.as_ref(), &["cif", "caf"])?;

@@ -213,7 +213,7 @@ pub struct PoseTrackCategory {
 impl PoseTrackCategory {
     /// The PoseTrack 2018 person, from pifpaf's PoseTrack metadata.
     pub fn person() -> Self {
-        let pose = Dataset::PoseTrack.pose();
+        let pose = Dataset::POSETRACK.pose();
         Self {
             supercategory: "person".into(),
             id: 1,

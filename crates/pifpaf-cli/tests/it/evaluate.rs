@@ -108,7 +108,7 @@ fn eval_coco_takes_sigmas_in_place_of_the_datasets() {
         (output.status.success(), String::from_utf8_lossy(&output.stdout).into_owned(), output.stderr)
     };
     let sigmas: Vec<String> =
-        pifpaf::metadata::Dataset::AnimalPose.pose().sigmas.iter().map(|s| s.to_string()).collect();
+        pifpaf::metadata::Dataset::ANIMALPOSE.pose().sigmas.iter().map(|s| s.to_string()).collect();
     let by_dataset = stats(&["--dataset", "animal"]);
     let by_sigmas = stats(&["--sigmas", &sigmas.join(",")]);
     assert!(by_dataset.0 && by_sigmas.0);
@@ -116,6 +116,28 @@ fn eval_coco_takes_sigmas_in_place_of_the_datasets() {
     let (ok, _, stderr) = stats(&["--sigmas", "0.1,0.2"]);
     let stderr = String::from_utf8_lossy(&stderr);
     assert!(!ok && stderr.contains("2 keypoints") && !stderr.contains("panicked"), "{stderr}");
+}
+
+/// `eval-coco --dataset wholebody` gives openpifpaf's `WholebodyMetric` numbers on
+/// `reference/fixtures/wholebody` (`reference/wholebody_eval_fixture.py`).
+#[test]
+fn eval_coco_scores_wholebody_as_openpifpaf() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/wholebody");
+    let (gt, predictions) = (dir.join("ground_truth.json"), dir.join("predictions.json"));
+    let args = ["eval-coco", "--gt", gt.to_str().unwrap(), "--predictions", predictions.to_str().unwrap()];
+    let output = pifpaf(&[&args[..], &["--dataset", "wholebody", "--json"]].concat());
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let ours: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let theirs: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("stats.json")).unwrap()).unwrap();
+    let (ours, theirs) = (ours["stats"].as_array().unwrap(), theirs["stats"].as_array().unwrap());
+    assert_eq!(ours.len(), 10);
+    for (a, b) in ours.iter().zip(theirs) {
+        assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() < 1e-9, "{ours:?} vs {theirs:?}");
+    }
+    // the plain COCO evaluation of the same file reads 17 keypoints and refuses 133
+    let output = pifpaf(&args);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success() && stderr.contains("399 keypoint values"), "{stderr}");
 }
 
 /// `--dataset posetrack2018`: the tracking fixture network (random weights) over a PoseTrack

@@ -321,7 +321,8 @@ fn subset_of(source: &Path, dir: &Path, n: usize, name: &str) -> PathBuf {
 
 /// The COCO person file `people` with every person re-labelled as an object of `dataset`: its
 /// upright pose stretched over the person's box, all keypoints visible; crowds without
-/// keypoints, as in openpifpaf's converted car and animal files.
+/// keypoints, as in openpifpaf's converted car and animal files; its category names the
+/// dataset's keypoints.
 fn relabelled(people: &Path, dataset: pifpaf::metadata::Dataset, name: &str) -> PathBuf {
     let pose = dataset.pose().upright_pose;
     let range = |d: usize| {
@@ -346,6 +347,10 @@ fn relabelled(people: &Path, dataset: pifpaf::metadata::Dataset, name: &str) -> 
         ann["num_keypoints"] = (keypoints.len() / 3).into();
         ann["keypoints"] = keypoints.into();
     }
+    let pose = dataset.pose();
+    coco["categories"] = serde_json::json!([{
+        "id": 1, "name": dataset.name(), "keypoints": pose.keypoints, "skeleton": pose.skeleton_one_based()
+    }]);
     let out = people.with_file_name(name);
     std::fs::write(&out, coco.to_string()).unwrap();
     out
@@ -437,8 +442,8 @@ fn cars_train_with_24_and_66_keypoints() {
     let people = subset(&dir, 2);
     let images = shared().join("data/coco-mini/train2017");
     for (dataset, name, extra) in [
-        (Dataset::ApolloCar24, "apollo-24", &[][..]),
-        (Dataset::ApolloCar66, "apollo-66", &["--apollo-apply-local-centrality-weights", "--apollo-bmin", "2"][..]),
+        (Dataset::APOLLOCAR_24, "apollo-24", &[][..]),
+        (Dataset::APOLLOCAR_66, "apollo-66", &["--apollo-apply-local-centrality-weights", "--apollo-bmin", "2"][..]),
     ] {
         let annotations = relabelled(&people, dataset, &format!("{name}.json"));
         let out = dir.join(format!("{name}.pt"));
@@ -452,7 +457,7 @@ fn animals_train_and_validate() {
     use pifpaf::metadata::Dataset;
     let dir = temp_dir("train-animal");
     let people = subset(&dir, 2);
-    let annotations = relabelled(&people, Dataset::AnimalPose, "animal_keypoints_20_train.json");
+    let annotations = relabelled(&people, Dataset::ANIMALPOSE, "animal_keypoints_20_train.json");
     let images = shared().join("data/coco-mini/train2017");
     let out = dir.join("animal.pt");
     let (val, val_images) = (annotations.display().to_string(), images.display().to_string());
@@ -575,7 +580,7 @@ fn a_tracking_network_trains_on_posetrack_pairs() {
 /// animals, one image a batch, with the flags `extra`; the log's train lines.
 fn train_people_and_animals(dir: &Path, out: &Path, extra: &[&str]) -> Vec<Value> {
     let people = subset(dir, 2);
-    let animals = relabelled(&people, pifpaf::metadata::Dataset::AnimalPose, "animal_keypoints_20_train.json");
+    let animals = relabelled(&people, pifpaf::metadata::Dataset::ANIMALPOSE, "animal_keypoints_20_train.json");
     let images = shared().join("data/coco-mini/train2017").display().to_string();
     let (people, animals, out_path) =
         (people.display().to_string(), animals.display().to_string(), out.display().to_string());
@@ -811,4 +816,130 @@ fn bad_dataset_combinations_fail_with_one_line() {
         assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
         assert!(stderr.contains(needle), "{needle}: {stderr}");
     }
+}
+
+#[test]
+fn wholebody_trains_with_its_flags() {
+    use pifpaf::metadata::Dataset;
+    let dir = temp_dir("train-wholebody");
+    let people = subset(&dir, 2);
+    let annotations = relabelled(&people, Dataset::WHOLEBODY, "wholebody_train.json");
+    let images = shared().join("data/coco-mini/train2017");
+    let out = dir.join("wholebody.pt");
+    let extra = ["--wholebody-apply-local-centrality-weights", "--wholebody-bmin", "2"];
+    let images = ("--wholebody-train-image-dir", images.as_path());
+    let steps = train_two_steps("wholebody", "wholebody", &annotations, images, &out, &extra);
+    let pose = Dataset::WHOLEBODY.pose();
+    check_run(&steps, &out, "wholebody", pose.n_keypoints(), pose.skeleton.len());
+}
+
+/// A dataset spec of five keypoints, its files in `dir` (annotations relative to the spec).
+fn hand_spec(dir: &Path, images: &Path) -> PathBuf {
+    let spec = dir.join("hand.toml");
+    let text = format!(
+        r#"name = "hand"
+keypoints = ["wrist", "thumb", "index", "middle", "pinky"]
+skeleton = [[1, 2], [1, 3], [1, 4], [1, 5], [3, 4]]
+sigmas = [0.05, 0.04, 0.04, 0.04, 0.04]
+hflip = [["thumb", "pinky"], ["index", "middle"]]
+upright_pose = [[0, 0, 2], [-2, 1, 2], [-1, 2, 2], [1, 2, 2], [2, 1, 2]]
+
+[training]
+train_annotations = "hand_train.json"
+train_image_dir = "{images}"
+val_annotations = "hand_train.json"
+
+[evaluation]
+annotations = "hand_train.json"
+image_dir = "{images}"
+long_edge = 161
+"#,
+        images = images.display()
+    );
+    std::fs::write(&spec, text).unwrap();
+    spec
+}
+
+#[test]
+fn a_dataset_of_ones_own_trains_validates_evaluates_and_predicts() {
+    let dir = temp_dir("train-custom");
+    let people = subset(&dir, 2);
+    let images = shared().join("data/coco-mini/train2017");
+    let spec = hand_spec(&dir, &images);
+    let hand = pifpaf::metadata::Dataset::from_spec_file(&spec).unwrap();
+    relabelled(&people, hand, "hand_train.json");
+    let out = dir.join("hand.pt");
+    let (spec_arg, out_arg) = (spec.display().to_string(), out.display().to_string());
+    let args = vec![
+        "train",
+        "--dataset",
+        "hand",
+        "--dataset-spec",
+        &spec_arg,
+        "--square-edge",
+        "161",
+        "--upsample",
+        "2",
+        "--basenet",
+        "shufflenetv2k-mini",
+        "--batch-size",
+        "2",
+        "--epochs",
+        "2",
+        "--out",
+        &out_arg,
+        "--quiet",
+    ];
+    let steps = train_lines(args, &[], &out, "hand");
+    // the spec's heads (and predict, which needs no spec: the checkpoint carries the pose)
+    check_run(&steps, &out, "hand", 5, 5);
+    // validated on the spec's val_annotations
+    assert_eq!(log(&out).into_iter().filter(|l| l["type"] == "val-epoch").count(), 2);
+
+    let checkpoint = format!("{out_arg}.epoch002");
+    let eval = |extra: &[&str]| {
+        let prefix = dir.join("hand-eval").display().to_string();
+        let mut args = vec!["eval", "--checkpoint", &checkpoint, "--output", &prefix, "--json", "--quiet"];
+        args.extend(extra);
+        args.push("--eval-no-skip-existing");
+        pifpaf(&args)
+    };
+    let run = eval(&["--dataset", "hand", "--dataset-spec", &spec_arg]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let last: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(last["stats"].as_array().map(Vec::len), Some(10), "{stdout}");
+    let stats: Value = serde_json::from_slice(&std::fs::read(dir.join("hand-eval.stats.json")).unwrap()).unwrap();
+    assert_eq!((stats["dataset"].as_str(), stats["n_images"].as_u64()), (Some("hand"), Some(2)));
+
+    // fresh hand heads on the base network of openpifpaf's ShuffleNetV2K16 (the detector
+    // fixture, a published-format checkpoint), as `--checkpoint shufflenetv2k16` would
+    let detector = shared().join("reference/fixtures/detector/shufflenetv2k16-detector.pkl").display().to_string();
+    let tuned = dir.join("tuned.pt");
+    let tuned_arg = tuned.display().to_string();
+    let mut args: Vec<&str> =
+        vec!["train", "--dataset", "hand", "--dataset-spec", &spec_arg, "--checkpoint", &detector];
+    args.extend(["--square-edge", "161", "--batch-size", "2", "--epochs", "1", "--out", &tuned_arg, "--quiet"]);
+    let run = pifpaf(&args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let heads: Vec<String> = SavedModel::open(&tuned)
+        .unwrap()
+        .heads()
+        .unwrap()
+        .iter()
+        .map(|h| format!("{}.{}", h.dataset(), h.name()))
+        .collect();
+    assert_eq!(heads, ["hand.cif", "hand.caf"]);
+
+    // without the spec, `hand` is unknown; a broken spec names its file and the problem
+    let run = eval(&["--dataset", "hand"]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && err.contains("`hand` is not one of"), "{err}");
+    let broken = dir.join("broken.toml");
+    let text = std::fs::read_to_string(&spec).unwrap().replace("sigmas = [0.05, 0.04,", "sigma = [0.05, 0.04,");
+    std::fs::write(&broken, text).unwrap();
+    let run = eval(&["--dataset", "hand", "--dataset-spec", &broken.display().to_string()]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && err.contains("broken.toml") && err.contains("sigma"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }

@@ -5,12 +5,12 @@
 //! CrowdPose's own. PoseTrack's sequences: [`PoseTrackEvaluator`].
 //!
 //! ```no_run
-//! use pifpaf::metadata::Dataset;
+//! use pifpaf::metadata::{Dataset, KeypointMetric};
 //! use pifpaf_nn::{Evaluator, EvaluatorConfig, LoadOptions, Network};
 //!
 //! let device = pifpaf_nn::DeviceName::Cpu.device()?;
 //! let network = Network::from_checkpoint("model.pkl".as_ref(), &device, LoadOptions::default())?;
-//! let evaluator = Evaluator::new(network, &EvaluatorConfig::new(Dataset::CocoKp)?)?;
+//! let evaluator = Evaluator::new(network, &EvaluatorConfig::new(Dataset::COCOKP)?)?;
 //! let evaluated = evaluator.evaluate(&mut |_done, _total| {})?;
 //! println!("{}", evaluated.table);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
@@ -23,8 +23,9 @@ use pifpaf::annotation::CocoKeypointResult;
 use pifpaf::dataset::coco::CocoKeypoints;
 use pifpaf::decoder::CifCafConfig;
 use pifpaf::eval::crowdpose::{CrowdPoseEvaluator, CrowdPoseStats};
+use pifpaf::eval::wholebody::WholebodyEvaluator;
 use pifpaf::eval::{KeypointEvalParams, KeypointEvaluator, KeypointStats};
-use pifpaf::metadata::Dataset;
+use pifpaf::metadata::{Dataset, KeypointMetric};
 use pifpaf::preprocess::Preprocess;
 
 use crate::{Error, Network, Predictor, Result};
@@ -65,32 +66,21 @@ impl EvaluatorConfig {
     /// every image with a person, the default decoder. PoseTrack is evaluated on sequences
     /// instead ([`PoseTrackEvaluator`]), and is an error here.
     pub fn new(dataset: Dataset) -> Result<Self> {
-        let (annotations, image_dir, long_edge) = match dataset {
-            Dataset::CocoKp => {
-                ("data-mscoco/annotations/person_keypoints_val2017.json", "data-mscoco/images/val2017/", 641)
-            }
-            Dataset::CrowdPose => ("data-crowdpose/json/crowdpose_val.json", "data-crowdpose/images/", 641),
-            Dataset::ApolloCar24 => {
-                ("data-apollocar3d/annotations/apollo_keypoints_24_val.json", "data-apollocar3d/images/val/", 0)
-            }
-            Dataset::ApolloCar66 => {
-                ("data-apollocar3d/annotations/apollo_keypoints_66_val.json", "data-apollocar3d/images/val/", 0)
-            }
-            Dataset::AnimalPose => {
-                ("data-animalpose/annotations/animal_keypoints_20_val.json", "data-animalpose/images/val/", 0)
-            }
-            Dataset::PoseTrack => {
-                return Err(Error::Input {
-                    what: "dataset posetrack2018".into(),
-                    reason: "a tracking dataset, evaluated on sequences".into(),
-                });
-            }
+        let Some(defaults) = dataset.evaluation() else {
+            return Err(Error::Input {
+                what: format!("dataset {dataset}"),
+                reason: match dataset.frame_pairs() {
+                    true => "a tracking dataset, evaluated on sequences".into(),
+                    false => "its spec has no [evaluation]".into(),
+                },
+            });
         };
+        let (annotations, image_dir, long_edge) = (defaults.annotations, defaults.image_dir, defaults.long_edge);
         Ok(Self {
             dataset,
             annotations: annotations.into(),
             image_dir: image_dir.into(),
-            long_edge: (long_edge > 0).then_some(long_edge),
+            long_edge,
             batch_size: 1,
             n_images: None,
             min_kp_anns: 1,
@@ -104,6 +94,7 @@ impl EvaluatorConfig {
 enum Metric {
     Coco(KeypointEvaluator),
     CrowdPose(CrowdPoseEvaluator),
+    Wholebody(WholebodyEvaluator),
 }
 
 /// A network ready to be evaluated on a dataset's images: the predictor, the images and the
@@ -162,9 +153,14 @@ impl Evaluator {
         let paths = images.iter().map(|image| config.image_dir.join(&image.file_name)).collect();
         let params = KeypointEvalParams { image_ids: Some(image_ids.clone()), ..KeypointEvalParams::default() }
             .with_f32_sigmas(pose.sigmas);
-        let metric = match config.dataset {
-            Dataset::CrowdPose => Metric::CrowdPose(CrowdPoseEvaluator::new(annotations, &params)?),
-            _ => Metric::Coco(KeypointEvaluator::new(annotations, &params)?),
+        let metric = match config.dataset.evaluation().map_or(KeypointMetric::Coco, |e| e.metric) {
+            KeypointMetric::Coco => Metric::Coco(KeypointEvaluator::new(annotations, &params)?),
+            KeypointMetric::CrowdPose => Metric::CrowdPose(CrowdPoseEvaluator::new(annotations, &params)?),
+            // openpifpaf's WholebodyMetric scores every image of the file
+            KeypointMetric::Wholebody => Metric::Wholebody(WholebodyEvaluator::new(
+                annotations,
+                &KeypointEvalParams { image_ids: None, ..params },
+            )?),
         };
         let decoder = network.decoder(config.decoder.clone(), config.dense_connections)?;
         let padding = Preprocess::padding(config.long_edge, config.batch_size)?;
@@ -206,6 +202,10 @@ impl Evaluator {
         let total_time = started.elapsed();
         let (stats, names, table) = match &self.metric {
             Metric::Coco(metric) => {
+                let stats = metric.evaluate(&results)?;
+                (stats.stats.to_vec(), KeypointStats::NAMES.to_vec(), stats.to_string())
+            }
+            Metric::Wholebody(metric) => {
                 let stats = metric.evaluate(&results)?;
                 (stats.stats.to_vec(), KeypointStats::NAMES.to_vec(), stats.to_string())
             }

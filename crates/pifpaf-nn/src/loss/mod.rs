@@ -312,7 +312,7 @@ mod tests {
     #[test]
     fn heads_without_targets_have_no_loss() {
         let device = Device::flex();
-        let all: Vec<_> = heads(Dataset::CocoKp).into_iter().chain(heads(Dataset::AnimalPose)).collect();
+        let all: Vec<_> = heads(Dataset::COCOKP).into_iter().chain(heads(Dataset::ANIMALPOSE)).collect();
         let loss =
             MultiHeadLoss::new(LossConfig::default(), all.iter().map(|(_, l)| l.clone()).collect(), None).unwrap();
         let (mut outputs, mut targets) = (Vec::new(), Vec::new());

@@ -65,7 +65,8 @@ impl DataSettings {
     /// augmentation, `min_kp_anns`, `bmin`), training on the annotations and images of `train`,
     /// no validation.
     pub fn new(dataset: Dataset, train: (PathBuf, PathBuf)) -> Result<Self> {
-        let defaults = TrainingDefaults::of(dataset)
+        let defaults = dataset
+            .training()
             .ok_or_else(|| Error::unfit(RunSetting::Dataset, format!("{dataset}: not trainable here yet")))?;
         Ok(Self {
             defaults,
@@ -171,7 +172,7 @@ impl Part {
             (true, Some(augment)) => {
                 // single images turn as CocoKpSt's and blur after the pad; PoseTrack's pairs
                 // keep their data module's rotations and have no blur
-                let single_images = set.dataset() != Dataset::PoseTrack;
+                let single_images = !set.dataset().frame_pairs();
                 let blur = if single_images { augment.blur } else { 0.0 };
                 let rotations = match single_images {
                     true => Rotations::single_image_pairs(augment.rotations.by90),
@@ -263,15 +264,16 @@ fn open(
     transforms: Transforms,
 ) -> Result<Arc<TrainingData>> {
     let pose = set.dataset().pose();
-    let training = match (set.dataset(), transforms) {
+    let training = match (set.dataset().frame_pairs(), transforms) {
         // PoseTrack: the sequence files (a folder of them, or one) and the data root
-        (Dataset::PoseTrack, Transforms::Pairs(config)) => {
+        (true, Transforms::Pairs(config)) => {
             let files = pifpaf::posetrack::sequence_files(annotations)?;
             let pairs = PoseTrackPairs::open(&files, images, pose.n_keypoints())?;
             TrainingData::posetrack(pairs, pose, heads, config)?
         }
-        (Dataset::PoseTrack, _) => {
-            return Err(Error::unfit(RunSetting::Dataset, "posetrack2018 trains a tracking network on frame pairs"));
+        (true, _) => {
+            let reason = format!("{} trains a tracking network on frame pairs", set.dataset());
+            return Err(Error::unfit(RunSetting::Dataset, reason));
         }
         (_, transforms) => {
             let coco = CocoKeypoints::open(annotations, data.defaults.category_id, pose.n_keypoints())?;
@@ -292,14 +294,14 @@ mod tests {
 
     #[test]
     fn each_dataset_finds_its_heads_in_order() {
-        let (coco, animal) = (TrainingSet::Dataset(Dataset::CocoKp), TrainingSet::Dataset(Dataset::AnimalPose));
-        let heads: Vec<HeadMeta> = metas(Dataset::CocoKp).into_iter().chain(metas(Dataset::AnimalPose)).collect();
+        let (coco, animal) = (TrainingSet::Dataset(Dataset::COCOKP), TrainingSet::Dataset(Dataset::ANIMALPOSE));
+        let heads: Vec<HeadMeta> = metas(Dataset::COCOKP).into_iter().chain(metas(Dataset::ANIMALPOSE)).collect();
         assert_eq!(head_ranges(&heads, &[coco, animal]).unwrap(), [0..2, 2..4]);
         let err = head_ranges(&heads, &[animal, coco]).unwrap_err().to_string();
         assert!(err.contains("none of animal at head 0"), "{err}");
         let err = head_ranges(&heads[..2], &[coco, animal]).unwrap_err().to_string();
         assert!(err.contains("none of animal at head 2"), "{err}");
-        let crowd = TrainingSet::Dataset(Dataset::CrowdPose);
+        let crowd = TrainingSet::Dataset(Dataset::CROWDPOSE);
         let err = head_ranges(&heads[..2], &[crowd]).unwrap_err().to_string();
         assert!(err.contains("not for crowdpose"), "{err}");
     }

@@ -23,7 +23,7 @@ fn the_evaluator_scores_as_openpifpaf_eval() {
         annotations: fixture.join("annotations.json"),
         image_dir: fixture.join("images"),
         long_edge: None,
-        ..EvaluatorConfig::new(Dataset::CocoKp).unwrap()
+        ..EvaluatorConfig::new(Dataset::COCOKP).unwrap()
     };
     let evaluator = Evaluator::new(network, &config).unwrap();
     let mut calls = Vec::new();
@@ -48,5 +48,5 @@ fn the_evaluator_scores_as_openpifpaf_eval() {
     assert!(per_image.values().all(|&n| (1..=MAX_PER_IMAGE).contains(&n)));
 
     // a tracking dataset is not evaluated image by image
-    assert!(EvaluatorConfig::new(Dataset::PoseTrack).is_err());
+    assert!(EvaluatorConfig::new(Dataset::POSETRACK).is_err());
 }

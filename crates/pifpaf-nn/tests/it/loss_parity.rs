@@ -61,7 +61,7 @@ fn losses_and_gradients_equal_openpifpafs() {
     let mut cases: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
     cases.sort();
     assert_eq!(cases.len(), 3, "{}", dir.display());
-    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
+    let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(16, 2).unwrap(), false).unwrap();
     let metas = [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
     let device = crate::device();
     for case in cases {

@@ -17,7 +17,7 @@ use pifpaf_nn::train::{Ema, LrSchedule, TrainConfig, Trainer};
 use pifpaf_nn::{Error, Head, HeadKind, LoadOptions, Network, factory};
 
 fn heads() -> Vec<HeadMeta> {
-    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
+    let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(16, 2).unwrap(), false).unwrap();
     vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)]
 }
 
@@ -268,7 +268,7 @@ fn stride_apply_steps_once_every_n_batches_on_the_summed_gradients() {
 #[test]
 fn a_batch_of_one_dataset_trains_its_heads_only() {
     let strides = Strides::new(16, 2).unwrap();
-    let animal = PoseHeads::new(Dataset::AnimalPose, strides, false).unwrap();
+    let animal = PoseHeads::new(Dataset::ANIMALPOSE, strides, false).unwrap();
     let all: Vec<HeadMeta> =
         heads().into_iter().chain([HeadMeta::Cif(animal.cif), HeadMeta::Caf(animal.caf)]).collect();
     let schedule = LrSchedule { lr: 0.01, warm_up_epochs: 0.0, warm_up_start_epoch: -1.0, ..Default::default() };
@@ -309,8 +309,8 @@ fn a_batch_of_one_dataset_trains_its_heads_only() {
 /// each dataset's CIF, CAF and TCAF.
 fn two_tracking_datasets() -> Vec<HeadMeta> {
     let strides = Strides::new(16, 1).unwrap();
-    let coco = Dataset::CocoKp.pose();
-    [TrackingHeads::new(Dataset::PoseTrack, strides), TrackingHeads::for_pose("cocokpst", coco, strides)]
+    let coco = Dataset::COCOKP.pose();
+    [TrackingHeads::new(Dataset::POSETRACK, strides), TrackingHeads::for_pose("cocokpst", coco, strides)]
         .into_iter()
         .flat_map(|h| [HeadMeta::Cif(h.cif), HeadMeta::Caf(h.caf), HeadMeta::Tcaf(h.tcaf)])
         .collect()

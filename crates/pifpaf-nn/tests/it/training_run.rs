@@ -51,7 +51,7 @@ fn log_types(out: &Path) -> Vec<String> {
 fn a_run_validates_logs_and_resumes_to_the_same_network() {
     let dir = temp("training-run");
     let paths = (subset(&dir, 4), coco_mini().join("train2017"));
-    let base = DataSettings::new(Dataset::CocoKp, paths.clone()).unwrap();
+    let base = DataSettings::new(Dataset::COCOKP, paths.clone()).unwrap();
     let data = DataSettings {
         val: Some(paths),
         upsample: 2,
@@ -65,7 +65,7 @@ fn a_run_validates_logs_and_resumes_to_the_same_network() {
         batch_size: 2,
         val_batches: Some(1),
         seed: 3,
-        ..TrainingRunConfig::new(vec![(TrainingSet::Dataset(Dataset::CocoKp), data.clone())], DeviceName::Cpu, out)
+        ..TrainingRunConfig::new(vec![(TrainingSet::Dataset(Dataset::COCOKP), data.clone())], DeviceName::Cpu, out)
             .unwrap()
     };
 
@@ -133,7 +133,7 @@ fn a_checkpoints_heads_are_consolidated_as_openpifpafs() {
         [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)]
     };
     // the animal heads first, then COCO's
-    let metas: Vec<HeadMeta> = pose(Dataset::AnimalPose).into_iter().chain(pose(Dataset::CocoKp)).collect();
+    let metas: Vec<HeadMeta> = pose(Dataset::ANIMALPOSE).into_iter().chain(pose(Dataset::COCOKP)).collect();
     let out = temp("consolidate").join("both.safetensors");
     let mut original = SavedModel::open(&checkpoint).unwrap();
     let saved = SavedModel::open(&checkpoint).unwrap();

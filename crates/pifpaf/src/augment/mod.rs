@@ -499,7 +499,7 @@ mod tests {
     use crate::metadata::Dataset;
 
     fn person(x: f32, y: f32) -> GroundTruth {
-        let pose = Dataset::CocoKp.pose();
+        let pose = Dataset::COCOKP.pose();
         let keypoints = pose.upright_pose.iter().map(|p| [x + 20.0 * p[0], y - 20.0 * p[1], 2.0]).collect();
         GroundTruth { keypoints, bbox: [x - 30.0, y - 60.0, 60.0, 120.0], iscrowd: false }
     }
@@ -521,7 +521,7 @@ mod tests {
 
     #[test]
     fn flips_swap_left_and_right() {
-        let pose = Dataset::CocoKp.pose();
+        let pose = Dataset::COCOKP.pose();
         let ann = person(100.0, 100.0);
         let sample = Sample::new(RgbImage::new(200, 200), vec![ann.clone()]).hflip(&pose.hflip_indices());
         let (left_eye, right_eye) = (1, 2);
@@ -533,7 +533,7 @@ mod tests {
 
     #[test]
     fn augmented_keypoints_follow_the_image() {
-        let pose = Dataset::CocoKp.pose();
+        let pose = Dataset::COCOKP.pose();
         let people = vec![person(150.0, 200.0), person(420.0, 260.0)];
         let by90 = Rotations { by90: 1.0, by90_perturbation: 30.0, by90_prepad: true, uniform: 0.0 };
         let turning = [Rotations { uniform: 1.0, ..Rotations::NONE }, by90];
@@ -565,7 +565,7 @@ mod tests {
 
     #[test]
     fn the_same_seed_gives_the_same_sample() {
-        let pose = Dataset::CocoKp.pose();
+        let pose = Dataset::COCOKP.pose();
         let people = vec![person(150.0, 200.0)];
         let run = |seed| {
             let sample = Sample::new(marked(320, 300, &people), people.clone());
@@ -585,13 +585,13 @@ mod tests {
 
     #[test]
     fn cocokp_defaults_are_the_default_and_the_others_differ() {
-        let of = |d| AugmentConfig::for_dataset(TrainingDefaults::of(d).unwrap());
-        assert_eq!(of(Dataset::CocoKp), AugmentConfig::default());
-        let crowdpose = of(Dataset::CrowdPose);
+        let of = |d: Dataset| AugmentConfig::for_dataset(d.training().unwrap());
+        assert_eq!(of(Dataset::COCOKP), AugmentConfig::default());
+        let crowdpose = of(Dataset::CROWDPOSE);
         assert_eq!((crowdpose.square_edge, crowdpose.annotation_jitter, crowdpose.min_size), (385, 0.5, None));
-        let car = of(Dataset::ApolloCar66);
+        let car = of(Dataset::APOLLOCAR_66);
         assert_eq!((car.square_edge, car.scale_range, car.min_size), (513, (0.33, 1.33), Some(32.0)));
-        assert_eq!(of(Dataset::AnimalPose).scale_range, (0.3, 2.0));
+        assert_eq!(of(Dataset::ANIMALPOSE).scale_range, (0.3, 2.0));
     }
 
     #[test]
@@ -617,10 +617,10 @@ mod tests {
 
     #[test]
     fn cars_train_at_their_square_edge_with_min_size() {
-        let pose = Dataset::ApolloCar24.pose();
+        let pose = Dataset::APOLLOCAR_24.pose();
         let keypoints = pose.upright_pose.iter().map(|p| [200.0 + 40.0 * p[0], 200.0 - 40.0 * p[1], 2.0]).collect();
         let car = GroundTruth { keypoints, bbox: [150.0, 150.0, 100.0, 100.0], iscrowd: false };
-        let config = AugmentConfig::for_dataset(TrainingDefaults::of(Dataset::ApolloCar24).unwrap());
+        let config = AugmentConfig::for_dataset(Dataset::APOLLOCAR_24.training().unwrap());
         for seed in 0..5 {
             let sample = Sample::new(RgbImage::new(400, 400), vec![car.clone()]);
             let out = train(sample, pose, &config, &mut StdRng::seed_from_u64(seed)).unwrap();

@@ -170,9 +170,9 @@ mod tests {
 
     #[test]
     fn both_frames_show_the_same_people_shifted_by_at_most_twice_the_camera_move() {
-        let pose = crate::metadata::Dataset::CocoKp.pose();
+        let pose = crate::metadata::Dataset::COCOKP.pose();
         // PoseTrack's rotations: every pair turns, a quarter of them by multiples of 90 degrees
-        let posetrack = crate::metadata::TrainingDefaults::of(crate::metadata::Dataset::PoseTrack).unwrap();
+        let posetrack = crate::metadata::Dataset::POSETRACK.training().unwrap();
         let turning = config();
         let turning =
             PairConfig { augment: AugmentConfig { rotations: posetrack.rotations, ..turning.augment }, ..turning };
@@ -194,7 +194,7 @@ mod tests {
 
     #[test]
     fn a_replaced_frame_has_other_tracks() {
-        let pose = crate::metadata::Dataset::CocoKp.pose();
+        let pose = crate::metadata::Dataset::COCOKP.pose();
         let config = PairConfig { randomize_one_frame: 1.0, ..config() };
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         let [a, b] =
@@ -206,7 +206,7 @@ mod tests {
 
     #[test]
     fn pairs_are_reproducible_from_the_seed() {
-        let pose = crate::metadata::Dataset::CocoKp.pose();
+        let pose = crate::metadata::Dataset::COCOKP.pose();
         let run = |seed| {
             let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
             single_image_pair(sample(640, 480), Some(&|| Ok(sample(500, 400))), pose, &PairConfig::default(), &mut rng)

@@ -173,13 +173,13 @@ mod tests {
 
     #[test]
     fn untyped_metas_read_back_as_they_were() {
-        for dataset in [Dataset::CocoKp, Dataset::CrowdPose, Dataset::ApolloCar24] {
+        for dataset in [Dataset::COCOKP, Dataset::CROWDPOSE, Dataset::APOLLOCAR_24] {
             let heads = PoseHeads::new(dataset, Strides::new(16, 2).unwrap(), false).unwrap();
             let metas = [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)];
             let json: Vec<Json> = metas.iter().map(untyped).collect();
             assert_eq!(typed(&json, None, Path::new("x")).unwrap(), metas);
         }
-        let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(16, 2).unwrap());
+        let heads = TrackingHeads::new(Dataset::POSETRACK, Strides::new(16, 2).unwrap());
         let metas = [HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf), HeadMeta::Tcaf(heads.tcaf)];
         let json: Vec<Json> = metas.iter().map(untyped).collect();
         assert_eq!(typed(&json, None, Path::new("x")).unwrap(), metas);

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::encoder::GroundTruth;
+use crate::metadata::wholebody;
 use crate::{Error, Result};
 
 /// One image entry.
@@ -34,6 +35,15 @@ struct RawAnnotation {
     category_id: u64,
     #[serde(default)]
     keypoints: Vec<f32>,
+    /// COCO-WholeBody's other parts ([`wholebody::PARTS`]), joined after `keypoints`.
+    #[serde(default)]
+    foot_kpts: Vec<f32>,
+    #[serde(default)]
+    face_kpts: Vec<f32>,
+    #[serde(default)]
+    lefthand_kpts: Vec<f32>,
+    #[serde(default)]
+    righthand_kpts: Vec<f32>,
     bbox: [f32; 4],
     #[serde(default)]
     iscrowd: u8,
@@ -55,12 +65,18 @@ pub struct CocoKeypoints {
 
 impl CocoKeypoints {
     /// Reads `path`, keeping the annotations of `category_id` (1, person, for COCO keypoints),
-    /// each with `n_keypoints` keypoints.
+    /// each with `n_keypoints` keypoints. With 133, COCO-WholeBody's parts are joined
+    /// ([`wholebody::PARTS`]) where an annotation has only the body under `keypoints`.
     pub fn open(path: &Path, category_id: u64, n_keypoints: usize) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let raw: RawFile = serde_json::from_str(&text).map_err(|error| Error::Json { path: path.to_owned(), error })?;
         let mut by_image: HashMap<u64, Vec<GroundTruth>> = HashMap::new();
-        for a in raw.annotations.into_iter().filter(|a| a.category_id == category_id) {
+        for mut a in raw.annotations.into_iter().filter(|a| a.category_id == category_id) {
+            if a.keypoints.len() == 3 * wholebody::PARTS[0].1 && n_keypoints == wholebody::N_KEYPOINTS {
+                for part in [&a.foot_kpts, &a.face_kpts, &a.lefthand_kpts, &a.righthand_kpts] {
+                    a.keypoints.extend_from_slice(part);
+                }
+            }
             let keypoints = match a.keypoints.len() {
                 0 => vec![[0.0; 3]; n_keypoints],
                 n if n == 3 * n_keypoints => a.keypoints.chunks_exact(3).map(|k| [k[0], k[1], k[2]]).collect(),

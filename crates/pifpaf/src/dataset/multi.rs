@@ -21,14 +21,15 @@ pub enum TrainingSet {
 
 impl TrainingSet {
     /// Every training set, in the order their names are listed.
-    pub const ALL: [TrainingSet; 7] = [
-        TrainingSet::Dataset(Dataset::CocoKp),
+    pub const ALL: [TrainingSet; 8] = [
+        TrainingSet::Dataset(Dataset::COCOKP),
         TrainingSet::CocoKpSt,
-        TrainingSet::Dataset(Dataset::CrowdPose),
-        TrainingSet::Dataset(Dataset::ApolloCar24),
-        TrainingSet::Dataset(Dataset::ApolloCar66),
-        TrainingSet::Dataset(Dataset::AnimalPose),
-        TrainingSet::Dataset(Dataset::PoseTrack),
+        TrainingSet::Dataset(Dataset::CROWDPOSE),
+        TrainingSet::Dataset(Dataset::APOLLOCAR_24),
+        TrainingSet::Dataset(Dataset::APOLLOCAR_66),
+        TrainingSet::Dataset(Dataset::ANIMALPOSE),
+        TrainingSet::Dataset(Dataset::POSETRACK),
+        TrainingSet::Dataset(Dataset::WHOLEBODY),
     ];
 
     /// The name `--dataset` reads: the dataset's ([`Dataset::name`]) or `cocokpst`.
@@ -44,7 +45,7 @@ impl TrainingSet {
     pub fn dataset(self) -> Dataset {
         match self {
             Self::Dataset(dataset) => dataset,
-            Self::CocoKpSt => Dataset::CocoKp,
+            Self::CocoKpSt => Dataset::COCOKP,
         }
     }
 
@@ -58,19 +59,26 @@ impl TrainingSet {
 
     /// Whether the samples are frame pairs, for a tracking network.
     pub fn pairs(self) -> bool {
-        matches!(self, Self::CocoKpSt | Self::Dataset(Dataset::PoseTrack))
+        match self {
+            Self::Dataset(dataset) => dataset.frame_pairs(),
+            Self::CocoKpSt => true,
+        }
     }
 
     /// The training sets of `--dataset`: one name, or several joined by `-` as openpifpaf's
     /// `datasets.factory` splits them. Names that contain a dash themselves (`apollo-24`) are
     /// read whole: at every position the longest name that ends at a `-` or the end.
     ///
+    /// `custom` is a dataset read from a spec file ([`Dataset::from_spec_file`]), named by its
+    /// spec's name beside the built-in ones.
+    ///
     /// Fails on an unknown name, a name given twice, two sets of one openpifpaf data module
     /// (the cars' `apollo`, whose flags they would share) and a mix of single images and frame
     /// pairs (a network takes one or the other).
-    pub fn parse_combination(text: &str) -> Result<Vec<TrainingSet>> {
+    pub fn parse_combination(text: &str, custom: Option<Dataset>) -> Result<Vec<TrainingSet>> {
         let fail = |reason: String| Error::invalid(format!("datasets {text}"), reason);
-        let mut by_length = Self::ALL;
+        let known: Vec<TrainingSet> = Self::ALL.into_iter().chain(custom.map(TrainingSet::Dataset)).collect();
+        let mut by_length = known.clone();
         by_length.sort_by_key(|set| std::cmp::Reverse(set.name().len()));
         let mut sets: Vec<TrainingSet> = Vec::new();
         let mut rest = text;
@@ -80,8 +88,9 @@ impl TrainingSet {
             });
             let Some(set) = found else {
                 let unknown = rest.split('-').next().unwrap_or(rest);
-                let known: Vec<&str> = Self::ALL.iter().map(|s| s.name()).collect();
-                return Err(fail(format!("`{unknown}` is not one of {}", known.join(", "))));
+                let known: Vec<&str> = known.iter().map(|s| s.name()).collect();
+                let hint = if custom.is_none() { " (or a dataset spec's name)" } else { "" };
+                return Err(fail(format!("`{unknown}` is not one of {}{hint}", known.join(", "))));
             };
             if sets.contains(&set) {
                 return Err(fail(format!("{set} is given twice")));
@@ -193,7 +202,7 @@ mod tests {
     use super::*;
 
     fn parse(text: &str) -> Result<Vec<&'static str>> {
-        Ok(TrainingSet::parse_combination(text)?.into_iter().map(TrainingSet::name).collect())
+        Ok(TrainingSet::parse_combination(text, None)?.into_iter().map(TrainingSet::name).collect())
     }
 
     #[test]

@@ -243,7 +243,7 @@ mod tests {
 
     #[test]
     fn only_in_field_of_view_leaves_out_connections_leaving_the_image() {
-        let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
+        let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(16, 2).unwrap(), false).unwrap();
         // a person whose first connection (left ankle - left knee) leaves the image at the
         // bottom; every keypoint visible
         let mut keypoints = vec![[40.0f32, 40.0, 2.0]; 17];

@@ -139,7 +139,7 @@ mod tests {
     use crate::metadata::Dataset;
 
     fn encoder() -> (TcafEncoder, usize) {
-        let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(16, 2).unwrap());
+        let heads = TrackingHeads::new(Dataset::POSETRACK, Strides::new(16, 2).unwrap());
         (TcafEncoder::new(&heads.tcaf, &heads.cif.pose), heads.tcaf.keypoints.len())
     }
 

@@ -39,7 +39,7 @@
 //! let stats = evaluate_pixel_error_file(
 //!     "apollo_keypoints_66_val.json".as_ref(),
 //!     "predictions.json".as_ref(),
-//!     &PixelErrorParams::for_dataset(Dataset::ApolloCar66),
+//!     &PixelErrorParams::for_dataset(Dataset::APOLLOCAR_66),
 //! )?;
 //! println!("{stats}");
 //! # Ok(())
@@ -79,7 +79,7 @@ pub struct PixelErrorParams {
 }
 
 impl PixelErrorParams {
-    /// Category 1 with the keypoint count of `dataset` (e.g. [`Dataset::ApolloCar24`]).
+    /// Category 1 with the keypoint count of `dataset` (e.g. [`Dataset::APOLLOCAR_24`]).
     pub fn for_dataset(dataset: Dataset) -> Self {
         Self { category_id: 1, n_keypoints: dataset.pose().n_keypoints() }
     }
@@ -88,7 +88,7 @@ impl PixelErrorParams {
 impl Default for PixelErrorParams {
     /// ApolloCar3D with 66 keypoints, openpifpaf's default car pose.
     fn default() -> Self {
-        Self::for_dataset(Dataset::ApolloCar66)
+        Self::for_dataset(Dataset::APOLLOCAR_66)
     }
 }
 

@@ -105,7 +105,7 @@ impl fmt::Display for CrowdPoseStats {
 impl KeypointEvalParams {
     /// CrowdPose persons (category 1) on every image, with CrowdPose's 14 sigmas.
     pub fn crowdpose() -> Self {
-        Self::default().with_f32_sigmas(crate::metadata::Dataset::CrowdPose.pose().sigmas)
+        Self::default().with_f32_sigmas(crate::metadata::Dataset::CROWDPOSE.pose().sigmas)
     }
 }
 
@@ -247,7 +247,7 @@ fn set_box_areas(path: &Path, dataset: &mut Dataset, category_id: u64) -> Result
 }
 
 /// Whether xtcocotools keeps the detection: some keypoint has a confidence above 0.
-fn has_positive_confidence(detection: &Annotation) -> bool {
+pub(super) fn has_positive_confidence(detection: &Annotation) -> bool {
     detection.keypoints.as_ref().is_some_and(|k| k.chunks_exact(3).any(|p| p[2] > 0.0))
 }
 

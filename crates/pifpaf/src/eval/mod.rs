@@ -23,6 +23,7 @@
 pub mod apollo;
 pub mod crowdpose;
 pub mod posetrack;
+pub mod wholebody;
 
 use std::collections::HashSet;
 use std::fmt;

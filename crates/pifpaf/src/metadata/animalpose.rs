@@ -1,7 +1,7 @@
 //! Animal-Pose keypoints (openpifpaf `plugins/animalpose/constants.py`): one `animal` category
 //! for cats, cows, dogs, sheep and horses.
 
-use super::{Connection, PoseMeta};
+use super::{Connection, DatasetSpec, EvaluationDefaults, KeypointMetric, PoseMeta, TrainingDefaults, training};
 
 /// `ANIMAL_KEYPOINTS`: 20 keypoints, spelled as openpifpaf spells them (`withers` in lower
 /// case; its VOC-to-COCO conversion script maps the VOC names, `ALTERNATIVE_NAMES`, to these).
@@ -109,7 +109,7 @@ const UPRIGHT_POSE: &[[f32; 3]] = &[
 ];
 
 /// The animal pose.
-pub(super) const ANIMAL: PoseMeta = PoseMeta {
+const ANIMAL: PoseMeta = PoseMeta {
     keypoints: KEYPOINTS,
     skeleton: SKELETON,
     sigmas: SIGMAS,
@@ -117,4 +117,31 @@ pub(super) const ANIMAL: PoseMeta = PoseMeta {
     hflip: HFLIP,
     upright_pose: UPRIGHT_POSE,
     draw_skeleton: SKELETON,
+};
+
+/// openpifpaf's `animal` data module (`plugins/animalpose/animal_kp.py`).
+pub(super) const SPEC: DatasetSpec = DatasetSpec {
+    name: "animal",
+    headmeta_dataset: "animal",
+    pose: ANIMAL,
+    dense_connections: None,
+    frame_pairs: false,
+    training: Some(TrainingDefaults {
+        module: "animal",
+        module_flags: &[training::IMAGE_FLAGS],
+        train_annotations: "data-animalpose/annotations/animal_keypoints_20_train.json",
+        train_image_dir: "data-animalpose/images/train/",
+        val_image_dir: Some("data-animalpose/images/val/"),
+        square_edge: 513,
+        scale_range: (0.3, 2.0),
+        extended_scale_range: (0.2, 2.5),
+        bmin: 1.0,
+        ..training::COCOKP
+    }),
+    evaluation: Some(EvaluationDefaults {
+        annotations: "data-animalpose/annotations/animal_keypoints_20_val.json",
+        image_dir: "data-animalpose/images/val/",
+        long_edge: None,
+        metric: KeypointMetric::Coco,
+    }),
 };

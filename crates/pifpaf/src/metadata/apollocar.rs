@@ -5,7 +5,9 @@
 //! `get_constants` overwrites the third column of both car poses with 2.0 before the data module
 //! sees them: the head metas' poses are 2D, their depth (`CAR_POSE_*[:, 2]`) is not kept here.
 
-use super::{Connection, PoseMeta};
+use super::{
+    Connection, DatasetSpec, EvaluationDefaults, KeypointMetric, PoseMeta, Rotations, TrainingDefaults, training,
+};
 
 /// `CAR_KEYPOINTS_24`.
 const KEYPOINTS_24: &[&str] = &[
@@ -147,7 +149,7 @@ const POSE_24: &[[f32; 3]] = &[
 
 /// The 24-keypoint car: sigmas 0.05 throughout (`CAR_SIGMAS_24`); `CAR_SCORE_WEIGHTS_24`
 /// weighs the sorted confidences in quarters 10, 3, 1 and 0.1.
-pub(super) const CAR_24: PoseMeta = PoseMeta {
+const CAR_24: PoseMeta = PoseMeta {
     keypoints: KEYPOINTS_24,
     skeleton: SKELETON_24,
     sigmas: &[0.05; 24],
@@ -345,7 +347,7 @@ const SCORE_WEIGHTS_66: &[f32] = &[
 ];
 
 /// The 66-keypoint car: sigmas 0.05 throughout (`CAR_SIGMAS_66`).
-pub(super) const CAR_66: PoseMeta = PoseMeta {
+const CAR_66: PoseMeta = PoseMeta {
     keypoints: KEYPOINTS_66,
     skeleton: SKELETON_66,
     sigmas: &[0.05; 66],
@@ -360,7 +362,7 @@ pub(super) const CAR_66: PoseMeta = PoseMeta {
 /// for 24 keypoints). openpifpaf's float64 literals, kept as written.
 #[rustfmt::skip]
 #[allow(clippy::excessive_precision)]
-pub(super) const LOCAL_CENTRALITY_WEIGHTS_66: &[f32] = &[
+const LOCAL_CENTRALITY_WEIGHTS_66: &[f32] = &[
     0.890968488270775, 0.716506138617812, 1.05674590410869, 0.764774195768455,
     0.637682585483328, 0.686680807728366, 0.955422595797394, 0.936714585642375,
     1.34823795445326, 1.38308992581967, 1.32689945125819, 1.38838655605483,
@@ -379,3 +381,56 @@ pub(super) const LOCAL_CENTRALITY_WEIGHTS_66: &[f32] = &[
     0.685883538168462, 0.753587600664775, 0.770335133588157, 0.764713638033368,
     0.792364155965385, 0.796435233566833,
 ];
+
+/// ApolloKp's training row with 66 keypoints, its default (`plugins/apollocar3d/apollo_kp.py`).
+const TRAINING_66: TrainingDefaults = TrainingDefaults {
+    module: "apollo",
+    module_flags: &[training::IMAGE_FLAGS, &["apply-local-centrality-weights"]],
+    train_annotations: "data-apollocar3d/annotations/apollo_keypoints_66_train.json",
+    train_image_dir: "data-apollocar3d/images/train/",
+    val_image_dir: Some("data-apollocar3d/images/val/"),
+    square_edge: 513,
+    scale_range: (0.33, 1.33),
+    extended_scale_range: (0.2, 2.0),
+    rotations: Rotations { uniform: 0.2, ..Rotations::NONE },
+    min_size: Some(32.0),
+    bmin: 1.0,
+    local_centrality_weights: Some(LOCAL_CENTRALITY_WEIGHTS_66),
+    ..training::COCOKP
+};
+
+/// openpifpaf's `apollo` data module with 66 keypoints.
+pub(super) const SPEC_66: DatasetSpec = DatasetSpec {
+    name: "apollo-66",
+    headmeta_dataset: "apollo",
+    pose: CAR_66,
+    dense_connections: None,
+    frame_pairs: false,
+    training: Some(TRAINING_66),
+    evaluation: Some(EvaluationDefaults {
+        annotations: "data-apollocar3d/annotations/apollo_keypoints_66_val.json",
+        image_dir: "data-apollocar3d/images/val/",
+        long_edge: None,
+        metric: KeypointMetric::Coco,
+    }),
+};
+
+/// openpifpaf's `apollo` data module with `--apollo-use-24-kps`. That flag changes the
+/// constants, not the paths: openpifpaf asks for the 24-keypoint files, here they are the
+/// defaults; it has no local centrality weights (openpifpaf raises).
+pub(super) const SPEC_24: DatasetSpec = DatasetSpec {
+    name: "apollo-24",
+    pose: CAR_24,
+    training: Some(TrainingDefaults {
+        train_annotations: "data-apollocar3d/annotations/apollo_keypoints_24_train.json",
+        local_centrality_weights: None,
+        ..TRAINING_66
+    }),
+    evaluation: Some(EvaluationDefaults {
+        annotations: "data-apollocar3d/annotations/apollo_keypoints_24_val.json",
+        image_dir: "data-apollocar3d/images/val/",
+        long_edge: None,
+        metric: KeypointMetric::Coco,
+    }),
+    ..SPEC_66
+};

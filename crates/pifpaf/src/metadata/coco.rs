@@ -1,6 +1,6 @@
 //! COCO person keypoints (openpifpaf `plugins/coco/constants.py`).
 
-use super::{Connection, PoseMeta};
+use super::{Connection, DatasetSpec, EvaluationDefaults, KeypointMetric, PoseMeta, training};
 
 /// The 17 COCO person keypoints.
 pub(super) const KEYPOINTS: &[&str] = &[
@@ -135,4 +135,20 @@ pub(super) const PERSON: PoseMeta = PoseMeta {
     hflip: HFLIP,
     upright_pose: UPRIGHT_POSE,
     draw_skeleton: SKELETON,
+};
+
+/// openpifpaf's `cocokp` data module (`plugins/coco/cocokp.py`).
+pub(super) const SPEC: DatasetSpec = DatasetSpec {
+    name: "cocokp",
+    headmeta_dataset: "cocokp",
+    pose: PERSON,
+    dense_connections: Some(DENSER_CONNECTIONS),
+    frame_pairs: false,
+    training: Some(training::COCOKP),
+    evaluation: Some(EvaluationDefaults {
+        annotations: "data-mscoco/annotations/person_keypoints_val2017.json",
+        image_dir: "data-mscoco/images/val2017/",
+        long_edge: Some(641),
+        metric: KeypointMetric::Coco,
+    }),
 };

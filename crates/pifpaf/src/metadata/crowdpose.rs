@@ -1,6 +1,8 @@
 //! CrowdPose person keypoints (openpifpaf `plugins/crowdpose/module.py`).
 
-use super::{Connection, PoseMeta};
+use super::{
+    Connection, DatasetSpec, EvaluationDefaults, KeypointMetric, PoseMeta, Rotations, TrainingDefaults, training,
+};
 
 /// The 14 CrowdPose keypoints: COCO's body keypoints, then `head` and `neck`.
 const KEYPOINTS: &[&str] = &[
@@ -71,7 +73,7 @@ const UPRIGHT_POSE: &[[f32; 3]] = &[
 ];
 
 /// The CrowdPose person pose.
-pub(super) const PERSON: PoseMeta = PoseMeta {
+const PERSON: PoseMeta = PoseMeta {
     keypoints: KEYPOINTS,
     skeleton: SKELETON,
     sigmas: SIGMAS,
@@ -79,4 +81,41 @@ pub(super) const PERSON: PoseMeta = PoseMeta {
     hflip: HFLIP,
     upright_pose: UPRIGHT_POSE,
     draw_skeleton: SKELETON,
+};
+
+/// openpifpaf's `crowdpose` data module: one image directory for training and validation.
+pub(super) const SPEC: DatasetSpec = DatasetSpec {
+    name: "crowdpose",
+    headmeta_dataset: "crowdpose",
+    pose: PERSON,
+    dense_connections: None,
+    frame_pairs: false,
+    training: Some(TrainingDefaults {
+        module: "crowdpose",
+        module_flags: &[&[
+            "train-annotations",
+            "train-image-dir",
+            "val-annotations",
+            "square-edge",
+            "upsample",
+            "extended-scale",
+            "rescale-images",
+            "no-augmentation",
+            "min-kp-anns",
+            "orientation-invariant",
+        ]],
+        flag_spellings: &[("train-image-dir", "crowdpose-image-dir")],
+        train_annotations: "data-crowdpose/json/crowdpose_train.json",
+        train_image_dir: "data-crowdpose/images/",
+        val_image_dir: None,
+        annotation_jitter: 0.5,
+        rotations: Rotations::NONE,
+        ..training::COCOKP
+    }),
+    evaluation: Some(EvaluationDefaults {
+        annotations: "data-crowdpose/json/crowdpose_val.json",
+        image_dir: "data-crowdpose/images/",
+        long_edge: Some(641),
+        metric: KeypointMetric::CrowdPose,
+    }),
 };

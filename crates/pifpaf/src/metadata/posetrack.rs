@@ -2,7 +2,7 @@
 //! `posetrack2018` data module builds its single-image CIF and CAF metas. The `posetrack2017`
 //! data module remaps its annotations to these keypoints and uses the same metas.
 
-use super::{Connection, PoseMeta};
+use super::{Connection, DatasetSpec, PoseMeta, Rotations, TrainingDefaults, training};
 
 /// The 17 PoseTrack 2018 keypoints: COCO's, with the eyes replaced by `head_bottom` and
 /// `head_top`. The ears are never annotated.
@@ -111,7 +111,7 @@ const UPRIGHT_POSE: &[[f32; 3]] = &[
 ];
 
 /// The PoseTrack person pose.
-pub(super) const PERSON: PoseMeta = PoseMeta {
+const PERSON: PoseMeta = PoseMeta {
     keypoints: KEYPOINTS,
     skeleton: SKELETON,
     sigmas: SIGMAS,
@@ -119,4 +119,29 @@ pub(super) const PERSON: PoseMeta = PoseMeta {
     hflip: HFLIP,
     upright_pose: UPRIGHT_POSE,
     draw_skeleton: SKELETON,
+};
+
+/// openpifpaf's `posetrack2018` data module (`plugins/posetrack/posetrack2018.py`): frame
+/// pairs of annotation files (one JSON per sequence) under its data root, evaluated on
+/// sequences (`crate::eval::posetrack`), not single images.
+pub(super) const SPEC: DatasetSpec = DatasetSpec {
+    name: "posetrack2018",
+    headmeta_dataset: "posetrack2018",
+    pose: PERSON,
+    dense_connections: Some(DENSER_CONNECTIONS),
+    frame_pairs: true,
+    training: Some(TrainingDefaults {
+        module: "posetrack2018",
+        module_flags: &[&["train-annotations", "train-image-dir"]],
+        flag_spellings: &[("train-image-dir", "posetrack2018-data-root")],
+        train_annotations: "data-posetrack2018/annotations/train",
+        train_image_dir: "data-posetrack2018",
+        val_image_dir: None,
+        scale_range: (0.5, 2.0),
+        absolute_reference: Some(801),
+        extended_scale_range: (0.5, 2.0),
+        rotations: Rotations { by90: 0.25, by90_perturbation: 30.0, by90_prepad: true, uniform: 0.75 },
+        ..training::COCOKP
+    }),
+    evaluation: None,
 };

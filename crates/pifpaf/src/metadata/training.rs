@@ -1,7 +1,9 @@
 //! Each dataset's training settings as openpifpaf 0.13.11's data modules default them
 //! ([`TrainingDefaults`]).
 
-use super::{Dataset, PoseMeta, apollocar};
+#[cfg(test)]
+use super::Dataset;
+use super::PoseMeta;
 
 /// A data module's choice of rotation (`RandomChoice([RotateBy90(..), RotateUniform(30)],
 /// [by90, uniform])`: one uniform draw picks `RotateBy90` below `by90`, `RotateUniform` below
@@ -36,24 +38,26 @@ impl Rotations {
 /// Each dataset's training settings as openpifpaf 0.13.11's data modules default them: their
 /// class attributes and what their `_preprocess` and `train_loader` build from them
 /// (`plugins/coco/cocokp.py`, `plugins/crowdpose/module.py`, `plugins/apollocar3d/apollo_kp.py`,
-/// `plugins/animalpose/animal_kp.py`). One table row per trainable [`Dataset`]:
+/// `plugins/animalpose/animal_kp.py`, `plugins/wholebody/wholebody.py`). Each trainable
+/// [`Dataset`](super::Dataset)'s [`DatasetSpec`](super::DatasetSpec) holds its row; a dataset
+/// spec file's is cocokp's with its own paths:
 ///
-/// | setting                  | cocokp      | crowdpose   | apollo-24/66   | animal      |
-/// |--------------------------|-------------|-------------|----------------|-------------|
-/// | square edge              | 385         | 385         | 513            | 513         |
-/// | upsample stride          | 1           | 1           | 1              | 1           |
-/// | rescale range            | 0.4 – 2     | 0.4 – 2     | 0.33 – 1.33    | 0.3 – 2     |
-/// | `--*-extended-scale`     | 0.25 – 2    | 0.25 – 2    | 0.2 – 2        | 0.2 – 2.5   |
-/// | stretch range            | 0.75 – 1.33 | 0.75 – 1.33 | 0.75 – 1.33    | 0.75 – 1.33 |
-/// | hflip probability        | 0.5         | 0.5         | 0.5            | 0.5         |
-/// | `AnnotationJitter`       | —           | 0.5 px      | —              | —           |
-/// | `RotateUniform(30)` p    | 0.4         | —           | 0.2            | 0.4         |
-/// | `RotateBy90` p (`--*-orientation-invariant`) | 0 | 0 | 0 | 0            |
-/// | `MinSize` (to crowd)     | —           | —           | 32 px          | —           |
-/// | min_kp_anns              | 1           | 1           | 1              | 1           |
-/// | bmin (CIF, CAF encoders) | 0.1 px      | 0.1 px      | 1 px           | 1 px        |
-/// | category id              | 1           | 1           | 1              | 1           |
-/// | field training weights   | —           | —           | 66 kps: opt-in | —           |
+/// | setting                  | cocokp      | crowdpose   | apollo-24/66   | animal      | wholebody   |
+/// |--------------------------|-------------|-------------|----------------|-------------|-------------|
+/// | square edge              | 385         | 385         | 513            | 513         | 385         |
+/// | upsample stride          | 1           | 1           | 1              | 1           | 1           |
+/// | rescale range            | 0.4 – 2     | 0.4 – 2     | 0.33 – 1.33    | 0.3 – 2     | 0.4 – 2     |
+/// | `--*-extended-scale`     | 0.25 – 2    | 0.25 – 2    | 0.2 – 2        | 0.2 – 2.5   | 0.25 – 2    |
+/// | stretch range            | 0.75 – 1.33 | 0.75 – 1.33 | 0.75 – 1.33    | 0.75 – 1.33 | 0.75 – 1.33 |
+/// | hflip probability        | 0.5         | 0.5         | 0.5            | 0.5         | 0.5         |
+/// | `AnnotationJitter`       | —           | 0.5 px      | —              | —           | —           |
+/// | `RotateUniform(30)` p    | 0.4         | —           | 0.2            | 0.4         | —           |
+/// | `RotateBy90` p (`--*-orientation-invariant`) | 0 | 0 | 0 | 0            | 0           |
+/// | `MinSize` (to crowd)     | —           | —           | 32 px          | —           | —           |
+/// | min_kp_anns              | 1           | 1           | 1              | 1           | 1           |
+/// | bmin (CIF, CAF encoders) | 0.1 px      | 0.1 px      | 1 px           | 1 px        | 1 px        |
+/// | category id              | 1           | 1           | 1              | 1           | 1           |
+/// | field training weights   | —           | —           | 66 kps: opt-in | —           | opt-in      |
 ///
 /// The flips use the dataset's own pairs ([`PoseMeta::hflip`], the cars'
 /// `HFLIP_24` / `HFLIP_66`). The keypoint count of the annotation files is the pose's. Every
@@ -61,20 +65,29 @@ impl Rotations {
 /// `--*-rescale-images`; without augmentation (`--*-no-augmentation`) all of them only rescale
 /// the long edge to the square edge and pad.
 ///
-/// `Blur` (`--cocokp-blur`, `--apollo-blur`, `--animal-blur`; CrowdPose has none) is off by
+/// `Blur` (`--cocokp-blur`, `--apollo-blur`, `--animal-blur`, `--wholebody-blur`; CrowdPose
+/// has none) is off by
 /// default everywhere and not in this table. PoseTrack 2018's frame pairs always turn:
 /// `RotateBy90` with up to 30 degrees more either way (p 0.25), else `RotateUniform(30)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrainingDefaults {
-    /// The dataset.
-    pub dataset: Dataset,
-    /// openpifpaf's data module, the prefix of its flags: `cocokp`, `crowdpose`, `apollo` or
-    /// `animal`.
+    /// openpifpaf's data module, the prefix of its flags: `cocokp`, `crowdpose`, `apollo`,
+    /// `animal`, `posetrack2018` or `wholebody`.
     pub module: &'static str,
+    /// The settings the module has a flag for, by their generic names ([`MODULE_FLAGS`]), in
+    /// groups (most modules share [`IMAGE_FLAGS`]): `--{module}-{name}` unless
+    /// `flag_spellings` spells it otherwise.
+    pub module_flags: &'static [&'static [&'static str]],
+    /// The module's irregular spellings: (generic name, its flag without `--`), e.g.
+    /// CrowdPose's `("train-image-dir", "crowdpose-image-dir")`.
+    pub flag_spellings: &'static [(&'static str, &'static str)],
     /// The default training annotations (openpifpaf's `train_annotations`).
     pub train_annotations: &'static str,
     /// The default training images.
     pub train_image_dir: &'static str,
+    /// Validation annotations validated on by default (a spec file's); `None`: validation
+    /// runs only when they are given.
+    pub val_annotations: Option<&'static str>,
     /// The default validation images; `None` where the module has one image directory for
     /// both (CrowdPose's `--crowdpose-image-dir`).
     pub val_image_dir: Option<&'static str>,
@@ -107,16 +120,48 @@ pub struct TrainingDefaults {
     /// encoders' own default for CrowdPose).
     pub bmin: f64,
     /// Per-keypoint CIF training weights that a flag turns on
-    /// (`--apollo-apply-local-centrality-weights`, 66 car keypoints only).
+    /// (`--apollo-apply-local-centrality-weights` for the 66 car keypoints,
+    /// `--wholebody-apply-local-centrality-weights`).
     pub local_centrality_weights: Option<&'static [f32]>,
 }
 
-/// CocoKp's row, which the others start from.
-const COCOKP: TrainingDefaults = TrainingDefaults {
-    dataset: Dataset::CocoKp,
+/// The generic names of the settings a data module may have a flag for (see
+/// [`TrainingDefaults::module_flags`]).
+pub const MODULE_FLAGS: &[&[&str]] = &[IMAGE_FLAGS, &["with-dense", "apply-local-centrality-weights"]];
+
+/// The data flags of the modules that train on COCO-format images (all but CrowdPose's and
+/// PoseTrack's), by their generic names.
+pub const IMAGE_FLAGS: &[&str] = &[
+    "train-annotations",
+    "train-image-dir",
+    "val-annotations",
+    "val-image-dir",
+    "square-edge",
+    "upsample",
+    "extended-scale",
+    "rescale-images",
+    "no-augmentation",
+    "min-kp-anns",
+    "bmin",
+    "orientation-invariant",
+    "blur",
+];
+
+impl TrainingDefaults {
+    /// Whether the module has a flag for the setting `name` (a [`MODULE_FLAGS`] name).
+    pub fn has_module_flag(&self, name: &str) -> bool {
+        self.module_flags.iter().any(|group| group.contains(&name))
+    }
+}
+
+/// CocoKp's row, which the others start from (`plugins/coco/cocokp.py`).
+pub(super) const COCOKP: TrainingDefaults = TrainingDefaults {
     module: "cocokp",
+    module_flags: &[IMAGE_FLAGS, &["with-dense"]],
+    flag_spellings: &[],
     train_annotations: "data-mscoco/annotations/person_keypoints_train2017.json",
     train_image_dir: "data-mscoco/images/train2017/",
+    val_annotations: None,
     val_image_dir: Some("data-mscoco/images/val2017/"),
     category_id: 1,
     square_edge: 385,
@@ -134,79 +179,7 @@ const COCOKP: TrainingDefaults = TrainingDefaults {
     local_centrality_weights: None,
 };
 
-/// ApolloKp's row with 66 keypoints, its default.
-const APOLLO_66: TrainingDefaults = TrainingDefaults {
-    dataset: Dataset::ApolloCar66,
-    module: "apollo",
-    train_annotations: "data-apollocar3d/annotations/apollo_keypoints_66_train.json",
-    train_image_dir: "data-apollocar3d/images/train/",
-    val_image_dir: Some("data-apollocar3d/images/val/"),
-    square_edge: 513,
-    scale_range: (0.33, 1.33),
-    extended_scale_range: (0.2, 2.0),
-    rotations: Rotations { uniform: 0.2, ..Rotations::NONE },
-    min_size: Some(32.0),
-    bmin: 1.0,
-    local_centrality_weights: Some(apollocar::LOCAL_CENTRALITY_WEIGHTS_66),
-    ..COCOKP
-};
-
-/// Every trainable dataset's row.
-const TABLE: &[TrainingDefaults] = &[
-    COCOKP,
-    TrainingDefaults {
-        dataset: Dataset::CrowdPose,
-        module: "crowdpose",
-        train_annotations: "data-crowdpose/json/crowdpose_train.json",
-        train_image_dir: "data-crowdpose/images/",
-        val_image_dir: None,
-        annotation_jitter: 0.5,
-        rotations: Rotations::NONE,
-        ..COCOKP
-    },
-    // `--apollo-use-24-kps` changes the constants, not the paths: openpifpaf asks for the
-    // 24-keypoint files, here they are the defaults
-    TrainingDefaults {
-        dataset: Dataset::ApolloCar24,
-        train_annotations: "data-apollocar3d/annotations/apollo_keypoints_24_train.json",
-        local_centrality_weights: None,
-        ..APOLLO_66
-    },
-    APOLLO_66,
-    TrainingDefaults {
-        dataset: Dataset::AnimalPose,
-        module: "animal",
-        train_annotations: "data-animalpose/annotations/animal_keypoints_20_train.json",
-        train_image_dir: "data-animalpose/images/train/",
-        val_image_dir: Some("data-animalpose/images/val/"),
-        square_edge: 513,
-        scale_range: (0.3, 2.0),
-        extended_scale_range: (0.2, 2.5),
-        bmin: 1.0,
-        ..COCOKP
-    },
-    // plugins/posetrack/posetrack2018.py: frame pairs of annotation files (one JSON per
-    // sequence) under its data root
-    TrainingDefaults {
-        dataset: Dataset::PoseTrack,
-        module: "posetrack2018",
-        train_annotations: "data-posetrack2018/annotations/train",
-        train_image_dir: "data-posetrack2018",
-        val_image_dir: None,
-        scale_range: (0.5, 2.0),
-        absolute_reference: Some(801),
-        extended_scale_range: (0.5, 2.0),
-        rotations: Rotations { by90: 0.25, by90_perturbation: 30.0, by90_prepad: true, uniform: 0.75 },
-        ..COCOKP
-    },
-];
-
 impl TrainingDefaults {
-    /// The row of `dataset`.
-    pub fn of(dataset: Dataset) -> Option<&'static Self> {
-        TABLE.iter().find(|row| row.dataset == dataset)
-    }
-
     /// The scale range, extended or not, times `rescale_images` (`--*-rescale-images`).
     pub fn scale_range(&self, extended: bool, rescale_images: f64) -> (f64, f64) {
         let (lo, hi) = if extended { self.extended_scale_range } else { self.scale_range };
@@ -234,7 +207,7 @@ mod tests {
     #[test]
     fn crowdpose_is_cocokp_with_jitter_and_without_rotations() {
         // plugins/crowdpose/module.py: class attributes, `_preprocess`, `train_loader`
-        let row = TrainingDefaults::of(Dataset::CrowdPose).unwrap();
+        let row = Dataset::CROWDPOSE.training().unwrap();
         assert_eq!((row.module, row.square_edge, row.upsample_stride, row.min_kp_anns), ("crowdpose", 385, 1, 1));
         assert_eq!(
             (row.scale_range, row.extended_scale_range, row.stretch_range),
@@ -249,15 +222,15 @@ mod tests {
     #[test]
     fn apollo_has_its_scale_min_size_and_bmin() {
         // plugins/apollocar3d/apollo_kp.py
-        for dataset in [Dataset::ApolloCar24, Dataset::ApolloCar66] {
-            let row = TrainingDefaults::of(dataset).unwrap();
+        for dataset in [Dataset::APOLLOCAR_24, Dataset::APOLLOCAR_66] {
+            let row = dataset.training().unwrap();
             assert_eq!((row.module, row.square_edge, row.upsample_stride, row.min_kp_anns), ("apollo", 513, 1, 1));
             assert_eq!((row.scale_range, row.extended_scale_range), ((0.33, 1.33), (0.2, 2.0)));
             assert_eq!((row.stretch_range, row.hflip, row.annotation_jitter), ((0.75, 1.33), 0.5, 0.0));
             assert_eq!((row.rotations.uniform, row.min_size, row.bmin, row.category_id), (0.2, Some(32.0), 1.0, 1));
             assert_eq!(row.val_image_dir, Some("data-apollocar3d/images/val/"));
         }
-        let row = TrainingDefaults::of(Dataset::ApolloCar24).unwrap();
+        let row = Dataset::APOLLOCAR_24.training().unwrap();
         assert!(row.local_centrality_weights.is_none(), "openpifpaf raises for 24 keypoints");
         assert!(row.train_annotations.ends_with("apollo_keypoints_24_train.json"));
     }
@@ -265,7 +238,7 @@ mod tests {
     #[test]
     fn animal_has_its_scale_and_bmin() {
         // plugins/animalpose/animal_kp.py
-        let row = TrainingDefaults::of(Dataset::AnimalPose).unwrap();
+        let row = Dataset::ANIMALPOSE.training().unwrap();
         assert_eq!((row.module, row.square_edge, row.upsample_stride, row.min_kp_anns), ("animal", 513, 1, 1));
         assert_eq!(
             (row.scale_range, row.extended_scale_range, row.stretch_range),
@@ -280,25 +253,25 @@ mod tests {
     #[test]
     fn cocokp_matches_its_data_module() {
         // plugins/coco/cocokp.py
-        let row = TrainingDefaults::of(Dataset::CocoKp).unwrap();
+        let row = Dataset::COCOKP.training().unwrap();
         assert_eq!((row.square_edge, row.upsample_stride, row.min_kp_anns, row.bmin), (385, 1, 1, 0.1));
         assert_eq!((row.scale_range, row.extended_scale_range), ((0.4, 2.0), (0.25, 2.0)));
         assert_eq!((row.hflip, row.rotations.uniform, row.annotation_jitter, row.min_size), (0.5, 0.4, 0.0, None));
-        let posetrack = TrainingDefaults::of(Dataset::PoseTrack).unwrap();
+        let posetrack = Dataset::POSETRACK.training().unwrap();
         assert_eq!((posetrack.scale_range, posetrack.absolute_reference), ((0.5, 2.0), Some(801)));
     }
 
     #[test]
     fn scale_ranges_extend_and_rescale() {
-        let row = TrainingDefaults::of(Dataset::AnimalPose).unwrap();
+        let row = Dataset::ANIMALPOSE.training().unwrap();
         assert_eq!(row.scale_range(false, 1.0), (0.3, 2.0));
         assert_eq!(row.scale_range(true, 2.0), (0.4, 5.0));
     }
 
     #[test]
     fn local_centrality_weights_are_per_keypoint_and_per_connection() {
-        let row = TrainingDefaults::of(Dataset::ApolloCar66).unwrap();
-        let pose = Dataset::ApolloCar66.pose();
+        let row = Dataset::APOLLOCAR_66.training().unwrap();
+        let pose = Dataset::APOLLOCAR_66.pose();
         let (cif, caf) = row.training_weights(pose).unwrap();
         assert_eq!((cif.len(), caf.len()), (pose.n_keypoints(), pose.skeleton.len()));
         assert_eq!(cif[0], 0.890_968_5);
@@ -310,8 +283,6 @@ mod tests {
         let (c, d) = pose.skeleton[1];
         let expected = cif[a].max(cif[b]) / cif[c].max(cif[d]);
         assert!((ratio - expected).abs() < 1e-5);
-        assert!(
-            TrainingDefaults::of(Dataset::AnimalPose).unwrap().training_weights(Dataset::AnimalPose.pose()).is_none()
-        );
+        assert!(Dataset::ANIMALPOSE.training().unwrap().training_weights(Dataset::ANIMALPOSE.pose()).is_none());
     }
 }

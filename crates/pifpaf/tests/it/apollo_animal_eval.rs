@@ -93,7 +93,7 @@ fn detection_rate_of_hand_computed_24_keypoint_cars() {
     let d = [(0, [500.0, 500.0]), (1, [550.0, 500.0]), (2, [600.0, 500.0]), (3, [650.0, 500.0]), (4, [700.0, 500.0])];
     let e = [(10, [900.0, 900.0]), (11, [950.0, 900.0]), (13, [1000.0, 900.0]), (14, [1050.0, 900.0])];
     let gt = ground_truth(
-        Dataset::ApolloCar24,
+        Dataset::APOLLOCAR_24,
         vec![
             car(11, 1, [100.0, 100.0, 368.0, 184.0], keypoints(n, &a, 2.0)),
             car(12, 1, [1000.0, 1000.0, 736.0, 368.0], keypoints(n, &b, 2.0)),
@@ -121,7 +121,7 @@ fn detection_rate_of_hand_computed_24_keypoint_cars() {
         result(3, pose_e),
     ];
 
-    let stats = evaluate_pixel_error(&gt, &results, &PixelErrorParams::for_dataset(Dataset::ApolloCar24)).unwrap();
+    let stats = evaluate_pixel_error(&gt, &results, &PixelErrorParams::for_dataset(Dataset::APOLLOCAR_24)).unwrap();
     assert_eq!((stats.keypoints, stats.detected, stats.detected_scaled), (13, 5, 5), "{stats:?}");
     assert_eq!((stats.images, stats.images_without_predictions), (2, 1), "{stats:?}");
     let want = [31.5 / 5.0, 40.5 / 5.0, 100.0 * 5.0 / 13.0, 100.0 * 5.0 / 13.0];
@@ -139,7 +139,7 @@ fn detection_rate_of_a_hand_computed_66_keypoint_car() {
     let n = 66;
     let labelled: Vec<(usize, [f32; 2])> = (60..66).map(|k| (k, [100.0 + 40.0 * (k - 60) as f32, 700.0])).collect();
     let gt =
-        ground_truth(Dataset::ApolloCar66, vec![car(1, 1, [50.0, 600.0, 736.0, 368.0], keypoints(n, &labelled, 2.0))]);
+        ground_truth(Dataset::APOLLOCAR_66, vec![car(1, 1, [50.0, 600.0, 736.0, 368.0], keypoints(n, &labelled, 2.0))]);
     let gt = scratch("hand-66.json", &gt);
     let offsets = [2.0, 4.0, 8.0, 11.0, 16.0, 30.0].map(|dx| [dx, 0.0]);
     let predictions =
@@ -152,7 +152,7 @@ fn detection_rate_of_a_hand_computed_66_keypoint_car() {
         assert!((got - want).abs() < 1e-12, "{stats:?}: want {want}");
     }
     // The 24-keypoint reading of the same file is refused, naming it.
-    let err = evaluate_pixel_error_file(&gt, &predictions, &PixelErrorParams::for_dataset(Dataset::ApolloCar24))
+    let err = evaluate_pixel_error_file(&gt, &predictions, &PixelErrorParams::for_dataset(Dataset::APOLLOCAR_24))
         .unwrap_err()
         .to_string();
     assert!(err.contains(&gt.display().to_string()), "{err}");
@@ -161,7 +161,7 @@ fn detection_rate_of_a_hand_computed_66_keypoint_car() {
 #[test]
 fn detection_rate_matches_openpifpaf_mean_pixel_error() {
     let reference = reference();
-    for (case, dataset) in [("apollo-24", Dataset::ApolloCar24), ("apollo-66", Dataset::ApolloCar66)] {
+    for (case, dataset) in [("apollo-24", Dataset::APOLLOCAR_24), ("apollo-66", Dataset::APOLLOCAR_66)] {
         let want = &reference[case]["pixel_error"];
         let labels: Vec<String> = serde_json::from_value(want["text_labels"].clone()).unwrap();
         assert_eq!(labels, PixelErrorStats::TEXT_LABELS);
@@ -188,7 +188,7 @@ fn detection_rate_matches_openpifpaf_mean_pixel_error() {
 fn keypoint_ap_matches_pycocotools() {
     let reference = reference();
     for (case, dataset) in
-        [("apollo-24", Dataset::ApolloCar24), ("apollo-66", Dataset::ApolloCar66), ("animal", Dataset::AnimalPose)]
+        [("apollo-24", Dataset::APOLLOCAR_24), ("apollo-66", Dataset::APOLLOCAR_66), ("animal", Dataset::ANIMALPOSE)]
     {
         let want = &reference[case];
         let params = KeypointEvalParams::default().with_f32_sigmas(dataset.pose().sigmas);

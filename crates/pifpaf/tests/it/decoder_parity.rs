@@ -70,7 +70,7 @@ fn check_case(dir: &Path) {
         let meta: Meta = read(&image.join("meta.json"));
         let reference: Vec<RefPose> = read(&image.join("decoded.json"));
         let strides = Strides::new(meta.stride * 2, 2).unwrap();
-        let heads = PoseHeads::new(Dataset::CocoKp, strides, meta.dense_connections).unwrap();
+        let heads = PoseHeads::new(Dataset::COCOKP, strides, meta.dense_connections).unwrap();
         let mut config = CifCafConfig::default();
         if meta.force_complete_pose {
             config = config.with_force_complete(0.001);

@@ -22,10 +22,10 @@ fn annotations(json: &Value) -> Vec<GroundTruth> {
 
 #[test]
 fn cif_and_caf_targets_equal_openpifpafs() {
-    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
+    let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(16, 2).unwrap(), false).unwrap();
     let cif = CifEncoder::new(&heads.cif);
     let caf = CafEncoder::new(&heads.caf, &heads.cif.pose);
-    let dense = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), true).unwrap().dense.unwrap();
+    let dense = PoseHeads::new(Dataset::COCOKP, Strides::new(16, 2).unwrap(), true).unwrap().dense.unwrap();
     let dense = CafEncoder::dense(&dense, &heads.caf, &heads.cif.pose);
     let cases = json_cases(&fixtures());
     let mut kinds = std::collections::BTreeSet::new();

@@ -57,7 +57,7 @@ fn oracle(targets: &Array4<f32>, n_vectors: usize) -> Array4<f32> {
 #[test]
 fn encoded_ground_truth_decodes_to_openpifpafs_ap() {
     let gt = shared().join("data/coco-mini/annotations/person_keypoints_val2017.json");
-    let heads = PoseHeads::new(Dataset::CocoKp, Strides::new(16, 2).unwrap(), false).unwrap();
+    let heads = PoseHeads::new(Dataset::COCOKP, Strides::new(16, 2).unwrap(), false).unwrap();
     let coco = CocoKeypoints::open(&gt, 1, heads.cif.keypoints.len()).unwrap();
     let (cif, caf) = (CifEncoder::new(&heads.cif), CafEncoder::new(&heads.caf, &heads.cif.pose));
     let decoder = CifCaf::new(&heads.cif, &[&heads.caf], CifCafConfig::default()).unwrap();

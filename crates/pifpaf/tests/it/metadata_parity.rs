@@ -84,30 +84,67 @@ fn fixture_covers_every_dataset() {
 
 #[test]
 fn cocokp() {
-    assert_parity(Dataset::CocoKp);
+    assert_parity(Dataset::COCOKP);
 }
 
 #[test]
 fn crowdpose() {
-    assert_parity(Dataset::CrowdPose);
+    assert_parity(Dataset::CROWDPOSE);
 }
 
 #[test]
 fn posetrack2018() {
-    assert_parity(Dataset::PoseTrack);
+    assert_parity(Dataset::POSETRACK);
 }
 
 #[test]
 fn apollo_24() {
-    assert_parity(Dataset::ApolloCar24);
+    assert_parity(Dataset::APOLLOCAR_24);
 }
 
 #[test]
 fn apollo_66() {
-    assert_parity(Dataset::ApolloCar66);
+    assert_parity(Dataset::APOLLOCAR_66);
 }
 
 #[test]
 fn animal() {
-    assert_parity(Dataset::AnimalPose);
+    assert_parity(Dataset::ANIMALPOSE);
+}
+
+#[test]
+fn wholebody() {
+    assert_parity(Dataset::WHOLEBODY);
+}
+
+/// The wholebody data module's local-centrality weights and its training and evaluation
+/// defaults (the fixture's `local_centrality_weights` and `eval`).
+#[test]
+fn wholebody_training_and_evaluation_defaults() {
+    #[derive(Deserialize)]
+    struct Defaults {
+        local_centrality_weights: Vec<f64>,
+        eval: serde_json::Value,
+    }
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../reference/fixtures/metas.json");
+    let all: BTreeMap<String, serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let fixture: Defaults = serde_json::from_value(all["wholebody"].clone()).unwrap();
+    let training = Dataset::WHOLEBODY.training().unwrap();
+    assert_close(
+        "local centrality",
+        training.local_centrality_weights.unwrap().iter().copied(),
+        &fixture.local_centrality_weights,
+    );
+    let eval = &fixture.eval;
+    assert_eq!(training.train_annotations, eval["train_annotations"]);
+    assert_eq!(training.train_image_dir, eval["train_image_dir"]);
+    assert_eq!(u64::from(training.square_edge), eval["square_edge"]);
+    assert_eq!(training.bmin, eval["bmin"].as_f64().unwrap());
+    assert_eq!(training.min_kp_anns as u64, eval["min_kp_anns"]);
+    assert_eq!(training.upsample_stride as u64, eval["upsample_stride"]);
+    let evaluation = Dataset::WHOLEBODY.evaluation().unwrap();
+    assert_eq!(evaluation.annotations, eval["annotations"]);
+    assert_eq!(evaluation.image_dir, eval["image_dir"]);
+    assert_eq!(evaluation.long_edge.map(u64::from), eval["long_edge"].as_u64());
 }

@@ -26,7 +26,7 @@ fn frame(annotations: &Value) -> Vec<TrackedGroundTruth> {
 
 #[test]
 fn tcaf_targets_equal_openpifpafs() {
-    let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(16, 2).unwrap());
+    let heads = TrackingHeads::new(Dataset::POSETRACK, Strides::new(16, 2).unwrap());
     let encoder = TcafEncoder::new(&heads.tcaf, &heads.cif.pose);
     let cases = json_cases(&fixtures());
     let mut kinds = std::collections::BTreeSet::new();

@@ -71,7 +71,7 @@ fn check_frame(what: &str, ours: &[TrackedPose], reference: &[Tracked]) {
 fn check_sequence(name: &str) {
     let dir = fixtures().join(name);
     let meta: Meta = read(&dir.join("meta.json"));
-    let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(meta.stride * 2, 2).unwrap());
+    let heads = TrackingHeads::new(Dataset::POSETRACK, Strides::new(meta.stride * 2, 2).unwrap());
     let mut tracker = TrackingPose::new(&heads.cif, &heads.caf, &heads.tcaf, TrackingConfig::default()).unwrap();
     let mut n_poses = 0;
     for frame in 0..meta.frames {
@@ -100,7 +100,7 @@ fn noisy_pan_tracks_as_openpifpaf() {
 fn a_reset_starts_the_ids_again() {
     let dir = fixtures().join("seq-val217285");
     let meta: Meta = read(&dir.join("meta.json"));
-    let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(meta.stride * 2, 2).unwrap());
+    let heads = TrackingHeads::new(Dataset::POSETRACK, Strides::new(meta.stride * 2, 2).unwrap());
     let mut tracker = TrackingPose::new(&heads.cif, &heads.caf, &heads.tcaf, TrackingConfig::default()).unwrap();
     let run = |tracker: &mut TrackingPose| -> Vec<Vec<TrackedPose>> {
         (0..meta.frames)
@@ -119,7 +119,7 @@ fn a_reset_starts_the_ids_again() {
 fn check_baseline(name: &str, distance: &str, gap: Option<usize>) {
     let dir = fixtures().join(name);
     let meta: Meta = read(&dir.join("meta.json"));
-    let heads = TrackingHeads::new(Dataset::PoseTrack, Strides::new(meta.stride * 2, 2).unwrap());
+    let heads = TrackingHeads::new(Dataset::POSETRACK, Strides::new(meta.stride * 2, 2).unwrap());
     let config = PoseSimilarityConfig {
         distance: match distance {
             "euclidean" => PoseDistance::euclidean(),

@@ -186,7 +186,7 @@ pub fn annotation(path: &Path, image_id: u64) -> Result<AnnotationRecord> {
     let y_name = if bounds.attribute("ymin").is_some() { "ymin" } else { "xmax" };
     let bbox = [rounded("xmin")? - 1, rounded(y_name)? - 1, rounded("width")?, rounded("height")?];
 
-    let pose = Dataset::AnimalPose.pose();
+    let pose = Dataset::ANIMALPOSE.pose();
     let mut keypoints = vec![0.0; 3 * pose.n_keypoints()];
     let mut num_keypoints = 0;
     for keypoint in only_child("keypoints")?.children().filter(|n| n.has_tag_name("keypoint")) {
@@ -223,7 +223,7 @@ pub fn coco_file(images: Vec<ImageRecord>, annotations: Vec<AnnotationRecord>) -
         categories: vec![Category {
             name: "animal".into(),
             id: 1,
-            skeleton: Dataset::AnimalPose.pose().skeleton_one_based(),
+            skeleton: Dataset::ANIMALPOSE.pose().skeleton_one_based(),
             supercategory: "animal".into(),
             keypoints: Vec::new(),
         }],

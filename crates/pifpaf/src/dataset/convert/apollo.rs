@@ -208,8 +208,8 @@ fn car_annotations(path: &Path, image_id: u64, (width, height): (u32, u32)) -> R
 /// `{n_kp}` is not formatted (the string is not an f-string).
 pub fn coco_file(n_keypoints: usize, images: Vec<ImageRecord>, annotations: Vec<AnnotationRecord>) -> CocoFile {
     let pose = match n_keypoints {
-        24 => Dataset::ApolloCar24.pose(),
-        _ => Dataset::ApolloCar66.pose(),
+        24 => Dataset::APOLLOCAR_24.pose(),
+        _ => Dataset::APOLLOCAR_66.pose(),
     };
     CocoFile {
         info: Info::now("Conversion of ApolloCar3D dataset into MS-COCO format with {n_kp} keypoints"),
