@@ -14,6 +14,7 @@ use pifpaf_nn::{Evaluated, Evaluator, EvaluatorConfig, PoseTrackConfig, PoseTrac
 use crate::dataset_spec::DatasetSpecArgs;
 use crate::decoder_args::DecoderArgs;
 use crate::network::{self, NetworkArgs};
+use crate::train_data;
 
 /// Evaluate a checkpoint on a dataset's validation images.
 ///
@@ -31,17 +32,8 @@ pub struct Args {
     dataset_spec: DatasetSpecArgs,
     #[command(flatten)]
     network: NetworkArgs,
-    /// The annotations (default: openpifpaf's path for the dataset).
-    #[arg(long, visible_aliases = ["cocokp-val-annotations", "crowdpose-val-annotations", "apollo-val-annotations", "animal-val-annotations", "wholebody-val-annotations"])]
-    val_annotations: Option<PathBuf>,
-    /// The image directory (default: openpifpaf's path for the dataset).
-    #[arg(long, visible_aliases = ["cocokp-val-image-dir", "crowdpose-image-dir", "apollo-val-image-dir", "animal-val-image-dir", "wholebody-val-image-dir"])]
-    val_image_dir: Option<PathBuf>,
-    /// Rescale the long edge to this many pixels; 0 keeps the images as they are (default:
-    /// openpifpaf's for the dataset, 641 for people, 801 for PoseTrack and 0 for cars and
-    /// animals).
-    #[arg(long, visible_aliases = ["coco-eval-long-edge", "crowdpose-eval-long-edge", "apollo-eval-long-edge", "animal-eval-long-edge", "posetrack-eval-long-edge", "wholebody-eval-long-edge"])]
-    eval_long_edge: Option<u32>,
+    #[command(flatten)]
+    data: EvalDataArgs,
     /// PoseTrack 2018 sequence files: a folder, a file or `DIR/*.json` (posetrack2018).
     #[arg(long, default_value = PoseTrackConfig::DEFAULT_ANNOTATIONS)]
     posetrack2018_eval_annotations: PathBuf,
@@ -78,6 +70,76 @@ pub struct Args {
     decoder: DecoderArgs,
 }
 
+/// The evaluation data flags, with openpifpaf's data modules' spellings as aliases, generated
+/// from the datasets' specs (`--cocokp-val-annotations`, `--crowdpose-image-dir`,
+/// `--coco-eval-long-edge`, ...).
+#[derive(Debug, Clone, Default)]
+struct EvalDataArgs {
+    val_annotations: Option<PathBuf>,
+    val_image_dir: Option<PathBuf>,
+    eval_long_edge: Option<u32>,
+}
+
+const VAL_ANNOTATIONS: &str = "val-annotations";
+const VAL_IMAGE_DIR: &str = "val-image-dir";
+const EVAL_LONG_EDGE: &str = "eval-long-edge";
+
+impl clap::Args for EvalDataArgs {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        use clap::{Arg, value_parser};
+        let mut prefixes: Vec<&str> = Dataset::ALL.iter().map(|d| d.spec().eval_flag_prefix).collect();
+        prefixes.dedup();
+        let long_edges: Vec<&'static str> =
+            prefixes.iter().map(|p| &*Box::leak(format!("{p}-{EVAL_LONG_EDGE}").into_boxed_str())).collect();
+        cmd.arg(
+            Arg::new(VAL_ANNOTATIONS)
+                .long(VAL_ANNOTATIONS)
+                .value_name("PATH")
+                .value_parser(value_parser!(PathBuf))
+                .visible_aliases(train_data::val_annotation_spellings())
+                .help("The annotations (default: openpifpaf's path for the dataset)"),
+        )
+        .arg(
+            Arg::new(VAL_IMAGE_DIR)
+                .long(VAL_IMAGE_DIR)
+                .value_name("PATH")
+                .value_parser(value_parser!(PathBuf))
+                .visible_aliases(train_data::val_image_dir_spellings())
+                .help("The image directory (default: openpifpaf's path for the dataset)"),
+        )
+        .arg(
+            Arg::new(EVAL_LONG_EDGE)
+                .long(EVAL_LONG_EDGE)
+                .value_name("PIXELS")
+                .value_parser(value_parser!(u32))
+                .visible_aliases(long_edges)
+                .help(
+                    "Rescale the long edge to this many pixels; 0 keeps the images as they are (default: \
+                     openpifpaf's for the dataset, 641 for people, 801 for PoseTrack and 0 for cars and animals)",
+                ),
+        )
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
+}
+
+impl clap::FromArgMatches for EvalDataArgs {
+    fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        let mut args = Self::default();
+        args.update_from_arg_matches(matches)?;
+        Ok(args)
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+        self.val_annotations = matches.get_one(VAL_ANNOTATIONS).cloned();
+        self.val_image_dir = matches.get_one(VAL_IMAGE_DIR).cloned();
+        self.eval_long_edge = matches.get_one(EVAL_LONG_EDGE).copied();
+        Ok(())
+    }
+}
+
 pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let dataset = args.dataset_spec.dataset(&args.dataset)?;
     if dataset == Dataset::POSETRACK {
@@ -86,9 +148,9 @@ pub fn run(args: &Args, quiet: bool) -> Result<()> {
     let defaults = EvaluatorConfig::new(dataset)?;
     let config = EvaluatorConfig {
         dataset,
-        annotations: args.val_annotations.clone().unwrap_or(defaults.annotations),
-        image_dir: args.val_image_dir.clone().unwrap_or(defaults.image_dir),
-        long_edge: args.eval_long_edge.map_or(defaults.long_edge, |edge| (edge > 0).then_some(edge)),
+        annotations: args.data.val_annotations.clone().unwrap_or(defaults.annotations),
+        image_dir: args.data.val_image_dir.clone().unwrap_or(defaults.image_dir),
+        long_edge: args.data.eval_long_edge.map_or(defaults.long_edge, |edge| (edge > 0).then_some(edge)),
         batch_size: args.batch_size,
         n_images: args.eval_n_images,
         min_kp_anns: args.min_kp_anns,
@@ -181,7 +243,7 @@ fn run_posetrack(args: &Args, quiet: bool) -> Result<()> {
         println!("Output file {} exists already. Exiting.", stats_path.display());
         return Ok(());
     }
-    let long_edge = args.eval_long_edge.unwrap_or(PoseTrackConfig::DEFAULT_LONG_EDGE);
+    let long_edge = args.data.eval_long_edge.unwrap_or(PoseTrackConfig::DEFAULT_LONG_EDGE);
     let network = args.network.load(quiet)?;
     let config = PoseTrackConfig {
         files: pifpaf::posetrack::sequence_files(&args.posetrack2018_eval_annotations)?,

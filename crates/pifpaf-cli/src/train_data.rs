@@ -431,11 +431,31 @@ fn module_of(set: TrainingSet) -> &'static str {
     set.dataset().training().map_or("", |defaults| defaults.module)
 }
 
-/// The data module's spelling of `field`, if it has one. A module without a flag for the
-/// validation images validates on its training images (CrowdPose's one image directory).
+/// The data module's spelling of `field`, if it has one. A module with validation annotations
+/// but no flag for the validation images validates on its training images (CrowdPose's one
+/// image directory).
 fn spelling(field: Field, module: &str) -> Option<&'static str> {
     let own = |field| modules_of(field).find(|(m, _)| *m == module).map(|(_, long)| long);
-    own(field).or_else(|| (field == Field::ValImageDir).then(|| own(Field::TrainImageDir)).flatten())
+    let shares_images = || field == Field::ValImageDir && own(Field::ValAnnotations).is_some();
+    own(field).or_else(|| shares_images().then(|| own(Field::TrainImageDir)).flatten())
+}
+
+/// Every data module's spelling of the validation data flag `field` (`ValAnnotations` or
+/// `ValImageDir`), for `eval`'s aliases.
+fn val_spellings(field: Field) -> Vec<&'static str> {
+    let mut modules: Vec<&str> = modules_of(Field::ValAnnotations).map(|(module, _)| module).collect();
+    modules.dedup();
+    modules.iter().filter_map(|module| spelling(field, module)).collect()
+}
+
+/// The data modules' spellings of `--val-annotations`.
+pub fn val_annotation_spellings() -> Vec<&'static str> {
+    val_spellings(Field::ValAnnotations)
+}
+
+/// The data modules' spellings of `--val-image-dir` (CrowdPose's `--crowdpose-image-dir`).
+pub fn val_image_dir_spellings() -> Vec<&'static str> {
+    val_spellings(Field::ValImageDir)
 }
 
 /// `--` and the flag that sets `field` for the data module: its own spelling, else the

@@ -14,11 +14,8 @@ use ndarray_npy::ReadNpyExt;
 use ndarray_npy::npy::header::Header;
 
 use crate::headmeta::FieldLayout;
+use crate::limits::MAX_ARRAY_BYTES;
 use crate::{Error, Result};
-
-/// The largest array accepted from an archive, in bytes. Guards against hostile headers and zip
-/// bombs: nothing larger is decompressed or allocated.
-pub const MAX_ARRAY_BYTES: u64 = 1 << 30;
 
 /// Writes `float32` arrays to an uncompressed `.npz` archive (as `numpy.savez`), e.g. the
 /// head outputs `head0`, `head1`, ... of `pifpaf fields`.

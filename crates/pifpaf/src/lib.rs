@@ -51,6 +51,7 @@ pub mod eval;
 pub mod fields;
 pub mod headmeta;
 pub mod jpeg;
+pub mod limits;
 pub mod metadata;
 mod numpy;
 pub mod posetrack;

@@ -32,7 +32,7 @@ pub struct PoseTrack18 {
 impl PoseTrack18 {
     /// Reads a sequence file; an error names the file.
     pub fn read(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::limits::read(path, crate::limits::MAX_JSON_BYTES)?;
         serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
     }
 }

@@ -912,6 +912,23 @@ fn a_dataset_of_ones_own_trains_validates_evaluates_and_predicts() {
     let stats: Value = serde_json::from_slice(&std::fs::read(dir.join("hand-eval.stats.json")).unwrap()).unwrap();
     assert_eq!((stats["dataset"].as_str(), stats["n_images"].as_u64()), (Some("hand"), Some(2)));
 
+    // video tracks its poses with a pose-similarity tracker, no spec needed either
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for (i, name) in ["000000000790.jpg", "000000000790.jpg"].iter().enumerate() {
+        std::fs::copy(images.join(name), frames.join(format!("{i:03}.jpg"))).unwrap();
+    }
+    let frames_arg = frames.display().to_string();
+    let video = ["video", "--source", &frames_arg, "--checkpoint", &checkpoint, "--long-edge", "161"];
+    let run = pifpaf(&[&video[..], &["--posesimilarity-distance", "euclidean", "-q"]].concat());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let lines: Vec<Value> =
+        String::from_utf8_lossy(&run.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 2);
+    for pose in lines.iter().flat_map(|l| l["predictions"].as_array().unwrap()) {
+        assert_eq!(pose["keypoints"].as_array().map(Vec::len), Some(5 * 3), "{pose}");
+    }
+
     // fresh hand heads on the base network of openpifpaf's ShuffleNetV2K16 (the detector
     // fixture, a published-format checkpoint), as `--checkpoint shufflenetv2k16` would
     let detector = shared().join("reference/fixtures/detector/shufflenetv2k16-detector.pkl").display().to_string();

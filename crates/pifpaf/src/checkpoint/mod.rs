@@ -13,14 +13,8 @@ use std::path::{Path, PathBuf};
 
 use pickle::{Node, Pickle, Value};
 
+use crate::limits::{MAX_PICKLE_BYTES, MAX_PICKLE_DEPTH as MAX_DEPTH, MAX_TENSOR_BYTES};
 use crate::{Error, Result};
-
-/// The largest `data.pkl` accepted, in bytes (the published models' are under 100 KiB).
-const MAX_PICKLE_BYTES: u64 = 64 << 20;
-/// The largest tensor storage read, in bytes (the published models' largest are tens of MiB).
-const MAX_TENSOR_BYTES: u64 = 1 << 30;
-/// The deepest module nesting walked: pickled graphs can be cyclic.
-const MAX_DEPTH: usize = 64;
 
 /// The element type of a tensor storage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

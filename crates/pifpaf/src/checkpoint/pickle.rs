@@ -6,6 +6,9 @@
 //! memo hands out references, `APPENDS`/`SETITEMS`/`BUILD` update the shared node, and reading
 //! an object twice copies nothing. Work and memory are bounded by the input's length.
 
+use crate::limits::{
+    MAX_PICKLE_DEPTH as MAX_DEPTH, MAX_PICKLE_JSON_VALUES as MAX_JSON_VALUES, MAX_PICKLE_MARKS as MAX_MARKS,
+};
 use std::collections::HashMap;
 
 /// A value on the stack or in a container: a scalar, or a reference to a [`Node`].
@@ -63,8 +66,6 @@ pub struct Pickle {
     root: Value,
 }
 
-/// The deepest `MARK` nesting accepted.
-const MAX_MARKS: usize = 10_000;
 /// Container items a pickle may create beyond one per input byte (copies by `BUILD` and `set`
 /// count too, so that a small input cannot multiply into a large graph).
 const EXTRA_ITEMS: usize = 1 << 20;
@@ -148,11 +149,6 @@ impl Pickle {
         }
     }
 }
-
-/// The deepest nesting converted to JSON: graphs can be cyclic.
-const MAX_DEPTH: usize = 64;
-/// The most values converted to JSON: shared nodes would otherwise multiply.
-const MAX_JSON_VALUES: usize = 1 << 20;
 
 impl Pickle {
     /// `value` as JSON: containers as arrays and objects, numpy arrays as nested lists, other

@@ -16,13 +16,11 @@ use serde_json::Value as Json;
 use super::tree::ModuleTree;
 use super::{Checkpoint, DType, MAX_TENSOR_BYTES};
 use crate::headmeta::HeadMeta;
+use crate::limits::MAX_NETWORK_BYTES as MAX_FILE_BYTES;
 use crate::{Error, Result};
 
 /// The `format` metadata value of pifpaf's safetensors files.
 pub const FORMAT: &str = "pifpaf-network/1";
-
-/// The largest own-format file read, in bytes.
-const MAX_FILE_BYTES: u64 = 4 << 30;
 
 /// Where the tensors are.
 enum Weights {

@@ -9,10 +9,7 @@ use serde_json::Value as Json;
 
 use super::pickle::{Node, Value};
 use super::{Checkpoint, MAX_DEPTH};
-
-/// The most modules a tree may hold (the published networks have a few hundred); a pickled
-/// graph can share one module many times over.
-const MAX_MODULES: usize = 100_000;
+use crate::limits::MAX_MODULES;
 
 /// One module: class name, submodule names in registration order, and attributes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

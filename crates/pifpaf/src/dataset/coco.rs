@@ -68,7 +68,7 @@ impl CocoKeypoints {
     /// each with `n_keypoints` keypoints. With 133, COCO-WholeBody's parts are joined
     /// ([`wholebody::PARTS`]) where an annotation has only the body under `keypoints`.
     pub fn open(path: &Path, category_id: u64, n_keypoints: usize) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::limits::read_to_string(path, crate::limits::MAX_JSON_BYTES)?;
         let raw: RawFile = serde_json::from_str(&text).map_err(|error| Error::Json { path: path.to_owned(), error })?;
         let mut by_image: HashMap<u64, Vec<GroundTruth>> = HashMap::new();
         for mut a in raw.annotations.into_iter().filter(|a| a.category_id == category_id) {

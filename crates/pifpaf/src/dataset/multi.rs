@@ -20,17 +20,13 @@ pub enum TrainingSet {
 }
 
 impl TrainingSet {
-    /// Every training set, in the order their names are listed.
-    pub const ALL: [TrainingSet; 8] = [
-        TrainingSet::Dataset(Dataset::COCOKP),
-        TrainingSet::CocoKpSt,
-        TrainingSet::Dataset(Dataset::CROWDPOSE),
-        TrainingSet::Dataset(Dataset::APOLLOCAR_24),
-        TrainingSet::Dataset(Dataset::APOLLOCAR_66),
-        TrainingSet::Dataset(Dataset::ANIMALPOSE),
-        TrainingSet::Dataset(Dataset::POSETRACK),
-        TrainingSet::Dataset(Dataset::WHOLEBODY),
-    ];
+    /// Every training set of the built-in datasets ([`Dataset::ALL`], `cocokpst` after
+    /// `cocokp`), in the order their names are listed.
+    pub fn all() -> Vec<TrainingSet> {
+        let mut sets: Vec<TrainingSet> = Dataset::ALL.iter().copied().map(TrainingSet::Dataset).collect();
+        sets.insert(1, TrainingSet::CocoKpSt);
+        sets
+    }
 
     /// The name `--dataset` reads: the dataset's ([`Dataset::name`]) or `cocokpst`.
     pub fn name(self) -> &'static str {
@@ -77,7 +73,7 @@ impl TrainingSet {
     /// pairs (a network takes one or the other).
     pub fn parse_combination(text: &str, custom: Option<Dataset>) -> Result<Vec<TrainingSet>> {
         let fail = |reason: String| Error::invalid(format!("datasets {text}"), reason);
-        let known: Vec<TrainingSet> = Self::ALL.into_iter().chain(custom.map(TrainingSet::Dataset)).collect();
+        let known: Vec<TrainingSet> = Self::all().into_iter().chain(custom.map(TrainingSet::Dataset)).collect();
         let mut by_length = known.clone();
         by_length.sort_by_key(|set| std::cmp::Reverse(set.name().len()));
         let mut sets: Vec<TrainingSet> = Vec::new();
@@ -203,6 +199,17 @@ mod tests {
 
     fn parse(text: &str) -> Result<Vec<&'static str>> {
         Ok(TrainingSet::parse_combination(text, None)?.into_iter().map(TrainingSet::name).collect())
+    }
+
+    #[test]
+    fn a_spec_dataset_joins_by_its_name() {
+        let spec =
+            crate::metadata::DatasetSpec { name: "mice", headmeta_dataset: "mice", ..Dataset::COCOKP.spec().clone() };
+        let mice = Dataset::from_spec(spec).unwrap();
+        let sets = TrainingSet::parse_combination("cocokp-mice", Some(mice)).unwrap();
+        assert_eq!(sets, [TrainingSet::Dataset(Dataset::COCOKP), TrainingSet::Dataset(mice)]);
+        let err = parse("cocokp-mice").unwrap_err().to_string();
+        assert!(err.contains("`mice` is not one of") && err.contains("wholebody"), "{err}");
     }
 
     #[test]

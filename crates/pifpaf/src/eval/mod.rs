@@ -366,13 +366,13 @@ pub fn evaluate_keypoints_file(
 
 /// Reads a COCO annotation file into hotcoco's dataset.
 pub(crate) fn read_dataset(path: &Path) -> Result<Dataset> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::limits::read(path, crate::limits::MAX_JSON_BYTES)?;
     serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
 }
 
 /// Reads a COCO results file: a JSON array of [`CocoKeypointResult`].
 pub fn read_results(path: &Path) -> Result<Vec<CocoKeypointResult>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::limits::read(path, crate::limits::MAX_JSON_BYTES)?;
     serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
 }
 

@@ -63,7 +63,7 @@ impl WholebodyEvaluator {
 /// Reads the COCO-WholeBody file `path` into hotcoco's dataset with every annotation's parts
 /// joined under `keypoints`.
 pub(crate) fn read_joined(path: &Path) -> Result<hotcoco::Dataset> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::limits::read(path, crate::limits::MAX_JSON_BYTES)?;
     let mut json: Json = serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))?;
     if let Some(annotations) = json.get_mut("annotations").and_then(Json::as_array_mut) {
         for annotation in annotations.iter_mut().filter_map(Json::as_object_mut) {

@@ -126,6 +126,7 @@ pub(super) const SPEC: DatasetSpec = DatasetSpec {
     pose: ANIMAL,
     dense_connections: None,
     frame_pairs: false,
+    eval_flag_prefix: "animal",
     training: Some(TrainingDefaults {
         module: "animal",
         module_flags: &[training::IMAGE_FLAGS],

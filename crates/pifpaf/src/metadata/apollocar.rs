@@ -406,6 +406,7 @@ pub(super) const SPEC_66: DatasetSpec = DatasetSpec {
     pose: CAR_66,
     dense_connections: None,
     frame_pairs: false,
+    eval_flag_prefix: "apollo",
     training: Some(TRAINING_66),
     evaluation: Some(EvaluationDefaults {
         annotations: "data-apollocar3d/annotations/apollo_keypoints_66_val.json",

@@ -144,6 +144,7 @@ pub(super) const SPEC: DatasetSpec = DatasetSpec {
     pose: PERSON,
     dense_connections: Some(DENSER_CONNECTIONS),
     frame_pairs: false,
+    eval_flag_prefix: "coco",
     training: Some(training::COCOKP),
     evaluation: Some(EvaluationDefaults {
         annotations: "data-mscoco/annotations/person_keypoints_val2017.json",

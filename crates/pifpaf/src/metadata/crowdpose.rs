@@ -90,6 +90,7 @@ pub(super) const SPEC: DatasetSpec = DatasetSpec {
     pose: PERSON,
     dense_connections: None,
     frame_pairs: false,
+    eval_flag_prefix: "crowdpose",
     training: Some(TrainingDefaults {
         module: "crowdpose",
         module_flags: &[&[

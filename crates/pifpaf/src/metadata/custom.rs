@@ -33,12 +33,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::{Connection, DatasetSpec, EvaluationDefaults, KeypointMetric, PoseMeta, TrainingDefaults, training};
-use crate::{Error, Result};
-
-/// The largest spec file read.
-const MAX_BYTES: u64 = 1 << 20;
-/// The most keypoints a spec may have (COCO-WholeBody has 133).
-const MAX_KEYPOINTS: usize = 1024;
+use crate::{Error, Result, limits};
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -86,11 +81,7 @@ struct Evaluation {
 /// Reads the spec file `path` (it is validated when it becomes a [`super::Dataset`]).
 pub fn read(path: &Path) -> Result<DatasetSpec> {
     let fail = |reason: String| Error::Spec { path: path.to_owned(), reason };
-    let size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
-    if size > MAX_BYTES {
-        return Err(fail(format!("{size} bytes, more than a spec's {MAX_BYTES}")));
-    }
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = limits::read_to_string(path, limits::MAX_SPEC_BYTES)?;
     let file: File = toml::from_str(&text).map_err(|e| fail(e.to_string().trim_end().replace('\n', " ")))?;
     let folder = path.parent().unwrap_or(Path::new(""));
     spec(file, folder).map_err(fail)
@@ -112,8 +103,8 @@ fn relative(folder: &Path, path: String) -> &'static str {
 
 fn spec(file: File, folder: &Path) -> std::result::Result<DatasetSpec, String> {
     let n = file.keypoints.len();
-    if n > MAX_KEYPOINTS {
-        return Err(format!("{n} keypoints, more than {MAX_KEYPOINTS}"));
+    if n > limits::MAX_SPEC_KEYPOINTS {
+        return Err(format!("{n} keypoints, more than {}", limits::MAX_SPEC_KEYPOINTS));
     }
     let name_ok = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
     if !name_ok(&file.name) {
@@ -197,6 +188,7 @@ fn spec(file: File, folder: &Path) -> std::result::Result<DatasetSpec, String> {
         pose,
         dense_connections: None,
         frame_pairs: false,
+        eval_flag_prefix: name,
         training,
         evaluation,
     })

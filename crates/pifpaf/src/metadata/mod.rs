@@ -24,7 +24,7 @@ mod posetrack;
 mod training;
 pub mod wholebody;
 
-pub use training::{MODULE_FLAGS, Rotations, TrainingDefaults};
+pub use training::{IMAGE_FLAGS, MODULE_FLAGS, Rotations, TrainingDefaults};
 
 use std::fmt;
 use std::hash::{Hash, Hasher};
@@ -135,6 +135,9 @@ pub struct DatasetSpec {
     pub dense_connections: Option<&'static [Connection]>,
     /// Whether its samples are frame pairs with a temporal (TCAF) head (PoseTrack).
     pub frame_pairs: bool,
+    /// The prefix of its data module's evaluation flags (`--coco-eval-long-edge`,
+    /// `--posetrack-eval-long-edge`: not always the module's name).
+    pub eval_flag_prefix: &'static str,
     /// How it trains; `None` where pifpaf does not train it.
     pub training: Option<TrainingDefaults>,
     /// How it is evaluated on single images; `None` where it is not (PoseTrack is evaluated

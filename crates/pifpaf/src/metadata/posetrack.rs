@@ -130,6 +130,7 @@ pub(super) const SPEC: DatasetSpec = DatasetSpec {
     pose: PERSON,
     dense_connections: Some(DENSER_CONNECTIONS),
     frame_pairs: true,
+    eval_flag_prefix: "posetrack",
     training: Some(TrainingDefaults {
         module: "posetrack2018",
         module_flags: &[&["train-annotations", "train-image-dir"]],

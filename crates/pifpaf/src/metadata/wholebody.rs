@@ -27,6 +27,7 @@ pub(super) const SPEC: DatasetSpec = DatasetSpec {
     },
     dense_connections: None,
     frame_pairs: false,
+    eval_flag_prefix: "wholebody",
     training: Some(TrainingDefaults {
         module: "wholebody",
         module_flags: &[training::IMAGE_FLAGS, &["apply-local-centrality-weights"]],

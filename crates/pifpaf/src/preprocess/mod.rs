@@ -12,6 +12,7 @@ use image::RgbImage;
 
 pub use inverse::InverseTransform;
 
+use crate::limits::MAX_IMAGE_SIDE as MAX_SIDE;
 use crate::{Error, Result};
 
 /// ImageNet channel means (openpifpaf `transforms.EVAL_TRANSFORM`).
@@ -20,8 +21,6 @@ pub const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const STD: [f32; 3] = [0.229, 0.224, 0.225];
 /// The padding colour of `CenterPadTight`.
 pub const PAD_FILL: [u8; 3] = [124, 116, 104];
-/// The largest image side accepted when decoding.
-pub const MAX_SIDE: u32 = 1 << 14;
 
 /// How the image is padded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -256,7 +255,7 @@ fn rescaled_size(w: u32, h: u32, long_edge: u32) -> (u32, u32) {
 
 /// Decodes a JPEG or PNG image file as RGB, refusing images beyond [`MAX_SIDE`] pixels a side.
 pub fn read_image(path: &Path) -> Result<RgbImage> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::limits::read(path, crate::limits::MAX_IMAGE_BYTES)?;
     decode_image(&bytes, path)
 }
 

@@ -10,7 +10,7 @@ use std::thread::JoinHandle;
 
 use serde::Deserialize;
 
-use crate::preprocess::MAX_SIDE;
+use crate::limits::MAX_IMAGE_SIDE as MAX_SIDE;
 use crate::{Error, Result};
 
 /// The programs to run: `ffmpeg` and `ffprobe` found on `PATH` by default.

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use image::RgbImage;
 
-use crate::preprocess::MAX_SIDE;
+use crate::limits::MAX_IMAGE_SIDE as MAX_SIDE;
 use crate::{Error, Result};
 
 /// How frames are laid out in the stream.

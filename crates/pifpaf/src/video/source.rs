@@ -12,7 +12,7 @@ use super::decode::{FfmpegDecoder, Input};
 use super::ffmpeg::Ffmpeg;
 use super::images::ImageSequence;
 use super::raw::{Layout, RawFrames};
-use crate::preprocess::MAX_SIDE;
+use crate::limits::MAX_IMAGE_SIDE as MAX_SIDE;
 use crate::{Error, Result};
 
 /// The frame rate of sources that carry none (image directories, standard input, raw

@@ -8,6 +8,7 @@ mod crowdpose_eval;
 mod decoder_parity;
 mod encoder_parity;
 mod encoder_roundtrip;
+mod fuzz_corpus;
 mod metadata_parity;
 mod posetrack_eval;
 mod preprocess_parity;

@@ -158,7 +158,7 @@ pub fn image_record(entry: &Entry) -> Result<ImageRecord> {
 /// image id.
 pub fn annotation(path: &Path, image_id: u64) -> Result<AnnotationRecord> {
     let fail = |reason: String| Error::dataset(path, reason);
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::limits::read_to_string(path, crate::limits::MAX_XML_BYTES)?;
     let options = roxmltree::ParsingOptions { allow_dtd: true, ..Default::default() };
     let doc =
         roxmltree::Document::parse_with_options(&text, options).map_err(|e| fail(format!("malformed XML: {e}")))?;

@@ -115,7 +115,7 @@ impl Apollo {
 /// `np.loadtxt(path, delimiter='\t', ndmin=2)` of a car file: rows of keypoint number, x, y
 /// (further columns ignored; `#` starts a comment, blank lines are skipped).
 fn read_car(path: &Path) -> Result<Vec<(usize, f64, f64)>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::limits::read_to_string(path, crate::limits::MAX_XML_BYTES)?;
     let mut rows = Vec::new();
     let mut columns = None;
     for (line_index, line) in text.lines().enumerate() {

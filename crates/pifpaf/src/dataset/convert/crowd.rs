@@ -49,10 +49,10 @@ pub(super) fn crowd_annotations(mask: &Path, image_id: u64) -> Result<Vec<Annota
 
 /// `cv2.imread(path, cv2.IMREAD_GRAYSCALE)`: libjpeg's grey output for a JPEG, luma otherwise.
 fn read_gray(path: &Path) -> Result<(usize, usize, Vec<u8>)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::limits::read(path, crate::limits::MAX_IMAGE_BYTES)?;
     let fail = |reason: String| Error::Image { path: path.to_owned(), reason };
     if crate::jpeg::is_jpeg(&bytes) {
-        return crate::jpeg::decode_gray(&bytes, crate::preprocess::MAX_SIDE).map_err(fail);
+        return crate::jpeg::decode_gray(&bytes, crate::limits::MAX_IMAGE_SIDE).map_err(fail);
     }
     let image = image::ImageReader::new(std::io::Cursor::new(&bytes))
         .with_guessed_format()

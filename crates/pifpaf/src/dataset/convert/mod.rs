@@ -132,7 +132,7 @@ pub fn write_json(path: &Path, file: &CocoFile) -> Result<()> {
 
 /// The width and height of a JPEG or PNG file, from its header (PIL's `Image.open(...).size`).
 pub fn image_size(path: &Path) -> Result<(u32, u32)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::limits::read(path, crate::limits::MAX_IMAGE_BYTES)?;
     let fail = |reason: String| Error::Image { path: path.to_owned(), reason };
     if crate::jpeg::is_jpeg(&bytes) {
         let (w, h) = crate::jpeg::size(&bytes).map_err(fail)?;
@@ -149,7 +149,7 @@ pub fn image_size(path: &Path) -> Result<(u32, u32)> {
 /// Reads a split list, one file name a line (Python's `splitlines`: `\n`, `\r\n` or `\r`, as
 /// openpifpaf's Animal-Pose lists are written); blank lines are skipped.
 fn read_list(path: &Path) -> Result<Vec<String>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::limits::read_to_string(path, crate::limits::MAX_XML_BYTES)?;
     Ok(text.split(['\n', '\r']).map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect())
 }
 

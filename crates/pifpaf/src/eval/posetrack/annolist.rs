@@ -168,7 +168,7 @@ pub struct RegionPoint {
 /// Reads one annolist file. A file without `annolist` is read as PoseTrack 2018's COCO-like
 /// layout and converted as poseval converts it ([`super::posetrack18`]).
 pub fn read_annolist(path: &Path) -> Result<Annolist> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::limits::read(path, crate::limits::MAX_JSON_BYTES)?;
     let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))?;
     if value.get("annolist").is_some() {
         serde_json::from_value(value).map_err(|e| Error::json(path, e))

@@ -1,0 +1,9 @@
+//! The `posetrack` target of `fuzz/targets.rs`.
+#![no_main]
+
+#[path = "../targets.rs"]
+mod targets;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    targets::posetrack(&targets::input_file("posetrack", data));
+});
