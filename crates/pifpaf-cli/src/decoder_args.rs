@@ -1,7 +1,7 @@
 //! The decoder's flags, named as openpifpaf's.
 
 use clap::{Args, ValueEnum};
-use pifpaf::decoder::{CifCafConfig, ConnectionMethod};
+use pifpaf::decoder::{CifCafConfig, ConnectionMethod, DecoderOptions};
 
 /// `--connection-method`.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -19,28 +19,28 @@ pub struct DecoderArgs {
     #[arg(long)]
     pub force_complete_pose: bool,
     /// CAF threshold for force-complete.
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = DecoderOptions::default().force_complete_caf_th)]
     pub force_complete_caf_th: f64,
     /// How associations become keypoints.
     #[arg(long, value_enum, default_value_t = Method::Blend)]
     pub connection_method: Method,
     /// Minimum seed score.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = DecoderOptions::default().seed_threshold)]
     pub seed_threshold: f64,
     /// Minimum mean keypoint score of a pose (default 0.15; 0 with --force-complete-pose).
     #[arg(long)]
     pub instance_threshold: Option<f64>,
     /// Minimum keypoint score (0 with --force-complete-pose).
-    #[arg(long, default_value_t = 0.15)]
+    #[arg(long, default_value_t = DecoderOptions::default().keypoint_threshold)]
     pub keypoint_threshold: f64,
     /// Minimum keypoint score relative to its source keypoint (0 with --force-complete-pose).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = DecoderOptions::default().keypoint_threshold_rel)]
     pub keypoint_threshold_rel: f64,
     /// CIF threshold of the high-resolution map.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = DecoderOptions::default().cif_th)]
     pub cif_th: f64,
     /// CAF threshold.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = DecoderOptions::default().caf_th)]
     pub caf_th: f64,
     /// Take connections in the order they are found instead of by score.
     #[arg(long)]
@@ -61,30 +61,31 @@ pub struct DecoderArgs {
 }
 
 impl DecoderArgs {
-    /// The decoder configuration these flags describe, resolved as openpifpaf's `configure`.
+    /// The options these flags set.
+    pub fn options(&self) -> DecoderOptions {
+        DecoderOptions {
+            force_complete_pose: self.force_complete_pose,
+            force_complete_caf_th: self.force_complete_caf_th,
+            connection_method: match self.connection_method {
+                Method::Blend => ConnectionMethod::Blend,
+                Method::Max => ConnectionMethod::Max,
+            },
+            seed_threshold: self.seed_threshold,
+            instance_threshold: self.instance_threshold,
+            keypoint_threshold: self.keypoint_threshold,
+            keypoint_threshold_rel: self.keypoint_threshold_rel,
+            cif_th: self.cif_th,
+            caf_th: self.caf_th,
+            greedy: self.greedy,
+            no_reverse_match: self.no_reverse_match,
+            ablation_cifseeds_nms: self.ablation_cifseeds_nms,
+            ablation_cifseeds_no_rescore: self.ablation_cifseeds_no_rescore,
+            ablation_caf_no_rescore: self.ablation_caf_no_rescore,
+        }
+    }
+
+    /// The decoder configuration these flags describe ([`DecoderOptions::config`]).
     pub fn config(&self) -> CifCafConfig {
-        let mut config = CifCafConfig::default();
-        config.cif_hr.threshold = self.cif_th;
-        config.seeds.threshold = self.seed_threshold;
-        config.seeds.nms = self.ablation_cifseeds_nms;
-        config.seeds.rescore = !self.ablation_cifseeds_no_rescore;
-        config.caf.threshold = self.caf_th;
-        config.caf.rescore = !self.ablation_caf_no_rescore;
-        config.grow.keypoint_threshold = self.keypoint_threshold;
-        config.grow.keypoint_threshold_rel = self.keypoint_threshold_rel;
-        config.nms.keypoint_threshold = self.keypoint_threshold;
-        config.grow.greedy = self.greedy;
-        config.grow.reverse_match = !self.no_reverse_match;
-        config.grow.connection_method = match self.connection_method {
-            Method::Blend => ConnectionMethod::Blend,
-            Method::Max => ConnectionMethod::Max,
-        };
-        if self.force_complete_pose {
-            config = config.with_force_complete(self.force_complete_caf_th);
-        }
-        if let Some(threshold) = self.instance_threshold {
-            config.nms.instance_threshold = threshold;
-        }
-        config
+        self.options().config()
     }
 }

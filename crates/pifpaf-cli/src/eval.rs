@@ -4,9 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use pifpaf::eval::crowdpose::evaluate_crowdpose_file;
-use pifpaf::eval::wholebody::WholebodyEvaluator;
-use pifpaf::eval::{KeypointEvalParams, evaluate_keypoints_file, read_results};
+use pifpaf::eval::{KeypointEvalParams, MetricEvaluator, read_results};
 use pifpaf::metadata::{Dataset, KeypointMetric};
 
 /// COCO keypoint AP/AR (pycocotools' 10 numbers, maxDets 20) of a results file; with
@@ -41,20 +39,8 @@ pub fn run(args: &Args) -> Result<()> {
         params.sigmas = Some(sigmas.clone());
     }
     let metric = args.dataset.evaluation().map_or(KeypointMetric::Coco, |e| e.metric);
-    let (stats, table): (Vec<f64>, String) = match metric {
-        KeypointMetric::CrowdPose => {
-            let stats = evaluate_crowdpose_file(&args.gt, &args.predictions, &params)?;
-            (stats.stats.to_vec(), stats.to_string())
-        }
-        KeypointMetric::Wholebody => {
-            let stats = WholebodyEvaluator::new(&args.gt, &params)?.evaluate(&read_results(&args.predictions)?)?;
-            (stats.stats.to_vec(), stats.to_string())
-        }
-        KeypointMetric::Coco => {
-            let stats = evaluate_keypoints_file(&args.gt, &args.predictions, &params)?;
-            (stats.stats.to_vec(), stats.to_string())
-        }
-    };
+    let scores = MetricEvaluator::new(metric, &args.gt, &params)?.evaluate(&read_results(&args.predictions)?)?;
+    let (stats, table) = (scores.stats, scores.table);
     if args.json {
         println!("{}", serde_json::json!({ "stats": stats }));
     } else {

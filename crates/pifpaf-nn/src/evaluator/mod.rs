@@ -22,9 +22,7 @@ use std::time::{Duration, Instant};
 use pifpaf::annotation::CocoKeypointResult;
 use pifpaf::dataset::coco::CocoKeypoints;
 use pifpaf::decoder::CifCafConfig;
-use pifpaf::eval::crowdpose::{CrowdPoseEvaluator, CrowdPoseStats};
-use pifpaf::eval::wholebody::WholebodyEvaluator;
-use pifpaf::eval::{KeypointEvalParams, KeypointEvaluator, KeypointStats};
+use pifpaf::eval::{KeypointEvalParams, MetricEvaluator, MetricStats};
 use pifpaf::metadata::{Dataset, KeypointMetric};
 use pifpaf::preprocess::Preprocess;
 
@@ -90,18 +88,11 @@ impl EvaluatorConfig {
     }
 }
 
-/// The metric of a dataset.
-enum Metric {
-    Coco(KeypointEvaluator),
-    CrowdPose(CrowdPoseEvaluator),
-    Wholebody(WholebodyEvaluator),
-}
-
 /// A network ready to be evaluated on a dataset's images: the predictor, the images and the
 /// metric with its ground truth.
 pub struct Evaluator {
     predictor: Predictor,
-    metric: Metric,
+    metric: MetricEvaluator,
     /// The images evaluated: their ids and files.
     image_ids: Vec<u64>,
     paths: Vec<PathBuf>,
@@ -153,15 +144,11 @@ impl Evaluator {
         let paths = images.iter().map(|image| config.image_dir.join(&image.file_name)).collect();
         let params = KeypointEvalParams { image_ids: Some(image_ids.clone()), ..KeypointEvalParams::default() }
             .with_f32_sigmas(pose.sigmas);
-        let metric = match config.dataset.evaluation().map_or(KeypointMetric::Coco, |e| e.metric) {
-            KeypointMetric::Coco => Metric::Coco(KeypointEvaluator::new(annotations, &params)?),
-            KeypointMetric::CrowdPose => Metric::CrowdPose(CrowdPoseEvaluator::new(annotations, &params)?),
-            // openpifpaf's WholebodyMetric scores every image of the file
-            KeypointMetric::Wholebody => Metric::Wholebody(WholebodyEvaluator::new(
-                annotations,
-                &KeypointEvalParams { image_ids: None, ..params },
-            )?),
-        };
+        let metric = MetricEvaluator::new(
+            config.dataset.evaluation().map_or(KeypointMetric::Coco, |e| e.metric),
+            annotations,
+            &params,
+        )?;
         let decoder = network.decoder(config.decoder.clone(), config.dense_connections)?;
         let padding = Preprocess::padding(config.long_edge, config.batch_size)?;
         let preprocess = Preprocess::eval(config.long_edge, padding)?;
@@ -200,20 +187,8 @@ impl Evaluator {
             progress(done + 1, self.paths.len());
         }
         let total_time = started.elapsed();
-        let (stats, names, table) = match &self.metric {
-            Metric::Coco(metric) => {
-                let stats = metric.evaluate(&results)?;
-                (stats.stats.to_vec(), KeypointStats::NAMES.to_vec(), stats.to_string())
-            }
-            Metric::Wholebody(metric) => {
-                let stats = metric.evaluate(&results)?;
-                (stats.stats.to_vec(), KeypointStats::NAMES.to_vec(), stats.to_string())
-            }
-            Metric::CrowdPose(metric) => {
-                let stats = metric.evaluate(&results)?;
-                (stats.stats.to_vec(), CrowdPoseStats::NAMES.to_vec(), stats.to_string())
-            }
-        };
+        let MetricStats { stats, names, table } = self.metric.evaluate(&results)?;
+        let names = names.to_vec();
         let n_images = self.paths.len();
         Ok(Evaluated { stats, names, table, results, n_images, nn_time, decoder_time, total_time })
     }

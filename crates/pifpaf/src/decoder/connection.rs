@@ -3,8 +3,10 @@
 
 use super::caf_scored::Association;
 
-/// How the associations near a source keypoint become the target keypoint.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// How the associations near a source keypoint become the target keypoint (`blend` or `max`,
+/// as openpifpaf's `--connection-method`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum ConnectionMethod {
     /// The best association, blended with the second best when that one is close and strong
     /// (the reference default).

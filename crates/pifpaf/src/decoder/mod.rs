@@ -14,6 +14,7 @@ pub mod frontier;
 mod introsort;
 pub mod nms;
 pub mod occupancy;
+mod options;
 
 use ndarray::ArrayView4;
 use rayon::prelude::*;
@@ -31,6 +32,7 @@ use connection::Joint;
 use frontier::{GrowConfig, Grower};
 use nms::NmsConfig;
 use occupancy::Occupancy;
+pub use options::DecoderOptions;
 
 /// Every setting of the decoder, with openpifpaf's defaults.
 #[derive(Debug, Clone, PartialEq)]
@@ -204,6 +206,16 @@ impl CifCaf {
     /// The settings in use.
     pub fn config(&self) -> &CifCafConfig {
         &self.config
+    }
+
+    /// The CIF head read: the poses' keypoint names, sigmas and score weights.
+    pub fn cif(&self) -> &CifMeta {
+        &self.cif
+    }
+
+    /// The connections the poses are grown along, 0-based, every CAF head's in order.
+    pub fn skeleton(&self) -> &[Connection] {
+        &self.skeleton
     }
 
     /// The poses in `cif` and `cafs` (one array per CAF head, in the order given to

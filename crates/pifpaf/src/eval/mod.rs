@@ -22,8 +22,11 @@
 
 pub mod apollo;
 pub mod crowdpose;
+mod metric;
 pub mod posetrack;
 pub mod wholebody;
+
+pub use metric::{MetricEvaluator, MetricStats};
 
 use std::collections::HashSet;
 use std::fmt;
