@@ -4,6 +4,10 @@ program written for ``openpifpaf.Predictor`` run with ``import pifpaf_rs as open
 
   REF/bin/python reference/bench_python.py [--checkpoint C] [--images N] [--rounds 3]
 
+The checkpoint defaults to the detector fixture (a ShuffleNetV2K16 whose heads were fitted to
+six coco-mini images, so that there are poses to compare), the images to those six and the
+first coco-mini val images, at their own size (``long_edge`` None, openpifpaf's default).
+
 Both sides get 2 threads (torch's, rayon's). Each measurement runs the sides alternately
 ``--rounds`` times and keeps each side's fastest; the ratio is openpifpaf's time over ours.
 """
@@ -73,15 +77,19 @@ def openpifpaf_decoder(parser):
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument('--checkpoint',
-                        default=os.path.join(SHARED, 'reference/fixtures/network/shufflenetv2k16/shufflenetv2k16.pkl'))
-    parser.add_argument('--images', type=int, default=10)
+                        default=os.path.join(SHARED, 'reference/fixtures/detector/shufflenetv2k16-detector.pkl'))
+    parser.add_argument('--images', type=int, default=10,
+                        help="images: the detector fixture's six, then coco-mini val images")
     parser.add_argument('--rounds', type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(2)
     os.environ.setdefault('RAYON_NUM_THREADS', '2')
     torch.ops.openpifpaf.set_quiet(True)
 
-    paths = sorted(glob.glob(os.path.join(SHARED, 'data/coco-mini/val2017/*.jpg')))[:args.images]
+    with open(os.path.join(SHARED, 'reference/fixtures/detector/meta.json')) as f:
+        ids = json.load(f)['ids']
+    paths = [os.path.join(SHARED, f'data/coco-mini/train2017/{i:012}.jpg') for i in ids]
+    paths = (paths + sorted(glob.glob(os.path.join(SHARED, 'data/coco-mini/val2017/*.jpg'))))[:args.images]
     arrays = [np.asarray(PIL.Image.open(p).convert('RGB')) for p in paths]
 
     # parity: one program, both imports

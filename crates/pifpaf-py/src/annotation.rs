@@ -4,8 +4,8 @@
 
 use std::sync::Arc;
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
-use pifpaf::annotation::{Annotation, Keypoint, keypoint_box};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pifpaf::annotation::{Annotation, InstanceScore, Keypoint, keypoint_box};
 use pifpaf::decoder::CifCaf;
 use pifpaf::video::TrackedPoseJson;
 use pyo3::exceptions::PyValueError;
@@ -20,6 +20,8 @@ pub struct PoseInfo {
     skeleton: Vec<(usize, usize)>,
     sigmas: Vec<f32>,
     score_weights: Vec<f32>,
+    /// The category names, where given (openpifpaf's `categories`).
+    categories: Option<Vec<String>>,
 }
 
 impl PoseInfo {
@@ -31,6 +33,7 @@ impl PoseInfo {
             skeleton: decoder.skeleton().iter().map(|&(a, b)| (a + 1, b + 1)).collect(),
             sigmas: cif.sigmas.clone(),
             score_weights: cif.score_weights.clone(),
+            categories: None,
         })
     }
 }
@@ -98,6 +101,75 @@ impl PyAnnotation {
 
 #[pymethods]
 impl PyAnnotation {
+    /// An empty pose of `keypoints` (names) connected by `skeleton` (1-based pairs), as
+    /// openpifpaf's `Annotation(keypoints, skeleton, sigmas=None, *, score_weights=None)`:
+    /// zero data and joint scales, score 0; fill it with `set`.
+    #[new]
+    #[pyo3(signature = (keypoints, skeleton, sigmas = None, *, categories = None, score_weights = None))]
+    fn py_new(
+        py: Python<'_>,
+        keypoints: Vec<String>,
+        skeleton: Vec<(usize, usize)>,
+        sigmas: Option<Vec<f32>>,
+        categories: Option<Vec<String>>,
+        score_weights: Option<Vec<f32>>,
+    ) -> PyResult<Self> {
+        let n = keypoints.len();
+        if let Some(&(a, b)) = skeleton.iter().find(|&&(a, b)| a == 0 || b == 0 || a > n || b > n) {
+            return Err(PyValueError::new_err(format!("skeleton: ({a}, {b}) is not a 1-based pair of {n} keypoints")));
+        }
+        let lengths =
+            [("sigmas", sigmas.as_ref().map(Vec::len)), ("score_weights", score_weights.as_ref().map(Vec::len))];
+        if let Some((what, Some(len))) = lengths.into_iter().find(|(_, len)| len.is_some_and(|len| len != n)) {
+            return Err(PyValueError::new_err(format!("{what}: {len} values for {n} keypoints")));
+        }
+        let pose = Arc::new(PoseInfo {
+            categories,
+            sigmas: sigmas.unwrap_or_default(),
+            score_weights: score_weights.unwrap_or_else(|| vec![1.0; n]),
+            keypoints,
+            skeleton,
+        });
+        let empty = Annotation { keypoints: vec![Keypoint::default(); n], score: 0.0, category_id: 1 };
+        Ok(Self::new(py, &empty, &pose, None))
+    }
+
+    /// Sets the pose's `data` (K x 3), its `joint_scales` (K; zeros when not given), category
+    /// and score (openpifpaf's `fixed_score`; without it, the score of `data` under the score
+    /// weights); returns the annotation, as openpifpaf's `Annotation.set`.
+    #[pyo3(signature = (data, joint_scales = None, *, category_id = 1, fixed_score = None))]
+    fn set<'py>(
+        mut slf: PyRefMut<'py, Self>,
+        data: PyReadonlyArray2<'py, f32>,
+        joint_scales: Option<PyReadonlyArray1<'py, f32>>,
+        category_id: u32,
+        fixed_score: Option<f64>,
+    ) -> PyResult<PyRefMut<'py, Self>> {
+        let py = slf.py();
+        let n = slf.pose.keypoints.len();
+        if data.shape() != [n, 3] {
+            return Err(PyValueError::new_err(format!("data: shape {:?}, expected ({n}, 3)", data.shape())));
+        }
+        let scales = match joint_scales {
+            Some(scales) if scales.shape() != [n] => {
+                return Err(PyValueError::new_err(format!(
+                    "joint_scales: shape {:?}, expected ({n},)",
+                    scales.shape()
+                )));
+            }
+            Some(scales) => scales.as_array().to_owned(),
+            None => ndarray::Array1::zeros(n),
+        };
+        slf.data = PyArray2::from_owned_array(py, data.as_array().to_owned()).unbind();
+        slf.joint_scales = PyArray1::from_owned_array(py, scales).unbind();
+        slf.category_id = category_id;
+        slf.score = match fixed_score {
+            Some(score) => score,
+            None => f64::from(InstanceScore::new(&slf.pose.score_weights).score(&slf.annotation(py)?.keypoints)),
+        };
+        Ok(slf)
+    }
+
     /// The keypoints' names, in the order of `data`'s rows.
     #[getter]
     fn keypoints(&self) -> Vec<String> {
@@ -108,6 +180,13 @@ impl PyAnnotation {
     #[getter]
     fn skeleton(&self) -> Vec<(usize, usize)> {
         self.pose.skeleton.clone()
+    }
+
+    /// The name of the category, where the annotation was made with `categories`.
+    #[getter]
+    fn category(&self) -> Option<String> {
+        let index = (self.category_id as usize).checked_sub(1)?;
+        self.pose.categories.as_ref()?.get(index).cloned()
     }
 
     /// The keypoints' OKS sigmas.

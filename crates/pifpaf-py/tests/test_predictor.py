@@ -109,3 +109,19 @@ def test_decoder_options_are_keyword_arguments(images):
     strict = pifpaf_rs.Predictor(checkpoint=DETECTOR, long_edge=321, seed_threshold=0.9, instance_threshold=0.5)
     expected = cli_predictions(images[:1], '--long-edge', '321', '--seed-threshold', '0.9', '--instance-threshold', '0.5')
     assert [a.json_data() for a in strict.image(images[0])[0]] == expected[0]
+
+
+def test_an_annotation_made_and_set_as_in_openpifpaf():
+    keypoints = ['a', 'b', 'c']
+    ann = pifpaf_rs.Annotation(keypoints, [(1, 2), (2, 3)], categories=['thing'], score_weights=[3.0, 1.0, 1.0])
+    assert ann.data.shape == (3, 3) and not ann.data.any() and ann.score == 0.0
+    data = np.array([[1.0, 2.0, 0.9], [3.0, 4.0, 0.5], [0.0, 0.0, 0.0]], dtype=np.float32)
+    same = ann.set(data, np.array([1.0, 1.0, 0.0], dtype=np.float32))
+    assert same is ann and ann.category == 'thing'
+    assert ann.score == pytest.approx(0.6 * 0.9 + 0.2 * 0.5)
+    assert ann.json_data()['bbox'] == [0.0, 1.0, 4.0, 4.0]
+    assert ann.set(data, fixed_score=0.25).score == 0.25
+    with pytest.raises(ValueError, match='1-based'):
+        pifpaf_rs.Annotation(keypoints, [(0, 1)])
+    with pytest.raises(ValueError, match='data'):
+        ann.set(np.zeros((2, 3), dtype=np.float32))

@@ -20,6 +20,13 @@ class Annotation:
     score: float
     category_id: int
     id_: Optional[int]
+    def __init__(self, keypoints: Sequence[str], skeleton: Sequence[Tuple[int, int]],
+                 sigmas: Optional[Sequence[float]] = None, *, categories: Optional[Sequence[str]] = None,
+                 score_weights: Optional[Sequence[float]] = None) -> None: ...
+    def set(self, data: npt.NDArray[np.float32], joint_scales: Optional[npt.NDArray[np.float32]] = None, *,
+            category_id: int = 1, fixed_score: Optional[float] = None) -> Annotation: ...
+    @property
+    def category(self) -> Optional[str]: ...
     @property
     def keypoints(self) -> list[str]: ...
     @property
