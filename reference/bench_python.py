@@ -6,7 +6,8 @@ program written for ``openpifpaf.Predictor`` run with ``import pifpaf_rs as open
 
 The checkpoint defaults to the detector fixture (a ShuffleNetV2K16 whose heads were fitted to
 six coco-mini images, so that there are poses to compare), the images to those six and the
-first coco-mini val images, at their own size (``long_edge`` None, openpifpaf's default).
+first coco-mini val images; the parity at long edge 321, the timing at the images' own size
+(``long_edge`` None, openpifpaf's default).
 
 Both sides get 2 threads (torch's, rayon's). Each measurement runs the sides alternately
 ``--rounds`` times and keeps each side's fastest; the ratio is openpifpaf's time over ours.
@@ -31,9 +32,11 @@ SHARED = os.path.join(HERE, '..', '..', 'shared')
 
 
 def program(module, checkpoint, arrays):
-    """What an openpifpaf user writes: a predictor and its annotations' JSON."""
-    module.Predictor.long_edge = None
+    """What an openpifpaf user writes: a predictor configured by its class attributes (at the
+    detector fixture's long edge, 321) and its annotations' JSON."""
+    module.Predictor.long_edge = 321
     predictor = module.Predictor(checkpoint=checkpoint)
+    module.Predictor.long_edge = None
     out = []
     for array in arrays:
         predictions, _, meta = predictor.numpy_image(array)
