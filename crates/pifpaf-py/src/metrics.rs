@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use pifpaf::annotation::CocoKeypointResult;
 use pifpaf::eval::{KeypointEvalParams, MetricEvaluator, read_results};
-use pifpaf::metadata::KeypointMetric;
+use pifpaf::metadata::{Dataset, KeypointMetric};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -23,17 +23,20 @@ fn results(py: Python<'_>, predictions: &Bound<'_, PyAny>) -> PyResult<Vec<CocoK
     serde_json::from_str(&text).map_err(|e| PyValueError::new_err(format!("predictions: {e}")))
 }
 
+/// Scores `predictions` with `dataset`'s metric and sigmas (`sigmas` in their place where given),
+/// as `pifpaf eval-coco --dataset`.
 fn evaluate<'py>(
     py: Python<'py>,
-    metric: KeypointMetric,
+    dataset: Dataset,
     gt: PathBuf,
     predictions: &Bound<'py, PyAny>,
     sigmas: Option<Vec<f64>>,
     image_ids: Option<Vec<u64>>,
-    default_sigmas: &[f32],
 ) -> PyResult<Bound<'py, PyDict>> {
     let results = results(py, predictions)?;
-    let mut params = KeypointEvalParams { image_ids, ..KeypointEvalParams::default() }.with_f32_sigmas(default_sigmas);
+    let metric = dataset.evaluation().map_or(KeypointMetric::Coco, |e| e.metric);
+    let mut params =
+        KeypointEvalParams { image_ids, ..KeypointEvalParams::default() }.with_f32_sigmas(dataset.pose().sigmas);
     if sigmas.is_some() {
         params.sigmas = sigmas;
     }
@@ -57,8 +60,7 @@ pub fn eval_coco<'py>(
     sigmas: Option<Vec<f64>>,
     image_ids: Option<Vec<u64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let sigmas_of = pifpaf::metadata::Dataset::COCOKP.pose().sigmas;
-    evaluate(py, KeypointMetric::Coco, gt, predictions, sigmas, image_ids, sigmas_of)
+    evaluate(py, Dataset::COCOKP, gt, predictions, sigmas, image_ids)
 }
 
 /// CrowdPose's AP/AR (xtcocotools' `keypoints_crowd`): `{"AP", "AP50", "AP75", "AR", "AR50",
@@ -71,8 +73,7 @@ pub fn eval_crowdpose<'py>(
     predictions: &Bound<'py, PyAny>,
     image_ids: Option<Vec<u64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let sigmas = pifpaf::metadata::Dataset::CROWDPOSE.pose().sigmas;
-    evaluate(py, KeypointMetric::CrowdPose, gt, predictions, None, image_ids, sigmas)
+    evaluate(py, Dataset::CROWDPOSE, gt, predictions, None, image_ids)
 }
 
 /// COCO-WholeBody's AP/AR over its 133 keypoints (openpifpaf's `WholebodyMetric`; every image
@@ -83,6 +84,5 @@ pub fn eval_wholebody<'py>(
     gt: PathBuf,
     predictions: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let sigmas = pifpaf::metadata::Dataset::WHOLEBODY.pose().sigmas;
-    evaluate(py, KeypointMetric::Wholebody, gt, predictions, None, None, sigmas)
+    evaluate(py, Dataset::WHOLEBODY, gt, predictions, None, None)
 }
