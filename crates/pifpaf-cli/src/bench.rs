@@ -25,6 +25,9 @@ pub enum Command {
     /// Median time to load networks for inference, each file in turn, with the ratio to the
     /// first (e.g. a .pkl and its `pifpaf convert` .safetensors).
     Load(LoadBench),
+    /// A load test of a running `pifpaf serve`: concurrent clients posting images, latency
+    /// percentiles, throughput, errors and lost responses, the server's memory over a soak.
+    Serve(crate::load::ServeBench),
 }
 
 #[derive(Debug, clap::Args)]
@@ -163,6 +166,7 @@ pub fn run(command: &Command) -> Result<()> {
         Command::Forward(bench) => forward(bench),
         Command::TrainStep(bench) => train_step(bench),
         Command::Load(bench) => load(bench),
+        Command::Serve(bench) => crate::load::run(bench),
     }
 }
 

@@ -16,9 +16,11 @@ mod eval_apollo;
 mod eval_posetrack;
 mod evaluate;
 mod fields;
+mod load;
 mod network;
 mod plot_log;
 mod predict;
+mod serve;
 mod train;
 mod train_data;
 mod video;
@@ -57,6 +59,8 @@ enum Command {
     Encode(encode::Args),
     /// Track the poses in a video or image sequence, online (openpifpaf.video with tracking).
     Video(Box<video::Args>),
+    /// Serve poses and tracks over HTTP and WebSocket, with a page (openpifpafwebdemo's API too).
+    Serve(Box<serve::Args>),
     /// Train a network on a keypoint dataset (openpifpaf's recipe and flags).
     Train(Box<train::Args>),
     /// Plot the loss curves of training logs to a PNG (openpifpaf.logs).
@@ -140,6 +144,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run(&args, cli.quiet),
         Command::PlotLog(args) => plot_log::run(&args),
         Command::Video(args) => video::run(&args, cli.quiet),
+        Command::Serve(args) => serve::run(&args, cli.quiet),
         Command::Eval(args) => evaluate::run(&args, cli.quiet),
         Command::EvalCoco(args) => eval::run(&args),
         Command::EvalPosetrack(args) => eval_posetrack::run(&args),

@@ -104,24 +104,44 @@ impl Annotation {
         keypoint_box(&self.keypoints)
     }
 
-    /// openpifpaf's JSON: coordinates rounded to two digits, visible confidences at least 0.01
-    /// (so that rounding keeps them visible), the score rounded to three digits and at least
-    /// 0.001.
+    /// openpifpaf's JSON (`json_data()`): coordinates rounded to two digits, visible
+    /// confidences at least 0.01 (so that rounding keeps them visible), the score rounded to
+    /// three digits and at least 0.001.
     pub fn to_json(&self) -> AnnotationJson {
+        self.json_data(2)
+    }
+
+    /// openpifpaf's `json_data(coordinate_digits)`: [`Annotation::to_json`] with keypoints
+    /// (confidences included) and box rounded to `coordinate_digits` digits, as
+    /// openpifpafwebdemo writes its normalized poses with 5.
+    pub fn json_data(&self, coordinate_digits: i32) -> AnnotationJson {
+        let around = |v: f32| crate::numpy::around(f64::from(v), coordinate_digits);
         let keypoints = self
             .keypoints
             .iter()
             .flat_map(|k| {
                 let c = if k.confidence > 0.0 { k.confidence.max(0.01) } else { k.confidence };
-                [k.x, k.y, c].map(|v| crate::numpy::around(f64::from(v), 2))
+                [k.x, k.y, c].map(around)
             })
             .collect();
         AnnotationJson {
             keypoints,
-            bbox: self.bbox().map(|v| crate::numpy::around(f64::from(v), 2)),
+            bbox: self.bbox().map(around),
             score: crate::numpy::around(f64::from(self.score), 3).max(0.001),
             category_id: self.category_id,
         }
+    }
+
+    /// This pose with `x` scaled by `sx`, `y` by `sy` and the joint scales by their mean
+    /// (openpifpaf `Annotation.rescale((sx, sy))`, in single precision as its arrays).
+    pub fn rescaled(&self, [sx, sy]: [f64; 2]) -> Annotation {
+        let scale = (0.5 * (sx + sy)) as f32;
+        let keypoints = self
+            .keypoints
+            .iter()
+            .map(|k| Keypoint { x: k.x * sx as f32, y: k.y * sy as f32, scale: k.scale * scale, ..*k })
+            .collect();
+        Annotation { keypoints, ..self.clone() }
     }
 
     /// This pose in the COCO results format, rounded as in [`Annotation::to_json`].
@@ -167,5 +187,20 @@ mod tests {
         assert!(text.starts_with(r#"{"keypoints":[1.23,5.68,0.01,"#), "{text}");
         let result = serde_json::to_string(&ann.to_coco_result(7)).unwrap();
         assert!(result.starts_with(r#"{"image_id":7,"category_id":1,"keypoints":[1.23,5.68,0.01,"#), "{result}");
+    }
+
+    #[test]
+    fn rescaled_json_data_is_openpifpafwebdemos() {
+        let ann = Annotation {
+            keypoints: vec![keypoint(320.0, 211.0, 0.8, 10.0), keypoint(0.0, 0.0, 0.0, 0.0)],
+            score: 0.5,
+            category_id: 1,
+        };
+        // openpifpaf: ann.rescale((1 / 640, 1 / 422)).json_data(coordinate_digits=5)
+        let json = ann.rescaled([1.0 / 640.0, 1.0 / 422.0]).json_data(5);
+        assert_eq!(json.keypoints, vec![0.5, 0.5, 0.8, 0.0, 0.0, 0.0]);
+        let scale = 10.0 * 0.5 * (1.0 / 640.0 + 1.0 / 422.0);
+        assert!((json.bbox[2] - 2.0 * scale).abs() < 1e-5, "{:?}", json.bbox);
+        assert_eq!(ann.json_data(2), ann.to_json());
     }
 }

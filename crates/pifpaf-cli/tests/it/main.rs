@@ -8,6 +8,7 @@ mod download;
 mod encode;
 mod evaluate;
 mod predict;
+mod serve;
 mod train;
 mod video;
 #[cfg(feature = "vulkan")]

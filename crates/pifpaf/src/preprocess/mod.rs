@@ -278,6 +278,20 @@ pub fn decode_image(bytes: &[u8], name: &Path) -> Result<RgbImage> {
     Ok(reader.decode().map_err(|e| fail(e.to_string()))?.into_rgb8())
 }
 
+/// The width and height of an encoded image held in memory, from its header alone (nothing
+/// decoded), so that a server can refuse an image too large before decoding it; `name` is used
+/// in errors.
+pub fn image_size(bytes: &[u8], name: &Path) -> Result<(u32, u32)> {
+    let fail = |reason: String| Error::Image { path: name.to_owned(), reason };
+    if crate::jpeg::is_jpeg(bytes) {
+        let (w, h) = crate::jpeg::size(bytes).map_err(fail)?;
+        return Ok((u32::try_from(w).unwrap_or(u32::MAX), u32::try_from(h).unwrap_or(u32::MAX)));
+    }
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes));
+    let reader = reader.with_guessed_format().map_err(|e| fail(e.to_string()))?;
+    reader.into_dimensions().map_err(|e| fail(e.to_string()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -319,6 +333,8 @@ mod tests {
         image.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
         assert_eq!(decode_image(&png, name).unwrap(), image);
         assert!(decode_image(&png[..png.len() / 2], name).is_err());
+        assert_eq!(image_size(&png, name).unwrap(), (32, 24));
+        assert!(image_size(b"hello", name).is_err());
     }
 
     #[test]
