@@ -5,9 +5,9 @@
 # a soak of SOAK_S seconds with the server's RSS sampled every second (goal: flat) and every
 # response counted (goal: no errors, nothing lost). Needs no reference environment.
 #
-#   [CLIENTS=4] [REQUESTS=80] [SOAK_S=180] [LONG_EDGE=321] reference/bench_serve.sh [CHECKPOINT] [IMAGE...]
+#   [CLIENTS=4] [REQUESTS=80] [SOAK_S=180] [LONG_EDGE=321] [PIFPAF=BINARY] reference/bench_serve.sh [CHECKPOINT] [IMAGE...]
 # CHECKPOINT defaults to the shufflenetv2k16 network fixture, the images to the first 20 of
-# ../shared/data/coco-mini/val2017.
+# ../shared/data/coco-mini/val2017; the binary to the release build (built here).
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(dirname "$here")
@@ -19,8 +19,11 @@ clients=${CLIENTS:-4}
 requests=${REQUESTS:-80}
 soak=${SOAK_S:-180}
 long_edge=${LONG_EDGE:-321}
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli
-pifpaf=$root/target/release/pifpaf
+pifpaf=${PIFPAF:-}
+if [ -z "$pifpaf" ]; then
+    cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli
+    pifpaf=$root/target/release/pifpaf
+fi
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-2}
 
 # sequential: the images once over (warm-up), then timed, one image at a time
