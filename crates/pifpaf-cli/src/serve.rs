@@ -42,7 +42,8 @@ pub struct Args {
     /// How long the first image of a batch waits for others, in milliseconds.
     #[arg(long, default_value_t = BatchConfig::default().max_wait.as_millis() as u64)]
     max_wait_ms: u64,
-    /// The most images waiting for the network; beyond, requests get 503 and Retry-After.
+    /// The most image requests in progress at once (read, decoded, waiting for or in the
+    /// network); beyond, 503 and Retry-After before the body is read.
     #[arg(long, default_value_t = BatchConfig::default().queue_size)]
     queue_size: usize,
     /// The largest request body or stream frame, in bytes (413 beyond).

@@ -3,8 +3,8 @@
 //! One thread owns the network's batches. It takes the oldest waiting image, then waits up to
 //! `max_wait` after that image arrived for others of the same input size, up to `max_batch`
 //! of them (images of other sizes wait for a batch of their own), and runs them as one
-//! batch. The queue is bounded: [`Batcher::submit`] refuses an image once `queue_size` wait,
-//! so memory stays bounded under any load. An image whose request went away (a timeout, a
+//! batch. The queue is bounded by the server's admission of requests (`queue_size` at once,
+//! [`crate::Service`]), so memory stays bounded under any load. An image whose request went away (a timeout, a
 //! closed connection) is dropped before it runs. A network that fails or panics fails its
 //! batch's requests only; the thread goes on.
 
@@ -30,14 +30,15 @@ pub struct BatchConfig {
     pub max_batch: usize,
     /// How long the first image of a batch waits for others (`--max-wait-ms`).
     pub max_wait: Duration,
-    /// The most images waiting for the network (`--queue-size`); beyond, requests are refused
-    /// with 503.
+    /// The most image requests in progress at once (`--queue-size`): their bodies read,
+    /// decoded, waiting for or in the network, or decoded to poses; beyond, requests are
+    /// refused with 503 before their bodies are read.
     pub queue_size: usize,
 }
 
 impl Default for BatchConfig {
     fn default() -> Self {
-        Self { max_batch: 4, max_wait: Duration::from_millis(10), queue_size: 64 }
+        Self { max_batch: 4, max_wait: Duration::from_millis(10), queue_size: 32 }
     }
 }
 
@@ -55,7 +56,6 @@ struct Job {
 pub(crate) struct Batcher {
     sender: mpsc::Sender<Job>,
     waiting: Arc<AtomicUsize>,
-    queue_size: usize,
 }
 
 impl Batcher {
@@ -65,17 +65,12 @@ impl Batcher {
         let waiting = Arc::new(AtomicUsize::new(0));
         let thread = BatchThread { network, config, metrics, receiver, waiting: Arc::clone(&waiting) };
         std::thread::Builder::new().name("pifpaf-batcher".into()).spawn(move || thread.run())?;
-        Ok(Self { sender, waiting, queue_size: config.queue_size })
+        Ok(Self { sender, waiting })
     }
 
-    /// Queues one preprocessed image; its fields come through the receiver. A full queue is
-    /// [`ApiError::QueueFull`].
+    /// Queues one preprocessed image; its fields come through the receiver.
     pub fn submit(&self, input: Prepared) -> Result<oneshot::Receiver<FieldsResult>, ApiError> {
-        let waiting = self.waiting.fetch_add(1, Ordering::SeqCst);
-        if waiting >= self.queue_size {
-            self.waiting.fetch_sub(1, Ordering::SeqCst);
-            return Err(ApiError::QueueFull { waiting });
-        }
+        self.waiting.fetch_add(1, Ordering::SeqCst);
         let (reply, receiver) = oneshot::channel();
         let job = Job { input, reply, arrived: Instant::now() };
         if self.sender.send(job).is_err() {

@@ -32,11 +32,11 @@ pub enum ApiError {
     /// 413: a body beyond `--max-body-bytes`, an image beyond the pixel limits.
     #[error("{0}")]
     TooLarge(String),
-    /// 503 with `Retry-After`: the queue of requests waiting for the network is full.
-    #[error("{waiting} requests are waiting for the network, as many as the queue holds; retry later")]
+    /// 503 with `Retry-After`: as many image requests are in progress as the queue holds.
+    #[error("{in_progress} requests are in progress, as many as the queue holds; retry later")]
     QueueFull {
-        /// The requests waiting.
-        waiting: usize,
+        /// The requests in progress.
+        in_progress: usize,
     },
     /// 503 with `Retry-After`: as many streams are open as the server takes.
     #[error("{open} streams are open, as many as the server takes; retry later")]
@@ -98,7 +98,7 @@ mod tests {
 
     #[test]
     fn errors_are_json_with_their_status() {
-        let response = ApiError::QueueFull { waiting: 3 }.into_response();
+        let response = ApiError::QueueFull { in_progress: 3 }.into_response();
         assert_eq!(response.status(), StatusCode::SERVICE_UNAVAILABLE);
         assert_eq!(response.headers()[header::RETRY_AFTER], "1");
         assert_eq!(response.headers()[header::CONTENT_TYPE], "application/json");

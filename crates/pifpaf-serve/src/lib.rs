@@ -54,7 +54,7 @@ use pifpaf::image::RgbImage;
 use pifpaf::preprocess::{Preprocess, decode_image, image_size};
 use pifpaf_nn::tracker::TrackerConfig;
 use pifpaf_nn::{Network, PoseDecoder};
-use tokio::sync::watch;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::cors::{Any, CorsLayer};
 
@@ -135,6 +135,8 @@ struct State {
     batcher: Batcher,
     metrics: Arc<Metrics>,
     meta: serde_json::Value,
+    /// One permit per image request in progress (`queue_size`).
+    admission: Arc<Semaphore>,
     shutdown: watch::Sender<bool>,
     streams: AtomicUsize,
 }
@@ -164,17 +166,9 @@ impl Service {
         let batcher = Batcher::start(network.clone(), batching, Arc::clone(&metrics))
             .map_err(|e| Error::Config { what: "the network's thread", reason: e.to_string() })?;
         let (shutdown, _) = watch::channel(false);
-        let state = State {
-            network,
-            config,
-            defaults,
-            decoder,
-            batcher,
-            metrics,
-            meta,
-            shutdown,
-            streams: AtomicUsize::new(0),
-        };
+        let admission = Arc::new(Semaphore::new(batching.queue_size));
+        let streams = AtomicUsize::new(0);
+        let state = State { network, config, defaults, decoder, batcher, metrics, meta, admission, shutdown, streams };
         Ok(Self { state: Arc::new(state) })
     }
 
@@ -307,6 +301,14 @@ struct Predicted {
 }
 
 impl State {
+    /// Admits one image request, before its body is read: a place among the `queue_size`
+    /// requests in progress, given back when dropped; [`ApiError::QueueFull`] when there is
+    /// none.
+    fn admit(&self) -> Result<OwnedSemaphorePermit, ApiError> {
+        let in_progress = self.config.batching.queue_size;
+        Arc::clone(&self.admission).try_acquire_owned().map_err(|_| ApiError::QueueFull { in_progress })
+    }
+
     /// A request's options from its query (the names in `ignored` skipped), checked before its
     /// body is read.
     fn options(&self, query: predict::Pairs, ignored: &[&str]) -> Result<RequestOptions, ApiError> {
@@ -373,5 +375,30 @@ async fn blocking<T: Send + 'static>(
             Ok(panic) => format!("a worker failed: {}", batcher::panic_message(&*panic)),
             Err(error) => format!("a worker failed: {error}"),
         })),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panicking_worker_is_an_internal_error() {
+        let runtime = tokio::runtime::Builder::new_current_thread().build().unwrap();
+        let outcome = runtime.block_on(blocking::<()>(|| panic!("a broken field")));
+        assert_eq!(outcome, Err(ApiError::Internal("a worker failed: a broken field".into())));
+        assert_eq!(runtime.block_on(blocking(|| Ok(3))), Ok(3));
+    }
+
+    #[test]
+    fn images_beyond_the_limits_are_refused_from_their_header() {
+        let limits = Limits { max_image_pixels: 100, max_image_side: 20, ..Limits::default() };
+        let mut png = Vec::new();
+        let image = RgbImage::from_pixel(12, 9, pifpaf::image::Rgb([1, 2, 3]));
+        image.write_to(&mut std::io::Cursor::new(&mut png), pifpaf::image::ImageFormat::Png).unwrap();
+        assert!(matches!(decode_checked(&png, &limits), Err(ApiError::TooLarge(m)) if m.contains("12x9")));
+        assert_eq!(decode_checked(&png, &Limits::default()).unwrap(), image);
+        assert!(matches!(decode_checked(b"", &limits), Err(ApiError::BadRequest(_))));
+        assert!(check_long_edge(Some(21), &limits).is_err() && check_long_edge(Some(20), &limits).is_ok());
     }
 }

@@ -39,14 +39,11 @@ pub(crate) struct KeypointSet {
 pub(crate) async fn process(
     State(state): State<Arc<ServerState>>,
     query: Pairs,
-    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
+    request: Request,
 ) -> Result<Json<Vec<KeypointSet>>, ApiError> {
     let options = state.options(query, WEBDEMO_PARAMETERS)?;
-    let body = body.map_err(|e| match e.status() {
-        axum::http::StatusCode::PAYLOAD_TOO_LARGE => ApiError::TooLarge(format!("request body: {}", e.body_text())),
-        _ => ApiError::BadRequest(format!("request body: {}", e.body_text())),
-    })?;
-    let image = data_url_image(&body)?;
+    let _admitted = state.admit()?;
+    let image = data_url_image(&image_body(request).await?)?;
     let predicted = state.predict(image, options).await?;
     let (sx, sy) = (1.0 / (predicted.width as f32 - 1.0).max(1.0), 1.0 / (predicted.height as f32 - 1.0).max(1.0));
     let sets = predicted
@@ -116,6 +113,7 @@ pub(crate) async fn human_poses(
         Err(_) => None,
     };
     let options = state.options(query, WEBDEMO_PARAMETERS)?;
+    let _admitted = state.admit()?;
     let channel = channel
         .filter(|value| value.len() == 6 && value.chars().all(|c| c.is_ascii_alphanumeric()))
         .unwrap_or_else(new_channel);
