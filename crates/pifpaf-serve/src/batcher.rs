@@ -20,8 +20,8 @@ use pifpaf::preprocess::Prepared;
 use pifpaf_nn::Network;
 use tokio::sync::oneshot;
 
-use crate::ApiError;
 use crate::metrics::Metrics;
+use crate::{Admission, ApiError};
 
 /// How requests are batched and how many may wait.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,6 +50,8 @@ struct Job {
     input: Prepared,
     reply: oneshot::Sender<FieldsResult>,
     arrived: Instant,
+    /// Its request's place among those in progress, held while the image waits.
+    _admission: Admission,
 }
 
 /// The handle to the network's batching thread; the thread ends when the handle is dropped.
@@ -68,11 +70,12 @@ impl Batcher {
         Ok(Self { sender, waiting })
     }
 
-    /// Queues one preprocessed image; its fields come through the receiver.
-    pub fn submit(&self, input: Prepared) -> Result<oneshot::Receiver<FieldsResult>, ApiError> {
+    /// Queues one preprocessed image of an admitted request; its fields come through the
+    /// receiver.
+    pub fn submit(&self, input: Prepared, admission: Admission) -> Result<oneshot::Receiver<FieldsResult>, ApiError> {
         self.waiting.fetch_add(1, Ordering::SeqCst);
         let (reply, receiver) = oneshot::channel();
-        let job = Job { input, reply, arrived: Instant::now() };
+        let job = Job { input, reply, arrived: Instant::now(), _admission: admission };
         if self.sender.send(job).is_err() {
             self.waiting.fetch_sub(1, Ordering::SeqCst);
             return Err(ApiError::Internal("the network's thread has stopped".into()));

@@ -262,6 +262,9 @@ fn meta(network: &Network) -> Result<serde_json::Value, Error> {
     Ok(serde_json::json!({ "keypoints": keypoints, "skeleton": skeleton, "colors": colors }))
 }
 
+/// An admitted request's place among those in progress ([`State::admit`]).
+type Admission = Arc<OwnedSemaphorePermit>;
+
 /// The name request bodies have in errors.
 const BODY: &str = "request body";
 
@@ -302,11 +305,13 @@ struct Predicted {
 
 impl State {
     /// Admits one image request, before its body is read: a place among the `queue_size`
-    /// requests in progress, given back when dropped; [`ApiError::QueueFull`] when there is
-    /// none.
-    fn admit(&self) -> Result<OwnedSemaphorePermit, ApiError> {
+    /// requests in progress, given back once every piece of its work holding a clone is done
+    /// (a request that timed out keeps it until its worker finishes); [`ApiError::QueueFull`]
+    /// when there is none.
+    fn admit(&self) -> Result<Admission, ApiError> {
         let in_progress = self.config.batching.queue_size;
-        Arc::clone(&self.admission).try_acquire_owned().map_err(|_| ApiError::QueueFull { in_progress })
+        let permit = Arc::clone(&self.admission).try_acquire_owned();
+        Ok(Arc::new(permit.map_err(|_| ApiError::QueueFull { in_progress })?))
     }
 
     /// A request's options from its query (the names in `ignored` skipped), checked before its
@@ -326,26 +331,31 @@ impl State {
         Ok(Arc::new(decoder.map_err(ApiError::from_network)?))
     }
 
-    /// The poses of an encoded image, within the request timeout.
+    /// The poses of an encoded image of an admitted request, within the request timeout.
     async fn predict(
         self: &Arc<Self>,
         bytes: axum::body::Bytes,
         options: RequestOptions,
+        admission: Admission,
     ) -> Result<Predicted, ApiError> {
         let timeout = self.config.limits.request_timeout;
-        tokio::time::timeout(timeout, self.predict_now(bytes, options)).await.map_err(|_| ApiError::Timeout(timeout))?
+        let work = self.predict_now(bytes, options, admission);
+        tokio::time::timeout(timeout, work).await.map_err(|_| ApiError::Timeout(timeout))?
     }
 
     async fn predict_now(
         self: &Arc<Self>,
         bytes: axum::body::Bytes,
         options: RequestOptions,
+        admission: Admission,
     ) -> Result<Predicted, ApiError> {
         let decoder = self.decoder_for(&options.decoder)?;
         let preprocess = Preprocess::predictor(options.long_edge, 1).map_err(ApiError::from_core)?;
         let limits = self.config.limits;
         let started = Instant::now();
+        let held = Arc::clone(&admission);
         let (width, height, prepared) = blocking(move || {
+            let _held = held;
             let image = decode_checked(&bytes, &limits)?;
             let prepared = preprocess.apply(&image).map_err(ApiError::from_core)?;
             Ok((image.width(), image.height(), prepared))
@@ -353,9 +363,10 @@ impl State {
         .await?;
         let preprocessing = started.elapsed();
         let transform = prepared.transform;
-        let answer = self.batcher.submit(prepared)?;
+        let answer = self.batcher.submit(prepared, Arc::clone(&admission))?;
         let fields = answer.await.map_err(|_| ApiError::Internal("the network's thread has stopped".into()))??;
         let poses = blocking(move || {
+            let _held = admission;
             let poses = decoder.decode(&fields).map_err(ApiError::from_network)?;
             Ok(poses.iter().map(|pose| transform.apply(pose)).collect())
         })

@@ -28,9 +28,9 @@ pub(crate) async fn predict(
     request: Request,
 ) -> Result<Json<Vec<AnnotationJson>>, ApiError> {
     let options = state.options(query, &[])?;
-    let _admitted = state.admit()?;
+    let admission = state.admit()?;
     let bytes = image_body(request).await?;
-    let predicted = state.predict(bytes, options).await?;
+    let predicted = state.predict(bytes, options, admission).await?;
     Ok(Json(predicted.poses.iter().map(|pose| pose.to_json()).collect()))
 }
 

@@ -42,9 +42,9 @@ pub(crate) async fn process(
     request: Request,
 ) -> Result<Json<Vec<KeypointSet>>, ApiError> {
     let options = state.options(query, WEBDEMO_PARAMETERS)?;
-    let _admitted = state.admit()?;
+    let admission = state.admit()?;
     let image = data_url_image(&image_body(request).await?)?;
-    let predicted = state.predict(image, options).await?;
+    let predicted = state.predict(image, options, admission).await?;
     let (sx, sy) = (1.0 / (predicted.width as f32 - 1.0).max(1.0), 1.0 / (predicted.height as f32 - 1.0).max(1.0));
     let sets = predicted
         .poses
@@ -113,11 +113,11 @@ pub(crate) async fn human_poses(
         Err(_) => None,
     };
     let options = state.options(query, WEBDEMO_PARAMETERS)?;
-    let _admitted = state.admit()?;
+    let admission = state.admit()?;
     let channel = channel
         .filter(|value| value.len() == 6 && value.chars().all(|c| c.is_ascii_alphanumeric()))
         .unwrap_or_else(new_channel);
-    let predicted = state.predict(image_body(request).await?, options).await?;
+    let predicted = state.predict(image_body(request).await?, options, admission).await?;
     let scale = [1.0 / f64::from(predicted.width), 1.0 / f64::from(predicted.height)];
     let annotations = predicted
         .poses

@@ -262,10 +262,14 @@ fn a_full_queue_and_a_timeout_are_503_with_retry_after() {
         assert!(answer.error().contains("retry later"));
     }
     drop(server);
-    let server = Server::start(&["--long-edge", "321", "--request-timeout-ms", "1"]);
+    let server = Server::start(&["--long-edge", "321", "--request-timeout-ms", "1", "--queue-size", "1"]);
     let answer = server.post("/v1/predict", &image);
     assert_eq!(answer.status, 503);
     assert!(answer.error().contains("no result within"), "{}", answer.error());
+    // the timed-out request's work goes on, and keeps its place in the queue meanwhile
+    let next = server.post("/v1/predict", &image);
+    assert_eq!(next.status, 503);
+    assert!(next.error().contains("in progress"), "{}", next.error());
 }
 
 #[test]
