@@ -111,7 +111,6 @@ impl BatchThread {
             };
             let batch = self.gather(first, &mut held);
             self.waiting.fetch_sub(batch.len(), Ordering::SeqCst);
-            self.metrics.queue_depth.set(self.waiting.load(Ordering::SeqCst) as i64);
             self.run_batch(batch);
         }
     }
