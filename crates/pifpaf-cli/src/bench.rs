@@ -181,7 +181,7 @@ fn decoder_case(case: &Path, bench: &DecoderBench) -> Result<()> {
     let mut times = Vec::with_capacity(images.len());
     for image in &images {
         let meta_path = image.join("meta.json");
-        let text = std::fs::read_to_string(&meta_path).with_context(|| format!("{}", meta_path.display()))?;
+        let text = pifpaf::limits::read_to_string(&meta_path, pifpaf::limits::MAX_SMALL_JSON_BYTES)?;
         let meta: CaseMeta = serde_json::from_str(&text).with_context(|| format!("{}", meta_path.display()))?;
         let mut config = CifCafConfig { parallel: bench.parallel, ..CifCafConfig::default() };
         if meta.force_complete_pose {

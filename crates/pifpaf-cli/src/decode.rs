@@ -86,7 +86,7 @@ fn coco_results(fields: &Path, poses: &[Annotation]) -> Result<Vec<CocoKeypointR
         anyhow::bail!("{}: --coco-results needs files named [NAME.]fields.npz", fields.display());
     };
     let path = fields.with_file_name(format!("{prefix}meta.json"));
-    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = pifpaf::limits::read_to_string(&path, pifpaf::limits::MAX_SMALL_JSON_BYTES)?;
     let meta: FieldsMeta =
         serde_json::from_str(&text).with_context(|| format!("{}: malformed meta", path.display()))?;
     Ok(poses.iter().map(|a| meta.inverse.apply(a).to_coco_result(meta.image_id)).collect())

@@ -6,9 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, anyhow};
+use pifpaf::logs::TrainingCurves;
 use plotters::prelude::*;
-use serde_json::Value;
 
 /// Plot the loss curves of training logs to a PNG.
 #[derive(Debug, clap::Args)]
@@ -32,94 +32,6 @@ const FONTS: &[&str] = &[
     "/usr/share/fonts/TTF/DejaVuSans.ttf",
 ];
 
-/// One log's curves.
-#[derive(Debug, Default, Clone, PartialEq)]
-struct Curves {
-    name: String,
-    /// Training loss per optimizer step (x: epochs, fractional).
-    step_loss: Vec<(f64, f64)>,
-    /// Learning rate per step.
-    lr: Vec<(f64, f64)>,
-    /// Training and validation loss per epoch.
-    train_epoch: Vec<(f64, f64)>,
-    val_epoch: Vec<(f64, f64)>,
-    /// Per field: its name and its training loss per epoch (the mean of its steps').
-    fields: Vec<(String, Vec<(f64, f64)>)>,
-}
-
-impl Curves {
-    /// Reads the JSON lines of `path`; lines that are not JSON objects (openpifpaf's logs mix
-    /// in other output) are skipped, as are lines of other types.
-    fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
-        let name = path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
-        let mut curves = Curves { name, ..Default::default() };
-        let mut epoch_sums: Vec<(f64, Vec<f64>, usize)> = Vec::new();
-        for line in text.lines() {
-            let Ok(Value::Object(entry)) = serde_json::from_str::<Value>(line) else { continue };
-            // openpifpaf nests its entries in the logger's `message`
-            let entry = match entry.get("message") {
-                Some(Value::Object(message)) => message.clone(),
-                _ => entry,
-            };
-            let number = |key: &str| entry.get(key).and_then(Value::as_f64).filter(|v| v.is_finite());
-            match entry.get("type").and_then(Value::as_str) {
-                Some("config") => {
-                    if let Some(Value::Array(names)) = entry.get("field_names") {
-                        let names = names.iter().map(|n| n.as_str().unwrap_or("?").to_owned());
-                        curves.fields = names.map(|n| (n, Vec::new())).collect();
-                    }
-                }
-                Some("train") => {
-                    let (Some(epoch), Some(loss)) = (number("epoch"), number("loss")) else { continue };
-                    let progress = match (number("batch"), number("n_batches")) {
-                        (Some(batch), Some(n)) if n > 0.0 => epoch + batch / n,
-                        _ => epoch,
-                    };
-                    curves.step_loss.push((progress, loss));
-                    if let Some(lr) = number("lr") {
-                        curves.lr.push((progress, lr));
-                    }
-                    let heads: Vec<f64> = match entry.get("head_losses") {
-                        Some(Value::Array(h)) => h.iter().map(|v| v.as_f64().unwrap_or(f64::NAN)).collect(),
-                        _ => Vec::new(),
-                    };
-                    match epoch_sums.last_mut() {
-                        Some((e, sums, n)) if *e == epoch && sums.len() == heads.len() => {
-                            sums.iter_mut().zip(&heads).for_each(|(s, h)| *s += h);
-                            *n += 1;
-                        }
-                        _ => epoch_sums.push((epoch, heads, 1)),
-                    }
-                }
-                Some("train-epoch") => {
-                    if let (Some(epoch), Some(loss)) = (number("epoch"), number("loss")) {
-                        curves.train_epoch.push((epoch, loss));
-                    }
-                }
-                Some("val-epoch") => {
-                    if let (Some(epoch), Some(loss)) = (number("epoch"), number("loss")) {
-                        curves.val_epoch.push((epoch, loss));
-                    }
-                }
-                _ => {}
-            }
-        }
-        for (epoch, sums, n) in epoch_sums {
-            for ((_, curve), sum) in curves.fields.iter_mut().zip(sums) {
-                let mean = sum / n as f64;
-                if mean.is_finite() {
-                    curve.push((epoch + 1.0, mean));
-                }
-            }
-        }
-        if curves.step_loss.is_empty() && curves.train_epoch.is_empty() {
-            bail!("{}: no training entries (JSON lines of type \"train\" or \"train-epoch\")", path.display());
-        }
-        Ok(curves)
-    }
-}
-
 /// One panel: a title and each log's curve (its name and points).
 struct Panel<'a> {
     title: String,
@@ -128,7 +40,7 @@ struct Panel<'a> {
 
 /// `pifpaf plot-log`.
 pub fn run(args: &Args) -> Result<()> {
-    let logs = args.logs.iter().map(|p| Curves::read(p)).collect::<Result<Vec<_>>>()?;
+    let logs = args.logs.iter().map(|p| TrainingCurves::read(p)).collect::<pifpaf::Result<Vec<_>>>()?;
     let output = args.output.clone().unwrap_or_else(|| {
         let mut name = args.logs[0].clone().into_os_string();
         name.push(".png");
@@ -204,15 +116,12 @@ fn draw(output: &Path, panels: &[Panel<'_>], labels: bool) -> std::result::Resul
             .fold((f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY), |b, &(x, y)| {
                 (b.0.min(x), b.1.max(x), b.2.min(y), b.3.max(y))
             });
-        let pad = |lo: f64, hi: f64| if hi > lo { ((hi - lo) * 0.05, 0.0) } else { (0.5, 0.5) };
-        let (px, ex) = pad(x0, x1);
-        let (py, ey) = pad(y0, y1);
         let mut builder = ChartBuilder::on(&area);
         builder.margin(12);
         if labels {
             builder.caption(&panel.title, ("sans-serif", 18)).x_label_area_size(30).y_label_area_size(70);
         }
-        let mut chart = builder.build_cartesian_2d((x0 - px - ex)..(x1 + px + ex), (y0 - py - ey)..(y1 + py + ey))?;
+        let mut chart = builder.build_cartesian_2d(axis_range(x0, x1), axis_range(y0, y1))?;
         let mut mesh = chart.configure_mesh();
         if labels {
             mesh.x_desc("epoch");
@@ -235,37 +144,46 @@ fn draw(output: &Path, panels: &[Panel<'_>], labels: bool) -> std::result::Resul
     Ok(())
 }
 
+/// The range of an axis over values from `lo` to `hi` (finite), padded by 5% (a single value:
+/// by 5% of it, at least 0.5). Values beyond a quarter of `f64::MAX` are clamped to it, so that
+/// the range's span is finite (plotters loops without end on an infinite one).
+fn axis_range(lo: f64, hi: f64) -> std::ops::Range<f64> {
+    let limit = f64::MAX / 4.0;
+    let (lo, hi) = (lo.clamp(-limit, limit), hi.clamp(-limit, limit));
+    let span = hi - lo;
+    let pad = if span > 0.0 { span * 0.05 } else { (lo.abs() * 0.05).max(0.5) };
+    (lo - pad)..(hi + pad)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn logs_become_curves_per_step_epoch_and_field() {
+    fn axes_are_padded_and_finite() {
+        assert_eq!(axis_range(0.0, 10.0), -0.5..10.5);
+        assert_eq!(axis_range(100.0, 100.0), 95.0..105.0);
+        assert_eq!(axis_range(0.0, 0.0), -0.5..0.5);
+        let huge = axis_range(-f64::MAX, f64::MAX);
+        assert!(huge.start < -1e307 && huge.end > 1e307 && (huge.end - huge.start).is_finite(), "{huge:?}");
+    }
+
+    #[test]
+    fn extreme_values_are_drawn() {
         let dir = std::env::temp_dir().join(format!("pifpaf-plot-log-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let log = dir.join("run.log");
+        let log = dir.join("extreme.log");
         let lines = [
-            r#"{"type": "config", "field_names": ["cocokp.cif.c", "cocokp.caf.c"]}"#,
-            "not json",
-            r#"{"type": "train", "epoch": 0, "batch": 0, "n_batches": 2, "loss": 4.0, "lr": 0.001, "head_losses": [3.0, 1.0]}"#,
-            r#"{"type": "train", "epoch": 0, "batch": 1, "n_batches": 2, "loss": 2.0, "lr": 0.001, "head_losses": [1.0, 1.0]}"#,
-            r#"{"type": "train-epoch", "epoch": 1, "loss": 3.0}"#,
-            r#"{"type": "val-epoch", "epoch": 1, "loss": 3.5}"#,
+            r#"{"type": "train", "epoch": -1e308, "loss": 1.7e308, "lr": 1e-320}"#,
+            r#"{"type": "train", "epoch": 1e308, "loss": -1.7e308, "lr": 5e-324}"#,
+            r#"{"type": "train-epoch", "epoch": 3, "loss": 1e300}"#,
+            r#"{"type": "val-epoch", "epoch": 3, "loss": 1e300}"#,
         ];
         std::fs::write(&log, lines.join("\n")).unwrap();
-        let curves = Curves::read(&log).unwrap();
-        assert_eq!(curves.step_loss, [(0.0, 4.0), (0.5, 2.0)]);
-        assert_eq!(curves.lr, [(0.0, 0.001), (0.5, 0.001)]);
-        assert_eq!((curves.train_epoch.clone(), curves.val_epoch.clone()), (vec![(1.0, 3.0)], vec![(1.0, 3.5)]));
-        assert_eq!(
-            curves.fields,
-            [("cocokp.cif.c".to_owned(), vec![(1.0, 2.0)]), ("cocokp.caf.c".to_owned(), vec![(1.0, 1.0)])]
-        );
-
-        let empty = dir.join("empty.log");
-        std::fs::write(&empty, "{}\n").unwrap();
-        let error = Curves::read(&empty).unwrap_err().to_string();
-        assert!(error.contains("empty.log") && error.contains("no training entries"), "{error}");
+        let png = dir.join("extreme.png");
+        let args = Args { logs: vec![log], output: Some(png.clone()), font: None };
+        run(&args).unwrap();
+        assert!(pifpaf::preprocess::read_image(&png).is_ok());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

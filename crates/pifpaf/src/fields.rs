@@ -32,9 +32,9 @@ pub fn write_npz(path: &Path, arrays: &[(&str, ndarray::ArrayViewD<'_, f32>)]) -
 
 /// Reads the named 4-d `float32` arrays from an `.npz` archive.
 ///
-/// Each entry is decompressed into memory at most [`MAX_ARRAY_BYTES`] at a time and its `.npy`
-/// header checked against the data's length before an array is allocated, so a truncated
-/// archive, a lying header or a zip bomb is an error naming the file and the array.
+/// Each entry's `.npy` header is read first and no more data is decompressed than it declares
+/// (at most [`MAX_ARRAY_BYTES`]), so a truncated archive, a lying header or a zip bomb is an
+/// error naming the file and the array, with memory bounded by the declared array.
 pub fn read_npz(path: &Path, names: &[&str]) -> Result<Vec<Array4<f32>>> {
     let npz_error = |array: &str, reason: String| Error::Npz {
         path: path.to_owned(),
@@ -56,15 +56,7 @@ pub fn read_npz(path: &Path, names: &[&str]) -> Result<Vec<Array4<f32>>> {
                 }
             };
             let entry = entry.map_err(|e| npz_error(name, e.to_string()))?;
-            let mut bytes = Vec::new();
-            entry
-                .take(MAX_ARRAY_BYTES + 1)
-                .read_to_end(&mut bytes)
-                .map_err(|e| npz_error(name, format!("cannot decompress: {e}")))?;
-            if bytes.len() as u64 > MAX_ARRAY_BYTES {
-                return Err(npz_error(name, format!("larger than {MAX_ARRAY_BYTES} bytes")));
-            }
-            parse_npy(&bytes).map_err(|reason| npz_error(name, reason))
+            read_npy_from(entry).map_err(|reason| npz_error(name, reason))
         })
         .collect()
 }
@@ -99,27 +91,31 @@ pub fn sequence_frames(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
 pub fn read_npy(path: &Path) -> Result<Array4<f32>> {
     let fail = |reason: String| Error::Npz { path: path.to_owned(), reason };
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut bytes = Vec::new();
-    file.take(MAX_ARRAY_BYTES + 1).read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
-    if bytes.len() as u64 > MAX_ARRAY_BYTES {
-        return Err(fail(format!("larger than {MAX_ARRAY_BYTES} bytes")));
-    }
-    parse_npy(&bytes).map_err(fail)
+    read_npy_from(std::io::BufReader::new(file)).map_err(fail)
 }
 
-/// Parses one `.npy` document after checking that its header fits the data that follows.
-fn parse_npy(bytes: &[u8]) -> std::result::Result<Array4<f32>, String> {
-    let mut cursor = Cursor::new(bytes);
-    let header = Header::from_reader(&mut cursor).map_err(|e| format!("bad .npy header: {e}"))?;
+/// Reads one 4-d `float32` `.npy` document from `reader`: its header first, then exactly the
+/// data the header's shape declares (refused above [`MAX_ARRAY_BYTES`]), so that neither a
+/// lying header nor a stream that inflates without end allocates more than the declared array.
+fn read_npy_from(mut reader: impl Read) -> std::result::Result<Array4<f32>, String> {
+    let header = Header::from_reader(&mut reader).map_err(|e| format!("bad .npy header: {e}"))?;
     if header.shape.len() != 4 {
         return Err(format!("expected 4 dimensions, got shape {:?}", header.shape));
     }
-    let data_len = bytes.len() as u64 - cursor.position();
-    let n_values = header.shape.iter().try_fold(1u64, |n, &d| n.checked_mul(d as u64));
-    if n_values.and_then(|n| n.checked_mul(4)) != Some(data_len) {
-        return Err(format!("shape {:?} does not fit the {data_len} bytes of float32 data", header.shape));
+    let data_len = header.shape.iter().try_fold(4u64, |n, &d| n.checked_mul(d as u64));
+    let data_len = data_len
+        .filter(|&n| n <= MAX_ARRAY_BYTES)
+        .ok_or_else(|| format!("shape {:?} is larger than {MAX_ARRAY_BYTES} bytes of float32 data", header.shape))?;
+    let mut bytes = header.to_bytes().map_err(|e| format!("bad .npy header: {e}"))?;
+    let header_len = bytes.len() as u64;
+    reader.take(data_len + 1).read_to_end(&mut bytes).map_err(|e| format!("cannot read the data: {e}"))?;
+    match bytes.len() as u64 - header_len {
+        read if read < data_len => {
+            Err(format!("shape {:?} does not fit the {read} bytes of float32 data", header.shape))
+        }
+        read if read > data_len => Err(format!("more data than the shape {:?} holds", header.shape)),
+        _ => Array4::<f32>::read_npy(Cursor::new(bytes)).map_err(|e| format!("{e} (float32 expected)")),
     }
-    Array4::<f32>::read_npy(Cursor::new(bytes)).map_err(|e| format!("{e} (float32 expected)"))
 }
 
 /// Checks that `field` has the shape of `layout`: `(n_fields, n_components, H, W)`.
@@ -301,16 +297,14 @@ mod tests {
         }
     }
 
-    #[test]
-    fn lying_headers_allocate_nothing() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-fields-bomb-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("huge.npz");
-        let mut zip = zip::ZipWriter::new(File::create(&path).unwrap());
-        zip.start_file("cif.npy", zip::write::SimpleFileOptions::default()).unwrap();
+    /// An `.npz` archive at `path` with one deflated member `cif.npy`: a header of `shape`,
+    /// then `data`.
+    fn write_member(path: &Path, shape: &str, data: &[u8]) {
+        let mut zip = zip::ZipWriter::new(File::create(path).unwrap());
+        let options = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+        zip.start_file("cif.npy", options).unwrap();
         let mut header = b"\x93NUMPY\x01\x00".to_vec();
-        let dict = b"{'descr': '<f4', 'fortran_order': False, 'shape': (100000, 100000, 1000, 1000), }";
-        let mut dict = dict.to_vec();
+        let mut dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}").into_bytes();
         while !(10 + dict.len() + 1).is_multiple_of(64) {
             dict.push(b' ');
         }
@@ -318,10 +312,27 @@ mod tests {
         header.extend_from_slice(&(dict.len() as u16).to_le_bytes());
         header.extend_from_slice(&dict);
         zip.write_all(&header).unwrap();
-        zip.write_all(&[0u8; 64]).unwrap();
+        zip.write_all(data).unwrap();
         zip.finish().unwrap();
+    }
+
+    #[test]
+    fn lying_headers_and_zip_bombs_allocate_nothing() {
+        let dir = std::env::temp_dir().join(format!("pifpaf-fields-bomb-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("huge.npz");
+        write_member(&path, "(100000, 100000, 1000, 1000)", &[0; 64]);
         let err = read_npz(&path, &["cif"]).unwrap_err().to_string();
-        assert!(err.contains("does not fit"), "{err}");
+        assert!(err.contains("huge.npz") && err.contains("larger than 1073741824 bytes"), "{err}");
+        write_member(&path, "(1, 1, 4, 4)", &[0; 60]);
+        let err = read_npz(&path, &["cif"]).unwrap_err().to_string();
+        assert!(err.contains("does not fit the 60 bytes"), "{err}");
+        // 64 MiB of zeros behind a header of 64 bytes: refused after 65 are read
+        write_member(&path, "(1, 1, 4, 4)", &vec![0; 64 << 20]);
+        let err = read_npz(&path, &["cif"]).unwrap_err().to_string();
+        assert!(err.contains("array `cif`: more data than the shape [1, 1, 4, 4] holds"), "{err}");
+        write_member(&path, "(1, 1, 4, 4)", &[0; 64]);
+        assert_eq!(read_npz(&path, &["cif"]).unwrap()[0].shape(), [1, 1, 4, 4]);
     }
 
     #[test]

@@ -7,7 +7,8 @@
 //! [`annotation`] (poses, their JSON and the inverse of the preprocessing) -> [`draw`], [`eval`]
 //! (each dataset's metric). The dataset poses live in [`metadata`], the head descriptions every
 //! stage is built from in [`headmeta`]; training data in [`dataset`], [`augment`] and
-//! [`encoder`].
+//! [`encoder`], training logs in [`logs`]. Every reader of user files is bounded by the caps of
+//! [`limits`].
 //!
 //! Fields computed anywhere decode without a network — here the oracle fields of a COCO image
 //! from the reference fixtures, which openpifpaf 0.13.11 decodes into one pose:
@@ -52,6 +53,7 @@ pub mod fields;
 pub mod headmeta;
 pub mod jpeg;
 pub mod limits;
+pub mod logs;
 pub mod metadata;
 mod numpy;
 pub mod posetrack;

@@ -16,6 +16,15 @@ use crate::{Error, Result};
 pub const MAX_JSON_BYTES: u64 = 2 << 30;
 /// The largest XML annotation read (an Animal-Pose or ApolloCar3D file is a few KiB).
 pub const MAX_XML_BYTES: u64 = 16 << 20;
+/// The largest training log read (`pifpaf plot-log`; a 150-epoch COCO run of openpifpaf logs
+/// tens of MB).
+pub const MAX_LOG_BYTES: u64 = 256 << 20;
+/// The longest line of a training log read; longer ones are skipped (openpifpaf's `config` line,
+/// the longest, is a few KiB).
+pub const MAX_LOG_LINE_BYTES: usize = 1 << 20;
+/// The largest small JSON document read whole: a fields archive's `meta.json`, a training
+/// run's `OUT.state.json`, a network's metadata (all under a few KiB).
+pub const MAX_SMALL_JSON_BYTES: u64 = 16 << 20;
 /// The largest image file read.
 pub const MAX_IMAGE_BYTES: u64 = 1 << 30;
 /// The largest image side accepted when decoding, and the largest long edge.

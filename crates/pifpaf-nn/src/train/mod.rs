@@ -304,7 +304,7 @@ impl Trainer {
     /// trainer's network must have been loaded from its `path`.
     pub fn restore(&mut self, optimizer: &Path, step: usize) -> Result<()> {
         let fail = |reason: String| Error::Training(format!("{}: {reason}", optimizer.display()));
-        let bytes = std::fs::read(optimizer).map_err(|e| fail(e.to_string()))?;
+        let bytes = pifpaf::limits::read(optimizer, pifpaf::limits::MAX_NETWORK_BYTES)?;
         let state = self
             .optimizer
             .clone()

@@ -401,7 +401,7 @@ impl State {
 
     fn read(out: &Path) -> Result<Self> {
         let path = Self::path(out);
-        let text = std::fs::read_to_string(&path).map_err(|e| {
+        let text = pifpaf::limits::read_to_string(&path, pifpaf::limits::MAX_SMALL_JSON_BYTES).map_err(|e| {
             Error::unfit(
                 RunSetting::Resume,
                 format!("cannot read {} (no finished epoch to resume from?): {e}", path.display()),
