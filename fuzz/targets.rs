@@ -25,6 +25,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("voc", voc),
     ("image", image),
     ("spec", spec),
+    ("training_log", training_log),
 ];
 
 /// Writes `data` to this process's input file for `target` and returns its path (on tmpfs
@@ -90,4 +91,12 @@ pub fn spec(path: &Path) {
     if let Ok(spec) = pifpaf::metadata::custom::read(path) {
         let _ = spec.validate();
     }
+}
+
+/// Training logs (`pifpaf plot-log`), read into their curves: every point must be finite.
+pub fn training_log(path: &Path) {
+    let Ok(curves) = pifpaf::logs::TrainingCurves::read(path) else { return };
+    let field_points = curves.fields.iter().flat_map(|(_, points)| points);
+    let points = [&curves.step_loss, &curves.lr, &curves.train_epoch, &curves.val_epoch].into_iter().flatten();
+    assert!(points.chain(field_points).all(|(x, y)| x.is_finite() && y.is_finite()));
 }
