@@ -1,13 +1,13 @@
 //! `pifpaf bench`: timings of the pipeline's parts.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use pifpaf::metadata::Dataset;
 
 use pifpaf::decoder::CifCafConfig;
-use pifpaf_nn::{DeviceName, LoadOptions, Network, Tensor, TensorData};
+use pifpaf_nn::{DeviceName, LoadOptions, Network, Tensor, TensorData, profile};
 
 use crate::decode::decoder;
 
@@ -84,6 +84,10 @@ pub struct ForwardBench {
     /// Timed forward passes (after two untimed ones).
     #[arg(long, default_value_t = 10)]
     repeat: usize,
+    /// Also the time and GFLOP/s of each kind of layer in the timed passes, next to the
+    /// machine's FMA peak (measured first, for half a second).
+    #[arg(long)]
+    profile: bool,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -111,29 +115,103 @@ fn forward(bench: &ForwardBench) -> Result<()> {
         }
         (None, None) => anyhow::bail!("give --input or --size"),
     };
+    let peak = bench.profile.then(|| profile::fma_peak(Duration::from_millis(500)));
     let mut times = Vec::with_capacity(bench.repeat);
+    let mut layers = profile::Profile::default();
     for run in 0..bench.repeat.max(1) + 2 {
         let start = Instant::now();
-        std::hint::black_box(network.fields_of(values.clone(), shape)?);
+        let (fields, recorded) = profile::record(|| network.fields_of(values.clone(), shape));
+        std::hint::black_box(fields?);
         if run >= 2 {
             times.push(start.elapsed().as_secs_f64() * 1e3);
+            layers.add(&recorded);
         }
     }
-    let median = median(&mut times);
     let n = times.len();
+    let median = median(&mut times);
+    let rows = peak.map(|peak| profile_rows(&layers, n, peak));
     if bench.json {
-        let json = serde_json::json!({
+        let mut json = serde_json::json!({
             "input": shape,
             "device": bench.network.device,
             "median_ms": median,
             "min_ms": times[0],
             "per_image_ms": median / shape[0] as f64,
         });
+        if let (Some(rows), Some(peak)) = (&rows, peak) {
+            json["profile"] = serde_json::json!({
+                "layers": rows,
+                "fma_peak_gflops_per_s": peak.gflops_per_second,
+                "fma_peak_threads": peak.threads,
+                "fma_instructions": peak.instructions,
+            });
+        }
         println!("{json}");
     } else {
         println!("forward {shape:?}: median {median:.1} ms, fastest {:.1} ms over {n} runs", times[0]);
+        if let (Some(rows), Some(peak)) = (&rows, peak) {
+            print_profile(rows, peak);
+        }
     }
     Ok(())
+}
+
+/// One kind of layer in `bench forward --profile`, per forward pass.
+#[derive(Debug, serde::Serialize)]
+struct ProfileRow {
+    kind: String,
+    calls: f64,
+    ms: f64,
+    share: f64,
+    gflop: f64,
+    gflops_per_s: f64,
+    of_peak: f64,
+}
+
+/// The recorded layers of `runs` passes, per pass and by time (the most first), then the
+/// time outside them and the whole.
+fn profile_rows(profile: &profile::Profile, runs: usize, peak: profile::FmaPeak) -> Vec<ProfileRow> {
+    let runs = runs.max(1) as f64;
+    let total_ms = profile.total.as_secs_f64() * 1e3 / runs;
+    let row = |kind: &str, calls: f64, time: Duration, flops: f64| {
+        let ms = time.as_secs_f64() * 1e3 / runs;
+        let gflops_per_s = if ms > 0.0 { flops / runs / (ms * 1e-3) / 1e9 } else { 0.0 };
+        ProfileRow {
+            kind: kind.to_owned(),
+            calls: calls / runs,
+            ms,
+            share: ms / total_ms.max(1e-12),
+            gflop: flops / runs / 1e9,
+            gflops_per_s,
+            of_peak: gflops_per_s / peak.gflops_per_second,
+        }
+    };
+    let mut rows: Vec<ProfileRow> =
+        profile.layers.iter().map(|(kind, s)| row(kind, s.calls as f64, s.time, s.flops)).collect();
+    rows.sort_by(|a, b| b.ms.total_cmp(&a.ms));
+    rows.push(row("other (copies, additions, reshapes, tensors)", 0.0, profile.other(), 0.0));
+    let flops = profile.layers.values().map(|s| s.flops).sum();
+    rows.push(row("total", 0.0, profile.total, flops));
+    rows
+}
+
+fn print_profile(rows: &[ProfileRow], peak: profile::FmaPeak) {
+    println!(
+        "FMA peak {:.1} GFLOP/s ({} threads, {}); per forward pass:",
+        peak.gflops_per_second, peak.threads, peak.instructions
+    );
+    println!(
+        "{:<46} {:>6} {:>9} {:>6} {:>7} {:>8} {:>7}",
+        "layer", "calls", "ms", "share", "GFLOP", "GFLOP/s", "of peak"
+    );
+    for r in rows {
+        let calls = if r.calls > 0.0 { format!("{:.0}", r.calls) } else { String::new() };
+        let (gflop, rate, of_peak) = match r.gflop > 0.0 {
+            true => (format!("{:.3}", r.gflop), format!("{:.1}", r.gflops_per_s), format!("{:.0}%", 100.0 * r.of_peak)),
+            false => Default::default(),
+        };
+        println!("{:<46} {calls:>6} {:>9.1} {:>5.0}% {gflop:>7} {rate:>8} {of_peak:>7}", r.kind, r.ms, 100.0 * r.share);
+    }
 }
 
 #[derive(Debug, clap::Args)]

@@ -53,9 +53,13 @@ impl CompositeField4 {
     /// - output: `[batch, fields, components, height', width']` with
     ///   `height' = height * upsample - (upsample - 1)`
     pub fn forward_raw(&self, x: Tensor<4>) -> Tensor<5> {
-        let mut x = self.conv.forward(self.dropout.forward(x));
+        let [n, _, h, w] = x.dims();
+        let [out, features, kh, kw] = self.conv.weight.dims();
+        let flops = 2.0 * (n * out * h * w * features * kh * kw) as f64;
+        let kind = || format!("head {}", crate::profile::conv_kind("burn ", [kh, kw], self.conv.stride));
+        let mut x = crate::profile::layer(kind, flops, || self.conv.forward(self.dropout.forward(x)));
         if let Some(upsample) = &self.upsample {
-            x = upsample.forward(x);
+            x = crate::profile::layer(|| "head pixel shuffle".into(), 0.0, || upsample.forward(x));
             let factor = upsample.upscale_factor;
             let (low, high) = ((factor - 1) / 2, factor / 2);
             let [_, _, h, w] = x.dims();
@@ -73,6 +77,11 @@ impl CompositeField4 {
     /// - output: `[batch, fields, components, height', width']`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<5> {
         let x = self.forward_raw(x);
+        crate::profile::layer(|| "head fields (sigmoid, offsets, softplus)".into(), 0.0, || self.eval_layout(x))
+    }
+
+    /// The raw output in openpifpaf's eval layout ([`CompositeField4::forward`]).
+    fn eval_layout(&self, x: Tensor<5>) -> Tensor<5> {
         let layout = self.layout();
         let [_, _, _, h, w] = x.dims();
         let index = index_field(h, w, &x.device());

@@ -24,6 +24,10 @@ impl DeviceFields {
     /// `(fields, components, h, w)`: `result[image][head]`. Off the CPU the heads are first
     /// joined on the device, so that one copy brings them all.
     pub fn to_host(self) -> Result<Vec<Vec<Array4<f32>>>> {
+        crate::profile::layer(|| "fields to the host".into(), 0.0, || self.copy_to_host())
+    }
+
+    fn copy_to_host(self) -> Result<Vec<Vec<Array4<f32>>>> {
         let Some(first) = self.outputs.first() else { return Ok(Vec::new()) };
         let n = first.dims()[0];
         let shapes: Vec<[usize; 5]> = self.outputs.iter().map(|o| o.dims()).collect();

@@ -49,6 +49,7 @@ pub mod loss;
 pub mod model;
 mod pipeline;
 pub mod predictor;
+pub mod profile;
 pub mod resnet;
 pub mod shufflenetv2k;
 pub mod tracker;

@@ -61,10 +61,16 @@ impl InvertedResidualK {
         let (even, odd) = (Placement { first: 0, stride: 2 }, Placement { first: 1, stride: 2 });
         if branch1.is_empty() {
             let plane = h * w;
-            out.data.par_chunks_mut(2 * plane).enumerate().for_each(|(index, pair)| {
-                let (image, channel) = (index / half, index % half);
-                pair[..plane].copy_from_slice(&x.data[(image * c + channel) * plane..][..plane]);
-            });
+            crate::profile::layer(
+                || "channel shuffle (pass-through copy)".into(),
+                0.0,
+                || {
+                    out.data.par_chunks_mut(2 * plane).enumerate().for_each(|(index, pair)| {
+                        let (image, channel) = (index / half, index % half);
+                        pair[..plane].copy_from_slice(&x.data[(image * c + channel) * plane..][..plane]);
+                    })
+                },
+            );
             apply_chain(&branch2, x, Channels { first: c / 2, channels: c - c / 2 }, &mut out, odd, pool);
         } else {
             let all = Channels { first: 0, channels: c };

@@ -8,13 +8,14 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
 use super::CpuConv;
-use crate::Result;
 use crate::loader::Loader;
+use crate::{Result, profile};
 
 /// `Conv2d` -> optional `BatchNorm2d` -> optional `ReLU`, as openpifpaf's networks chain them.
 ///
 /// Exactly one of `conv` and `cpu` holds the weights: a network folded for inference on the
-/// CPU keeps its 1x1 and depth-wise convolutions once, in the [`CpuConv`] that runs them.
+/// CPU keeps its convolutions (1x1, depth-wise and one-group ones) once, in the [`CpuConv`]
+/// that runs them.
 #[derive(Module, Debug)]
 pub struct ConvBn {
     /// burn's convolution (with the folded BatchNorm's bias when `bn` is `None` after
@@ -24,8 +25,8 @@ pub struct ConvBn {
     pub bn: Option<BatchNorm>,
     /// Whether a ReLU follows.
     pub relu: bool,
-    /// For inference on the CPU with the BatchNorm folded: the 1x1 or depth-wise convolution
-    /// (with its ReLU) as a [`CpuConv`], which runs instead of burn's convolution.
+    /// For inference on the CPU with the BatchNorm folded: the 1x1, depth-wise or one-group
+    /// convolution (with its ReLU) as a [`CpuConv`], which runs instead of burn's convolution.
     #[module(skip)]
     pub cpu: Option<CpuConv>,
     /// The convolution's channels, kernel, stride, padding and dilation.
@@ -64,7 +65,12 @@ impl ConvBn {
             (None, Some(conv)) => conv,
             (None, None) => unreachable!("a unit without CPU kernel keeps burn's convolution"),
         };
-        let mut x = conv.forward(x);
+        let [n, _, h, w] = x.dims();
+        let (oh, ow) = self.output_size((h, w));
+        let ConvGeometry { in_channels, out_channels, groups, kernel, stride, .. } = self.geometry;
+        let flops = 2.0 * (n * out_channels * oh * ow * in_channels / groups * kernel[0] * kernel[1]) as f64;
+        let kind = || profile::conv_kind(if groups == 1 { "burn " } else { "burn grouped " }, kernel, stride);
+        let mut x = profile::layer(kind, flops, || conv.forward(x));
         if let Some(bn) = &self.bn {
             x = bn.forward(x);
         }

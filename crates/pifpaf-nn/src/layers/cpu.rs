@@ -7,15 +7,22 @@
 //! — every other plane of a shuffled block output, say — followed by one pass that adds the bias
 //! and applies ReLU; a depth-wise convolution copies each plane with its padding (split into
 //! column phases for a stride), then sums the kernel taps of a chunk of output columns in
-//! registers, starting at the bias, and applies ReLU on the way out. Buffers are reused from
-//! layer to layer ([`Pool`]). SIMD paths are chosen at run time (`multiversion`); the
-//! floating-point operations are the same on every path.
+//! registers, starting at the bias, and applies ReLU on the way out; any other convolution
+//! (groups 1: ResNet's 3x3 and strided ones, the input blocks' 7x7 and 3x3) copies its planes
+//! the same way, gathers the taps of a band of output rows as contiguous runs (an im2col
+//! without index arithmetic) and makes the band one matrix product written straight to the
+//! output planes, where burn-flex's convolution builds the whole im2col matrix and copies the
+//! result out of it. A residual block's last convolution adds onto its identity in the same
+//! product ([`CpuConv::apply_residual`]). Buffers are reused from layer to layer ([`Pool`]).
+//! SIMD paths are chosen at run time (`multiversion`); the floating-point operations are the
+//! same on every path.
 
 use burn::tensor::{Device, Tensor, TensorData};
 use multiversion::multiversion;
 use rayon::prelude::*;
 
 use super::conv_bn::output_length;
+use crate::profile;
 
 /// A batch of feature maps `[batch, channels, height, width]` in one row-major buffer.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,14 +36,24 @@ pub struct Planes {
 impl Planes {
     /// The values of a tensor (without a copy where the tensor is not shared).
     pub fn from_tensor(x: Tensor<4>) -> Self {
-        let shape = x.dims();
-        let data = x.into_data().try_into_vec::<f32>().expect("the network's tensors are f32");
-        Self { data, shape }
+        profile::layer(
+            || "tensors to planes and back".into(),
+            0.0,
+            || {
+                let shape = x.dims();
+                let data = x.into_data().try_into_vec::<f32>().expect("the network's tensors are f32");
+                Self { data, shape }
+            },
+        )
     }
 
     /// Back to a tensor on `device`.
     pub fn into_tensor(self, device: &Device) -> Tensor<4> {
-        Tensor::from_data(TensorData::new(self.data, self.shape), device)
+        profile::layer(
+            || "tensors to planes and back".into(),
+            0.0,
+            || Tensor::from_data(TensorData::new(self.data, self.shape), device),
+        )
     }
 
     /// Planes of `shape` whose values are all about to be written.
@@ -115,9 +132,19 @@ pub struct Depthwise {
     /// `[channels, kh, kw]` row-major.
     weight: Vec<f32>,
     bias: Vec<f32>,
-    kernel: [usize; 2],
-    stride: [usize; 2],
-    padding: [usize; 2],
+    window: Window,
+    relu: bool,
+}
+
+/// A dense (one group) `kh x kw` convolution with zero padding and any stride, bias and
+/// optional ReLU.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dense {
+    /// `[channels_out, channels_in * kh * kw]` row-major, PyTorch's order: a row's values are
+    /// by input channel, then kernel row, then kernel column.
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    window: Window,
     relu: bool,
 }
 
@@ -128,12 +155,90 @@ pub enum CpuConv {
     Pointwise(Pointwise),
     /// Depth-wise.
     Depthwise(Depthwise),
+    /// Any other kernel, stride and padding of a one-group convolution.
+    Dense(Dense),
+}
+
+/// A convolution window: kernel size, stride and zero padding on each side, `[height, width]`
+/// each (dilation 1).
+///
+/// The kernels read a zero-padded copy of each input plane whose padded columns are split
+/// into `stride[1]` phases, phase `r` holding columns `r, r + stride, ...` of every padded
+/// row, all phases `width` columns wide: then the inputs of one kernel tap for consecutive
+/// output columns are consecutive values ([`Window::tap_start`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Window {
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    padding: [usize; 2],
+}
+
+impl Window {
+    /// The output size for an input of `(height, width)`.
+    fn output_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
+        let size = |i: usize, d: usize| output_length(d, self.kernel[i], self.stride[i], 2 * self.padding[i], 1);
+        (size(0, h), size(1, w))
+    }
+
+    /// `(padded height, phase width)` of the phased copy of an `(h, w)` plane, which holds
+    /// `stride[1] * padded height * phase width` values.
+    fn phased_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
+        (h + 2 * self.padding[0], (w + 2 * self.padding[1]).div_ceil(self.stride[1]))
+    }
+
+    /// Copies the `(h, w)` plane `input` into its phased copy `phased`, whose padding must
+    /// hold zeros (it is not written: a buffer reused for planes of one size stays right).
+    #[inline]
+    fn phase_plane(&self, input: &[f32], (h, w): (usize, usize), phased: &mut [f32]) {
+        let [ph, pw] = self.padding;
+        let sx = self.stride[1];
+        let (padded_h, width) = self.phased_size((h, w));
+        if w == 0 {
+            return;
+        }
+        if sx == 1 {
+            for (y, row) in input.chunks_exact(w).enumerate() {
+                let at = (y + ph) * width + pw;
+                phased[at..at + w].copy_from_slice(row);
+            }
+            return;
+        }
+        let phase = padded_h * width;
+        // each padded row (zeros past its end up to `sx * width`), then its phases; for
+        // stride 2 a de-interleave the compiler vectorizes
+        let mut padded_row = vec![0.0f32; sx * width];
+        for (y, row) in input.chunks_exact(w).enumerate() {
+            padded_row[pw..pw + w].copy_from_slice(row);
+            let at = (y + ph) * width;
+            if sx == 2 {
+                let (even, odd) = phased.split_at_mut(phase);
+                let pairs = padded_row.chunks_exact(2).zip(&mut even[at..at + width]).zip(&mut odd[at..at + width]);
+                for ((pair, e), o) in pairs {
+                    (*e, *o) = (pair[0], pair[1]);
+                }
+            } else {
+                for (q, group) in padded_row.chunks_exact(sx).enumerate() {
+                    for (r, &v) in group.iter().enumerate() {
+                        phased[r * phase + at + q] = v;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Where in the phased copy (of `phased_size` `(padded_h, width)`) the inputs of kernel
+    /// tap `(ky, kx)` for output row 0 start; those of output column `x` of row `y` are
+    /// `stride[0] * y * width + x` further.
+    fn tap_start(&self, (ky, kx): (usize, usize), (padded_h, width): (usize, usize)) -> usize {
+        let sx = self.stride[1];
+        ((kx % sx) * padded_h + ky) * width + kx / sx
+    }
 }
 
 impl CpuConv {
     /// The kernel for a folded convolution of `weight` (`[out, in / groups, kh, kw]` flattened)
-    /// and `bias`, if there is one for its kind: 1x1 with stride 1 and no padding, or
-    /// depth-wise with dilation 1.
+    /// and `bias`, if there is one for its kind (dilation 1): 1x1 with stride 1 and no
+    /// padding, depth-wise, or one group.
     pub fn new(
         weight: &[f32],
         bias: &[f32],
@@ -146,9 +251,17 @@ impl CpuConv {
             debug_assert_eq!(weight.len(), out_channels * in_channels);
             return Some(Self::Pointwise(Pointwise { weight: weight.to_vec(), bias, relu }));
         }
-        let depthwise = groups == in_channels && groups == out_channels && dilation == [1, 1];
-        (depthwise && !kernel.contains(&0) && !stride.contains(&0))
-            .then(|| Self::Depthwise(Depthwise { weight: weight.to_vec(), bias, kernel, stride, padding, relu }))
+        if dilation != [1, 1] || kernel.contains(&0) || stride.contains(&0) {
+            return None;
+        }
+        let window = Window { kernel, stride, padding };
+        if groups == in_channels && groups == out_channels {
+            return Some(Self::Depthwise(Depthwise { weight: weight.to_vec(), bias, window, relu }));
+        }
+        (groups == 1).then(|| {
+            debug_assert_eq!(weight.len(), out_channels * in_channels * kernel[0] * kernel[1]);
+            Self::Dense(Dense { weight: weight.to_vec(), bias, window, relu })
+        })
     }
 
     /// Output channels.
@@ -156,24 +269,84 @@ impl CpuConv {
         match self {
             Self::Pointwise(conv) => conv.bias.len(),
             Self::Depthwise(conv) => conv.bias.len(),
+            Self::Dense(conv) => conv.bias.len(),
         }
     }
 
     /// The output size for an input of `(height, width)`.
-    pub fn output_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
+    pub fn output_size(&self, size: (usize, usize)) -> (usize, usize) {
         match self {
-            Self::Pointwise(_) => (h, w),
-            Self::Depthwise(conv) => {
-                let size =
-                    |i: usize, d: usize| output_length(d, conv.kernel[i], conv.stride[i], 2 * conv.padding[i], 1);
-                (size(0, h), size(1, w))
-            }
+            Self::Pointwise(_) => size,
+            Self::Depthwise(Depthwise { window, .. }) | Self::Dense(Dense { window, .. }) => window.output_size(size),
         }
     }
 
     /// Applies the convolution to the `channels` of `input` and writes the result to `output`
     /// at `placement`; `output` must hold the placed planes (of the output size) of every image.
     pub fn apply(&self, input: &Planes, channels: Channels, output: &mut Planes, placement: Placement) {
+        self.check(input, channels, output, placement);
+        let flops = self.flops(input.shape[0], channels, output);
+        profile::layer(
+            || self.kind(),
+            flops,
+            || match self {
+                Self::Pointwise(conv) => conv.apply(input, channels, output, placement, false),
+                Self::Depthwise(conv) => conv.apply(input, channels, output, placement),
+                Self::Dense(conv) => conv.apply(input, channels, output, placement, false),
+            },
+        );
+    }
+
+    /// The kind of layer in a [`profile`]: `1x1/1 conv`, `depth-wise 5x5/2 conv`, `3x3/1 conv`.
+    fn kind(&self) -> String {
+        match self {
+            Self::Pointwise(_) => profile::conv_kind("", [1, 1], [1, 1]),
+            Self::Depthwise(Depthwise { window, .. }) => {
+                profile::conv_kind("depth-wise ", window.kernel, window.stride)
+            }
+            Self::Dense(Dense { window, .. }) => profile::conv_kind("", window.kernel, window.stride),
+        }
+    }
+
+    /// The floating-point operations of a batch of `n` images read at `channels`, written
+    /// to the planes of `output`'s size.
+    fn flops(&self, n: usize, channels: Channels, output: &Planes) -> f64 {
+        let per_output = match self {
+            Self::Pointwise(_) => channels.channels,
+            Self::Depthwise(Depthwise { window, .. }) => window.kernel[0] * window.kernel[1],
+            Self::Dense(Dense { window, .. }) => channels.channels * window.kernel[0] * window.kernel[1],
+        };
+        2.0 * (n * self.channels_out() * output.plane() * per_output) as f64
+    }
+
+    /// Whether [`CpuConv::apply_residual`] runs this convolution (1x1 and dense ones).
+    pub fn adds_residuals(&self) -> bool {
+        !matches!(self, Self::Depthwise(_))
+    }
+
+    /// A residual block's end, `relu(output + conv(input))` (torchvision's `relu(out +
+    /// identity)`, the convolution's own ReLU setting aside): the convolution of the
+    /// `channels` of `input` is added to the values `output` holds, all its planes, in the
+    /// matrix product itself.
+    ///
+    /// # Panics
+    /// For a depth-wise convolution (see [`CpuConv::adds_residuals`]).
+    pub fn apply_residual(&self, input: &Planes, channels: Channels, output: &mut Planes) {
+        self.check(input, channels, output, Placement::DENSE);
+        assert_eq!(output.shape[1], self.channels_out(), "a residual of {} channels", output.shape[1]);
+        let flops = self.flops(input.shape[0], channels, output);
+        profile::layer(
+            || self.kind(),
+            flops,
+            || match self {
+                Self::Pointwise(conv) => conv.apply(input, channels, output, Placement::DENSE, true),
+                Self::Dense(conv) => conv.apply(input, channels, output, Placement::DENSE, true),
+                Self::Depthwise(_) => panic!("a depth-wise convolution does not add residuals"),
+            },
+        );
+    }
+
+    fn check(&self, input: &Planes, channels: Channels, output: &Planes, placement: Placement) {
         let [n, c, h, w] = input.shape;
         assert!(channels.first + channels.channels <= c, "channels {channels:?} of {c}");
         assert_eq!(output.shape[0], n);
@@ -185,10 +358,6 @@ impl CpuConv {
             n,
             output.shape[1]
         );
-        match self {
-            Self::Pointwise(conv) => conv.apply(input, channels, output, placement),
-            Self::Depthwise(conv) => conv.apply(input, channels, output, placement),
-        }
     }
 
     /// [`CpuConv::apply`] to a whole tensor.
@@ -243,17 +412,22 @@ pub fn apply_chain(
     }
 }
 
+/// As burn-flex: a matrix product is split over threads when it is large.
+fn parallelism(m: usize, n: usize, k: usize) -> gemm::Parallelism {
+    if m * n * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None }
+}
+
 impl Pointwise {
-    fn apply(&self, input: &Planes, channels: Channels, output: &mut Planes, placement: Placement) {
+    /// The product, written to `output` at `placement` or, with `residual`, added to it
+    /// (then ReLU whatever the convolution's own setting).
+    fn apply(&self, input: &Planes, channels: Channels, output: &mut Planes, placement: Placement, residual: bool) {
         let (n, c_in, plane) = (input.shape[0], input.shape[1], input.plane());
         let (m, k) = (self.bias.len(), channels.channels);
         assert_eq!(self.weight.len(), m * k, "1x1 weights for {k} -> {m} channels");
         if m == 0 || plane == 0 {
             return;
         }
-        // As burn-flex: split the product over threads when it is large.
-        let parallelism =
-            if m * plane * k >= 192 * 192 * 192 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
+        let parallelism = parallelism(m, plane, k);
         for image in 0..n {
             let rhs = &input.data[(image * c_in + channels.first) * plane..][..k * plane];
             let dst_first = placement.first + placement.stride * image * m;
@@ -270,14 +444,14 @@ impl Pointwise {
                     dst.as_mut_ptr(),
                     1,
                     (placement.stride * plane) as isize,
-                    false,
+                    residual,
                     self.weight.as_ptr(),
                     1,
                     k as isize,
                     rhs.as_ptr(),
                     1,
                     plane as isize,
-                    0.0,
+                    if residual { 1.0 } else { 0.0 },
                     1.0,
                     false,
                     false,
@@ -286,8 +460,101 @@ impl Pointwise {
                 );
             }
             dst.par_chunks_mut(placement.stride * plane).zip(&self.bias).for_each(|(row, &bias)| {
-                bias_relu(&mut row[..plane], bias, self.relu);
+                bias_relu(&mut row[..plane], bias, self.relu || residual);
             });
+        }
+    }
+}
+
+/// Values of gathered kernel taps in one band of a [`Dense`] convolution (4 MiB): bands of
+/// output rows are as tall as this allows, one row at least.
+const BAND_VALUES: usize = 1 << 20;
+
+impl Dense {
+    /// Per image: the input planes copied with their padding in column phases (in
+    /// parallel), then, band of output rows by band, the taps gathered (row `(channel, ky,
+    /// kx)` of the band's matrix: for each output row of the band, a contiguous run of the
+    /// phased copy) and multiplied by the weights straight into the output planes, written or,
+    /// with `residual`, added to; then the bias and ReLU (with `residual` always).
+    fn apply(&self, input: &Planes, channels: Channels, output: &mut Planes, placement: Placement, residual: bool) {
+        let (n, c_in, plane) = (input.shape[0], input.shape[1], input.plane());
+        let (m, c) = (self.bias.len(), channels.channels);
+        let window = self.window;
+        let [kh, kw] = window.kernel;
+        let (taps, sy) = (kh * kw, window.stride[0]);
+        let k = c * taps;
+        assert_eq!(self.weight.len(), m * k, "{kh}x{kw} weights for {c} -> {m} channels");
+        let size = (input.shape[2], input.shape[3]);
+        let (oh, ow) = (output.shape[2], output.shape[3]);
+        let out_plane = oh * ow;
+        if m == 0 || out_plane == 0 {
+            return;
+        }
+        let phased_size = window.phased_size(size);
+        let phased_len = window.stride[1] * phased_size.0 * phased_size.1;
+        let band_rows = (BAND_VALUES / (k * ow).max(1)).clamp(1, oh);
+        // the padding stays zero from image to image: only the planes' values are rewritten
+        let mut phased = vec![0.0f32; c * phased_len];
+        let mut band = vec![0.0f32; k * band_rows * ow];
+        for image in 0..n {
+            let planes = &input.data[(image * c_in + channels.first) * plane..][..c * plane];
+            phased
+                .par_chunks_mut(phased_len.max(1))
+                .zip(planes.par_chunks(plane.max(1)))
+                .for_each(|(phased, plane)| window.phase_plane(plane, size, phased));
+            let dst_first = (placement.first + placement.stride * image * m) * out_plane;
+            for y0 in (0..oh).step_by(band_rows) {
+                let rows = band_rows.min(oh - y0);
+                let columns = rows * ow;
+                let band = &mut band[..k * columns];
+                band.par_chunks_mut(columns).enumerate().for_each(|(row, gathered)| {
+                    let (channel, tap) = (row / taps, row % taps);
+                    let source = &phased[channel * phased_len..][..phased_len];
+                    let start = window.tap_start((tap / kw, tap % kw), phased_size);
+                    for (y, run) in (y0..).zip(gathered.chunks_exact_mut(ow)) {
+                        let at = start + sy * y * phased_size.1;
+                        run.copy_from_slice(&source[at..at + ow]);
+                    }
+                });
+                let dst = &mut output.data[dst_first + y0 * ow..];
+                assert!(dst.len() >= placement.stride * (m - 1) * out_plane + columns);
+                if k == 0 {
+                    if !residual {
+                        dst.chunks_mut(placement.stride * out_plane).take(m).for_each(|p| p[..columns].fill(0.0));
+                    }
+                } else {
+                    // SAFETY: the destination holds `m` rows of `columns` values `stride *
+                    // out_plane` apart, the weights `m x k` values and the band `k` rows of
+                    // `columns` values, as checked above; the three do not overlap (`output`
+                    // is borrowed mutably, the others not).
+                    unsafe {
+                        gemm::gemm(
+                            m,
+                            columns,
+                            k,
+                            dst.as_mut_ptr(),
+                            1,
+                            (placement.stride * out_plane) as isize,
+                            residual,
+                            self.weight.as_ptr(),
+                            1,
+                            k as isize,
+                            band.as_ptr(),
+                            1,
+                            columns as isize,
+                            if residual { 1.0 } else { 0.0 },
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            parallelism(m, columns, k),
+                        );
+                    }
+                }
+                dst.par_chunks_mut(placement.stride * out_plane).take(m).zip(&self.bias).for_each(|(p, &bias)| {
+                    bias_relu(&mut p[..columns], bias, self.relu || residual);
+                });
+            }
         }
     }
 }
@@ -317,7 +584,7 @@ impl Depthwise {
         placed.par_chunks_mut(placement.stride * out_plane).take(n * c).enumerate().for_each(|(index, out)| {
             let (image, channel) = (index / c, index % c);
             let source = &input.data[(image * c_in + channels.first + channel) * plane..][..plane];
-            let [kh, kw] = self.kernel;
+            let [kh, kw] = self.window.kernel;
             let weights = &self.weight[channel * kh * kw..(channel + 1) * kh * kw];
             depthwise_plane(self, source, size, &mut out[..out_plane], ow, weights, self.bias[channel]);
         });
@@ -329,72 +596,34 @@ const CHUNK: usize = 64;
 
 /// One depth-wise convolution of an `(h, w)` input plane into its output plane of width `ow`,
 /// compiled for the best SIMD instructions at hand. The plane is first copied with its zero
-/// padding and, for a column stride `s`, with each padded row split into its `s` column phases,
-/// so that every kernel tap reads a contiguous run; then each chunk of output columns starts
-/// at the bias and sums the taps (kernel row, then column) in registers.
+/// padding in column phases ([`Window`]), so that every kernel tap reads a contiguous run;
+/// then each chunk of output columns starts at the bias and sums the taps (kernel row, then
+/// column) in registers.
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma"))]
 fn depthwise_plane(
     conv: &Depthwise,
     input: &[f32],
-    (h, w): (usize, usize),
+    size: (usize, usize),
     out: &mut [f32],
     ow: usize,
     weights: &[f32],
     bias: f32,
 ) {
-    let [kh, kw] = conv.kernel;
-    let [ph, pw] = conv.padding;
-    let [sy, sx] = conv.stride;
-    let (padded_h, padded_w) = (h + 2 * ph, w + 2 * pw);
-    // phase `r` holds padded columns `r, r + sx, ...` of every padded row
-    let widths: Vec<usize> = (0..sx).map(|r| (padded_w + sx - 1 - r) / sx).collect();
-    let starts: Vec<usize> =
-        widths.iter().scan(0, |start, &width| Some(std::mem::replace(start, *start + padded_h * width))).collect();
+    let window = conv.window;
+    let [kh, kw] = window.kernel;
+    let sy = window.stride[0];
+    let phased_size = window.phased_size(size);
     // (and 16 more values: the last columns of a row are summed as a chunk of 16 too)
-    let mut padded = vec![0.0f32; padded_h * padded_w + 16];
-    if sx == 1 {
-        for (y, row) in input.chunks_exact(w).enumerate() {
-            let at = (y + ph) * padded_w + pw;
-            padded[at..at + w].copy_from_slice(row);
-        }
-    } else {
-        // each padded row, then its phases (for stride 2 a de-interleave the compiler
-        // vectorizes)
-        let mut padded_row = vec![0.0f32; padded_w];
-        for (y, row) in input.chunks_exact(w).enumerate() {
-            padded_row[pw..pw + w].copy_from_slice(row);
-            if sx == 2 {
-                // phase 0 starts at 0, phase 1 at `starts[1]`
-                let (phase0, phase1) = padded.split_at_mut(starts[1]);
-                let even = &mut phase0[(y + ph) * widths[0]..][..widths[0]];
-                let odd = &mut phase1[(y + ph) * widths[1]..][..widths[1]];
-                for ((pair, e), o) in padded_row.chunks_exact(2).zip(even.iter_mut()).zip(odd.iter_mut()) {
-                    (*e, *o) = (pair[0], pair[1]);
-                }
-                if padded_w % 2 == 1 {
-                    even[widths[0] - 1] = padded_row[padded_w - 1];
-                }
-            } else {
-                for (r, (&start, &width)) in starts.iter().zip(&widths).enumerate() {
-                    let phase_row = &mut padded[start + (y + ph) * width..][..width];
-                    for (p, &v) in phase_row.iter_mut().zip(padded_row.iter().skip(r).step_by(sx)) {
-                        *p = v;
-                    }
-                }
-            }
-        }
-    }
-    // per tap (kernel row, then column): its weight, where its run starts for output column 0
-    // of output row 0, and the width of its phase (output row `y` reads `sy * y` rows further)
-    let taps: Vec<(f32, usize, usize)> = (0..kh)
+    let mut padded = vec![0.0f32; window.stride[1] * phased_size.0 * phased_size.1 + 16];
+    window.phase_plane(input, size, &mut padded);
+    // per tap (kernel row, then column): its weight and where its run starts for output
+    // column 0 of output row 0 (output row `y` reads `sy * y` rows further)
+    let taps: Vec<(f32, usize)> = (0..kh)
         .flat_map(|ky| (0..kw).map(move |kx| (ky, kx)))
-        .map(|(ky, kx)| {
-            let width = widths[kx % sx];
-            (weights[ky * kw + kx], starts[kx % sx] + ky * width + kx / sx, width)
-        })
+        .map(|(ky, kx)| (weights[ky * kw + kx], window.tap_start((ky, kx), phased_size)))
         .collect();
     for (y, out_row) in out.chunks_exact_mut(ow).enumerate() {
-        let runs = taps.iter().map(|&(weight, start, width)| (weight, start + sy * y * width));
+        let runs = taps.iter().map(|&(weight, start)| (weight, start + sy * y * phased_size.1));
         let (wide, rest) = out_row.split_at_mut(ow / CHUNK * CHUNK);
         for (i, chunk) in wide.chunks_exact_mut(CHUNK).enumerate() {
             chunk.copy_from_slice(&sum_taps::<CHUNK>(&padded, runs.clone(), i * CHUNK, bias, conv.relu));
@@ -446,24 +675,40 @@ mod tests {
         ((i * 7919 % 1000) as f32 / 500.0) - 1.0
     }
 
-    /// burn's convolution of a random `[2, c_in, h, w]` input.
+    /// burn's convolution of `x`, then ReLU.
     fn burn_conv(weight: &[f32], bias: &[f32], x: &Planes, groups: usize, k: usize, s: usize, p: usize) -> Planes {
+        burn_conv_relu(weight, bias, x, groups, [k, k], [s, s], [p, p], true)
+    }
+
+    /// burn's convolution of `x`, then ReLU if `relu`.
+    #[allow(clippy::too_many_arguments)]
+    fn burn_conv_relu(
+        weight: &[f32],
+        bias: &[f32],
+        x: &Planes,
+        groups: usize,
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        relu_after: bool,
+    ) -> Planes {
         let device = Device::flex();
         let c_out = bias.len();
         let c_in = x.shape[1];
         let conv = Conv2d {
             weight: Param::from_tensor(Tensor::from_data(
-                TensorData::new(weight.to_vec(), [c_out, c_in / groups, k, k]),
+                TensorData::new(weight.to_vec(), [c_out, c_in / groups, kernel[0], kernel[1]]),
                 &device,
             )),
             bias: Some(Param::from_tensor(Tensor::from_data(TensorData::new(bias.to_vec(), [c_out]), &device))),
-            stride: [s, s],
-            kernel_size: [k, k],
+            stride,
+            kernel_size: kernel,
             dilation: [1, 1],
             groups,
-            padding: PaddingConfig2d::Explicit(p, p, p, p),
+            padding: PaddingConfig2d::Explicit(padding[0], padding[1], padding[0], padding[1]),
         };
-        Planes::from_tensor(relu(conv.forward(x.clone().into_tensor(&device))))
+        let y = conv.forward(x.clone().into_tensor(&device));
+        Planes::from_tensor(if relu_after { relu(y) } else { y })
     }
 
     fn max_diff(a: &[f32], b: &[f32]) -> f32 {
@@ -522,5 +767,87 @@ mod tests {
         let odd: Vec<f32> = planes.iter().skip(1).step_by(2).flat_map(|p| p.to_vec()).collect();
         assert!(max_diff(&odd, &expected.data) < 1e-5);
         assert!(planes.iter().step_by(2).all(|p| p.iter().all(|v| v.is_nan())));
+    }
+
+    /// Dense convolutions of every kind the networks have (ResNet's 3x3 with stride 1 and 2,
+    /// its 7x7 stride-2 input conv, a 1x1 stride-2 projection, ShuffleNetV2K's 3x3 stride-2
+    /// input conv) and odd ones (rectangular kernels, strides 3, no padding, kernels larger
+    /// than the input) equal burn's convolution, each written to its placement.
+    #[test]
+    fn dense_equals_burns_convolution() {
+        for (c_in, c_out, h, w, kernel, stride, padding) in [
+            (5, 6, 9, 11, [3, 3], [1, 1], [1, 1]),
+            (4, 7, 10, 13, [3, 3], [2, 2], [1, 1]),
+            (3, 8, 17, 15, [7, 7], [2, 2], [3, 3]),
+            (6, 5, 9, 10, [1, 1], [2, 2], [0, 0]),
+            (3, 4, 12, 9, [3, 3], [2, 2], [1, 1]),
+            (2, 3, 8, 9, [3, 5], [1, 2], [1, 2]),
+            (3, 2, 11, 10, [3, 3], [3, 3], [0, 0]),
+            (2, 3, 3, 2, [5, 5], [1, 1], [2, 2]),
+            (1, 2, 6, 7, [2, 2], [1, 1], [0, 0]),
+        ] {
+            let x = Planes { data: (0..2 * c_in * h * w).map(value).collect(), shape: [2, c_in, h, w] };
+            let weight: Vec<f32> = (0..c_out * c_in * kernel[0] * kernel[1]).map(|i| value(i * 31 + 5)).collect();
+            let bias: Vec<f32> = (0..c_out).map(|i| value(i * 13 + 1)).collect();
+            let case = format!("{c_in}->{c_out} {h}x{w} k{kernel:?} s{stride:?} p{padding:?}");
+            for relu in [true, false] {
+                let expected = burn_conv_relu(&weight, &bias, &x, 1, kernel, stride, padding, relu);
+                let conv =
+                    CpuConv::new(&weight, &bias, [c_out, c_in, 1], [kernel, stride, padding, [1, 1]], relu).unwrap();
+                assert!(matches!(conv, CpuConv::Dense(_) | CpuConv::Pointwise(_)), "{case}");
+                let [n, _, oh, ow] = expected.shape;
+                assert_eq!(conv.output_size((h, w)), (oh, ow), "{case}");
+                // the odd planes of twice the channels, the even ones left alone
+                let mut output =
+                    Planes { data: vec![f32::NAN; n * 2 * c_out * oh * ow], shape: [n, 2 * c_out, oh, ow] };
+                conv.apply(&x, Channels { first: 0, channels: c_in }, &mut output, Placement { first: 1, stride: 2 });
+                let planes: Vec<&[f32]> = output.data.chunks_exact(oh * ow).collect();
+                let odd: Vec<f32> = planes.iter().skip(1).step_by(2).flat_map(|p| p.to_vec()).collect();
+                let diff = max_diff(&odd, &expected.data);
+                assert!(diff < 1e-5, "{case}: max |diff| {diff}");
+                assert!(planes.iter().step_by(2).all(|p| p.iter().all(|v| v.is_nan())), "{case}");
+            }
+        }
+    }
+
+    /// A band of output rows at a time: a convolution whose gathered taps exceed one band
+    /// equals burn's too.
+    #[test]
+    fn dense_bands_cover_the_output() {
+        let (c_in, c_out, h, w) = (64, 3, 70, 90);
+        assert!(BAND_VALUES / (c_in * 9 * w) < h / 3, "more than three bands");
+        let x = Planes { data: (0..c_in * h * w).map(value).collect(), shape: [1, c_in, h, w] };
+        let weight: Vec<f32> = (0..c_out * c_in * 9).map(|i| value(i * 31 + 5) * 0.1).collect();
+        let bias: Vec<f32> = (0..c_out).map(|i| value(i * 13 + 1)).collect();
+        let expected = burn_conv(&weight, &bias, &x, 1, 3, 1, 1);
+        let conv = CpuConv::new(&weight, &bias, [c_out, c_in, 1], [[3, 3], [1, 1], [1, 1], [1, 1]], true).unwrap();
+        let ours = Planes::from_tensor(conv.forward(x.clone().into_tensor(&Device::flex())));
+        let diff = max_diff(&ours.data, &expected.data);
+        assert!(diff < 1e-4, "max |diff| {diff}");
+    }
+
+    /// `apply_residual` is torchvision's `relu(conv(x) + identity)`, for 1x1 and dense
+    /// convolutions; a depth-wise one does not take residuals.
+    #[test]
+    fn residuals_are_added_before_the_relu() {
+        let (n, c_in, c_out, h, w) = (2, 4, 5, 7, 6);
+        let x = Planes { data: (0..n * c_in * h * w).map(value).collect(), shape: [n, c_in, h, w] };
+        let identity =
+            Planes { data: (0..n * c_out * h * w).map(|i| value(i * 3 + 7)).collect(), shape: [n, c_out, h, w] };
+        for k in [1, 3] {
+            let weight: Vec<f32> = (0..c_out * c_in * k * k).map(|i| value(i * 31 + 5)).collect();
+            let bias: Vec<f32> = (0..c_out).map(|i| value(i * 13 + 1)).collect();
+            let conv = burn_conv_relu(&weight, &bias, &x, 1, [k, k], [1, 1], [k / 2, k / 2], false);
+            let expected: Vec<f32> = conv.data.iter().zip(&identity.data).map(|(a, b)| (a + b).max(0.0)).collect();
+            let ours = CpuConv::new(&weight, &bias, [c_out, c_in, 1], [[k, k], [1, 1], [k / 2, k / 2], [1, 1]], false)
+                .unwrap();
+            assert!(ours.adds_residuals());
+            let mut output = identity.clone();
+            ours.apply_residual(&x, Channels { first: 0, channels: c_in }, &mut output);
+            let diff = max_diff(&output.data, &expected);
+            assert!(diff < 1e-5, "{k}x{k}: max |diff| {diff}");
+        }
+        let depthwise = CpuConv::new(&[0.5; 9], &[0.0], [1, 1, 1], [[3, 3], [1, 1], [1, 1], [1, 1]], true).unwrap();
+        assert!(!depthwise.adds_residuals());
     }
 }

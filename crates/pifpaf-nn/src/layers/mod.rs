@@ -3,6 +3,6 @@
 mod conv_bn;
 pub mod cpu;
 
-pub use conv_bn::{ConvBn, forward_chain};
+pub use conv_bn::{ConvBn, ConvGeometry, forward_chain};
 pub(crate) use conv_bn::{chain_channels, chain_size, cpu_chain, leaves};
 pub use cpu::CpuConv;

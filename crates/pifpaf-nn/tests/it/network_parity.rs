@@ -187,9 +187,9 @@ fn assert_tracking_parity(dir: &Path, basenet: &str) {
     }
 }
 
-/// A network folded for inference on the CPU holds the weights of the 1x1 and depth-wise
-/// convolutions once, in the CPU kernels that run them: burn keeps only the input block's 3x3
-/// convolution and the heads (issue 17's "weights once").
+/// A network folded for inference on the CPU holds the weights of its base network's
+/// convolutions once, in the CPU kernels that run them: burn keeps only the heads (issue 17's
+/// "weights once").
 #[test]
 fn a_network_folded_for_the_cpu_keeps_its_weights_once() {
     use burn::module::Module;
