@@ -427,42 +427,71 @@ impl Pointwise {
         if m == 0 || plane == 0 {
             return;
         }
-        let parallelism = parallelism(m, plane, k);
+        let product = Product { weight: &self.weight, bias: &self.bias, relu: self.relu || residual };
         for image in 0..n {
             let rhs = &input.data[(image * c_in + channels.first) * plane..][..k * plane];
             let dst_first = placement.first + placement.stride * image * m;
             let dst = &mut output.data[dst_first * plane..];
-            assert!(dst.len() >= (placement.stride * (m - 1) + 1) * plane);
-            // SAFETY: the destination holds `m` rows of `plane` values `stride * plane` apart,
-            // the weights `m x k` values and the input `k` rows of `plane` values, as checked
-            // above; the three do not overlap (`output` is borrowed mutably, the others not).
+            product.write(rhs, plane, dst, placement.stride * plane, residual);
+        }
+    }
+}
+
+/// `weight` (`m x k`, row-major) times a matrix of `k` rows, plus `bias` (`m` values), then
+/// ReLU if `relu`.
+struct Product<'a> {
+    weight: &'a [f32],
+    bias: &'a [f32],
+    relu: bool,
+}
+
+impl Product<'_> {
+    /// The product with `rhs` (`k` rows of `columns` values) written to, or with `residual`
+    /// added to, the first `columns` values of `m` rows of `dst`, `row_stride` apart.
+    fn write(&self, rhs: &[f32], columns: usize, dst: &mut [f32], row_stride: usize, residual: bool) {
+        let m = self.bias.len();
+        let k = self.weight.len() / m.max(1);
+        assert_eq!(self.weight.len(), m * k);
+        assert_eq!(rhs.len(), k * columns);
+        if m == 0 || columns == 0 {
+            return;
+        }
+        assert!(row_stride >= columns && dst.len() >= row_stride * (m - 1) + columns);
+        if k == 0 {
+            if !residual {
+                dst.chunks_mut(row_stride).take(m).for_each(|row| row[..columns].fill(0.0));
+            }
+        } else {
+            // SAFETY: the destination holds `m` rows of `columns` values `row_stride` apart,
+            // the weights `m x k` values and `rhs` `k` rows of `columns` values, as checked
+            // above; the three do not overlap (`dst` is borrowed mutably, the others not).
             unsafe {
                 gemm::gemm(
                     m,
-                    plane,
+                    columns,
                     k,
                     dst.as_mut_ptr(),
                     1,
-                    (placement.stride * plane) as isize,
+                    row_stride as isize,
                     residual,
                     self.weight.as_ptr(),
                     1,
                     k as isize,
                     rhs.as_ptr(),
                     1,
-                    plane as isize,
+                    columns as isize,
                     if residual { 1.0 } else { 0.0 },
                     1.0,
                     false,
                     false,
                     false,
-                    parallelism,
+                    parallelism(m, columns, k),
                 );
             }
-            dst.par_chunks_mut(placement.stride * plane).zip(&self.bias).for_each(|(row, &bias)| {
-                bias_relu(&mut row[..plane], bias, self.relu || residual);
-            });
         }
+        dst.par_chunks_mut(row_stride).take(m).zip(self.bias).for_each(|(row, &bias)| {
+            bias_relu(&mut row[..columns], bias, self.relu);
+        });
     }
 }
 
@@ -496,6 +525,7 @@ impl Dense {
         // the padding stays zero from image to image: only the planes' values are rewritten
         let mut phased = vec![0.0f32; c * phased_len];
         let mut band = vec![0.0f32; k * band_rows * ow];
+        let product = Product { weight: &self.weight, bias: &self.bias, relu: self.relu || residual };
         for image in 0..n {
             let planes = &input.data[(image * c_in + channels.first) * plane..][..c * plane];
             phased
@@ -517,43 +547,7 @@ impl Dense {
                     }
                 });
                 let dst = &mut output.data[dst_first + y0 * ow..];
-                assert!(dst.len() >= placement.stride * (m - 1) * out_plane + columns);
-                if k == 0 {
-                    if !residual {
-                        dst.chunks_mut(placement.stride * out_plane).take(m).for_each(|p| p[..columns].fill(0.0));
-                    }
-                } else {
-                    // SAFETY: the destination holds `m` rows of `columns` values `stride *
-                    // out_plane` apart, the weights `m x k` values and the band `k` rows of
-                    // `columns` values, as checked above; the three do not overlap (`output`
-                    // is borrowed mutably, the others not).
-                    unsafe {
-                        gemm::gemm(
-                            m,
-                            columns,
-                            k,
-                            dst.as_mut_ptr(),
-                            1,
-                            (placement.stride * out_plane) as isize,
-                            residual,
-                            self.weight.as_ptr(),
-                            1,
-                            k as isize,
-                            band.as_ptr(),
-                            1,
-                            columns as isize,
-                            if residual { 1.0 } else { 0.0 },
-                            1.0,
-                            false,
-                            false,
-                            false,
-                            parallelism(m, columns, k),
-                        );
-                    }
-                }
-                dst.par_chunks_mut(placement.stride * out_plane).take(m).zip(&self.bias).for_each(|(p, &bias)| {
-                    bias_relu(&mut p[..columns], bias, self.relu || residual);
-                });
+                product.write(band, columns, dst, placement.stride * out_plane, residual);
             }
         }
     }
