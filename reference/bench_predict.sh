@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # End to end, one run: `pifpaf predict` (release build) vs `python -m openpifpaf.predict`
 # (openpifpaf 0.13.11, CPU) on the same images and checkpoint, 2 threads each, wall time of the
-# whole command (start-up and checkpoint loading included); prints both and the ratio.
+# whole command (start-up and checkpoint loading included), and the peak memory of each
+# (reference/peak_rss.py: the process tree's proportional set size, sampled); prints both and
+# the ratios.
 #
 #   [REF_ENV=DIR] reference/bench_predict.sh [CHECKPOINT] [IMAGE...]
 # CHECKPOINT defaults to the shufflenetv2k16 network fixture, the images to the first 20 of
@@ -18,14 +20,16 @@ images=("$@")
 cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli
 out=$(mktemp -d)
 start=$(date +%s.%N)
-RAYON_NUM_THREADS=2 "$root/target/release/pifpaf" predict --quiet --checkpoint "$checkpoint" --json-output "$out" "${images[@]}"
+RAYON_NUM_THREADS=2 "$here/peak_rss.py" "$out/ours.rss" "$root/target/release/pifpaf" predict --quiet --checkpoint "$checkpoint" --json-output "$out" "${images[@]}"
 mid=$(date +%s.%N)
 mkdir -p "$out/ref"
-OMP_NUM_THREADS=2 "$ref_env/bin/python" -m openpifpaf.predict --disable-cuda --checkpoint "$checkpoint" \
+OMP_NUM_THREADS=2 "$here/peak_rss.py" "$out/theirs.rss" "$ref_env/bin/python" -m openpifpaf.predict --disable-cuda --checkpoint "$checkpoint" \
     --json-output "$out/ref/" "${images[@]}" >/dev/null 2>&1
 end=$(date +%s.%N)
 python3 -c "
 ours, theirs = $mid - $start, $end - $mid
 print(f'{len(\"${images[*]}\".split())} images: pifpaf predict {ours:.2f} s, openpifpaf.predict {theirs:.2f} s, ratio {theirs / ours:.2f}x')
+rss_ours, rss_theirs = (float(open(f).read().split()[0]) for f in ('$out/ours.rss', '$out/theirs.rss'))
+print(f'peak memory (PSS): pifpaf predict {rss_ours:.0f} MiB, openpifpaf.predict {rss_theirs:.0f} MiB, pifpaf uses {rss_ours / rss_theirs:.2f}x openpifpaf\'s memory')
 "
 rm -rf "$out"

@@ -44,14 +44,14 @@ COMMON="--cocokp-train-annotations $WORK/subset.json --cocokp-train-image-dir $T
   --cocokp-square-edge $EDGE --cocokp-upsample 2 --batch-size $BATCH --lr 0.0003 --momentum 0.95 \
   --clip-grad-value 10 --epochs $(( (STEPS * BATCH + IMAGES - 1) / IMAGES ))"
 echo "== openpifpaf: shufflenetv2k16, $STEPS steps of $BATCH images at $EDGE px"
-"$REF/bin/python" -m openpifpaf.train --dataset cocokp $COMMON --basenet shufflenetv2k16 \
+reference/peak_rss.py "$WORK/openpifpaf.rss" "$REF/bin/python" -m openpifpaf.train --dataset cocokp $COMMON --basenet shufflenetv2k16 \
   --cocokp-val-annotations "$WORK/subset.json" --cocokp-val-image-dir "$TRAIN_DIR" --val-batches 1 \
   --loader-workers 2 --disable-cuda -o "$WORK/openpifpaf.pkl" > "$WORK/openpifpaf.out" 2>&1 \
   || { tail -20 "$WORK/openpifpaf.out"; exit 1; }
 echo "== pifpaf: the same"
-"$PIFPAF" train $COMMON --basenet shufflenetv2k16 --out "$WORK/pifpaf.pt" --quiet
+reference/peak_rss.py "$WORK/pifpaf.rss" "$PIFPAF" train $COMMON --basenet shufflenetv2k16 --out "$WORK/pifpaf.pt" --quiet
 
-"$REF/bin/python" - "$WORK/openpifpaf.pkl.log" "$WORK/pifpaf.pt.log" "$STEPS" <<'PY'
+"$REF/bin/python" - "$WORK/openpifpaf.pkl.log" "$WORK/pifpaf.pt.log" "$STEPS" "$WORK/openpifpaf.rss" "$WORK/pifpaf.rss" <<'PY'
 import json, statistics, sys
 def step_times(path):
     times = []
@@ -68,6 +68,9 @@ ref, ours = step_times(sys.argv[1]), step_times(sys.argv[2])
 print(f'median step: openpifpaf {statistics.median(ref):.3f} s ({len(ref)} steps), '
       f'pifpaf {statistics.median(ours):.3f} s ({len(ours)} steps), '
       f'pifpaf takes {statistics.median(ours) / statistics.median(ref):.2f}x openpifpaf\'s time')
+rss_ref, rss_ours = (float(open(f).read().split()[0]) for f in sys.argv[4:6])
+print(f'peak memory (PSS of the process tree, data-loader workers included): openpifpaf.train {rss_ref:.0f} MiB, '
+      f'pifpaf train {rss_ours:.0f} MiB, pifpaf uses {rss_ours / rss_ref:.2f}x openpifpaf\'s memory')
 PY
 
 echo "== pifpaf learning run: shufflenetv2k-mini from scratch, $EPOCHS epochs on $IMAGES images"
