@@ -2,8 +2,8 @@
 # End to end, one run: `pifpaf predict` (release build) vs `python -m openpifpaf.predict`
 # (openpifpaf 0.13.11, CPU) on the same images and checkpoint, 2 threads each, wall time of the
 # whole command (start-up and checkpoint loading included), and the peak memory of each
-# (reference/peak_rss.py: the process tree's proportional set size, sampled); prints both and
-# the ratios.
+# (reference/peak_rss.py: the largest process's peak resident set, and the process tree's);
+# prints both and the ratios.
 #
 #   [REF_ENV=DIR] reference/bench_predict.sh [CHECKPOINT] [IMAGE...]
 # CHECKPOINT defaults to the shufflenetv2k16 network fixture, the images to the first 20 of
@@ -29,7 +29,8 @@ end=$(date +%s.%N)
 python3 -c "
 ours, theirs = $mid - $start, $end - $mid
 print(f'{len(\"${images[*]}\".split())} images: pifpaf predict {ours:.2f} s, openpifpaf.predict {theirs:.2f} s, ratio {theirs / ours:.2f}x')
-rss_ours, rss_theirs = (float(open(f).read().split()[0]) for f in ('$out/ours.rss', '$out/theirs.rss'))
-print(f'peak memory (PSS): pifpaf predict {rss_ours:.0f} MiB, openpifpaf.predict {rss_theirs:.0f} MiB, pifpaf uses {rss_ours / rss_theirs:.2f}x openpifpaf\'s memory')
+(ours_one, ours_tree), (theirs_one, theirs_tree) = ([float(v) for v in open(f).read().split()] for f in ('$out/ours.rss', '$out/theirs.rss'))
+print(f'peak RSS, largest process: pifpaf predict {ours_one:.0f} MiB, openpifpaf.predict {theirs_one:.0f} MiB, '
+      f'pifpaf uses {ours_one / theirs_one:.2f}x openpifpaf\'s memory (process trees: {ours_tree:.0f} and {theirs_tree:.0f} MiB)')
 "
 rm -rf "$out"

@@ -68,9 +68,10 @@ ref, ours = step_times(sys.argv[1]), step_times(sys.argv[2])
 print(f'median step: openpifpaf {statistics.median(ref):.3f} s ({len(ref)} steps), '
       f'pifpaf {statistics.median(ours):.3f} s ({len(ours)} steps), '
       f'pifpaf takes {statistics.median(ours) / statistics.median(ref):.2f}x openpifpaf\'s time')
-rss_ref, rss_ours = (float(open(f).read().split()[0]) for f in sys.argv[4:6])
-print(f'peak memory (PSS of the process tree, data-loader workers included): openpifpaf.train {rss_ref:.0f} MiB, '
-      f'pifpaf train {rss_ours:.0f} MiB, pifpaf uses {rss_ours / rss_ref:.2f}x openpifpaf\'s memory')
+(ref_one, ref_tree), (ours_one, ours_tree) = ([float(v) for v in open(f).read().split()] for f in sys.argv[4:6])
+print(f'peak RSS, largest process: openpifpaf.train {ref_one:.0f} MiB, pifpaf train {ours_one:.0f} MiB, '
+      f'pifpaf uses {ours_one / ref_one:.2f}x openpifpaf\'s memory; whole process trees (openpifpaf\'s '
+      f'data-loader workers, shared pages counted in each): {ref_tree:.0f} and {ours_tree:.0f} MiB')
 PY
 
 echo "== pifpaf learning run: shufflenetv2k-mini from scratch, $EPOCHS epochs on $IMAGES images"

@@ -1,14 +1,19 @@
 #!/usr/bin/env python3
-"""Runs a command and writes its peak memory to a file: the largest sum of the proportional
-set sizes (PSS: resident pages, those shared between processes divided among them, so that
-forked data-loader workers are not counted once per worker) of the command and all its
-descendants, sampled every 50 ms from /proc, and the kernel's exact peak resident set of the
-largest single process (getrusage's ru_maxrss). Used by the bench scripts for the issue's
-"peak memory (RSS) at most openpifpaf's on the same work".
+"""Runs a command and writes its peak memory to a file: the kernel's exact peak resident set of
+the largest single process among the command and its descendants (getrusage's ru_maxrss), and
+the largest sum of the resident sets of the whole process tree, sampled every 50 ms from
+/proc/PID/stat. The first is exact for a one-process program such as pifpaf and a lower bound
+for openpifpaf, whose data-loader workers are processes of their own; the second an upper
+bound (pages a fork shares are counted in every process). Used by the bench scripts for the
+issue's "peak memory (RSS) at most openpifpaf's on the same work".
+
+(Proportional set sizes would split shared pages fairly, but /proc/PID/smaps_rollup takes
+~40 ms per read of a 3 GB process, holding its memory map lock: sampled, it slowed the
+benchmarked programs themselves.)
 
     reference/peak_rss.py OUT_FILE COMMAND [ARG...]
 
-OUT_FILE gets one line, `tree_pss_mib largest_process_rss_mib`; the exit status is the command's.
+OUT_FILE gets one line, `largest_process_mib tree_mib`; the exit status is the command's.
 """
 import os
 import resource
@@ -19,20 +24,8 @@ import time
 PAGE = os.sysconf('SC_PAGE_SIZE')
 
 
-def memory(pid, stat_rss):
-    """Bytes of `pid`'s proportional set size, its resident set where that is unreadable."""
-    try:
-        with open(f'/proc/{pid}/smaps_rollup') as f:
-            for line in f:
-                if line.startswith('Pss:'):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return stat_rss
-
-
-def tree_memory(root):
-    """Bytes in `root` and its descendants now."""
+def tree_rss(root):
+    """Bytes resident in `root` and its descendants now, shared pages once per process."""
     parents, rss = {}, {}
     for entry in os.listdir('/proc'):
         if not entry.isdigit():
@@ -51,20 +44,20 @@ def tree_memory(root):
         while p in parents and p != root:
             p = parents[p]
         if p == root:
-            total += memory(pid, size)
+            total += size
     return total
 
 
 def main():
     out, command = sys.argv[1], sys.argv[2:]
     child = subprocess.Popen(command)
-    peak = 0
+    tree = 0
     while child.poll() is None:
-        peak = max(peak, tree_memory(child.pid))
+        tree = max(tree, tree_rss(child.pid))
         time.sleep(0.05)
-    process = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    largest = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
     with open(out, 'w') as f:
-        f.write(f'{peak / 2**20:.0f} {process / 2**20:.0f}\n')
+        f.write(f'{largest / 2**20:.0f} {max(tree, largest) / 2**20:.0f}\n')
     sys.exit(child.returncode)
 
 
