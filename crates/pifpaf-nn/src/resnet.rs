@@ -10,7 +10,7 @@ use burn::tensor::Tensor;
 use burn::tensor::activation::relu;
 
 use crate::Result;
-use crate::layers::cpu::{Channels, Placement, Planes, Pool, apply_chain};
+use crate::layers::cpu::{Channels, KeptPool, Placement, Planes, Pool, apply_chain};
 use crate::layers::{ConvBn, CpuConv, chain_channels, chain_size, cpu_chain, forward_chain, leaves};
 use crate::loader::Loader;
 
@@ -141,6 +141,9 @@ pub struct Resnet {
     pub block4: Vec<ResidualBlock>,
     /// torchvision `layer4`, empty with `remove_last_block`.
     pub block5: Vec<ResidualBlock>,
+    /// The buffers of the blocks on [`Planes`], kept for the next forward pass.
+    #[module(skip)]
+    pub buffers: KeptPool,
 }
 
 impl Resnet {
@@ -154,10 +157,8 @@ impl Resnet {
         }
         // on planes from block to block while the blocks have CPU kernels
         let device = x.device();
-        let mut pool = Pool::default();
-        let mut features = Features::Tensor(x);
-        for block in self.blocks() {
-            features = match (features, block.runs_on_planes()) {
+        let features = self.buffers.with(|pool: &mut Pool| {
+            self.blocks().fold(Features::Tensor(x), |features, block| match (features, block.runs_on_planes()) {
                 (Features::Tensor(x), false) => Features::Tensor(block.forward(x)),
                 (Features::Planes(x), false) => Features::Tensor(block.forward(x.into_tensor(&device))),
                 (features, true) => {
@@ -165,10 +166,10 @@ impl Resnet {
                         Features::Tensor(x) => Planes::from_tensor(x),
                         Features::Planes(x) => x,
                     };
-                    Features::Planes(block.forward_planes(x, &mut pool).expect("runs_on_planes: CPU kernels"))
+                    Features::Planes(block.forward_planes(x, pool).expect("runs_on_planes: CPU kernels"))
                 }
-            };
-        }
+            })
+        });
         match features {
             Features::Tensor(x) => x,
             Features::Planes(x) => x.into_tensor(&device),
@@ -225,7 +226,7 @@ impl Resnet {
         if block2.is_empty() || block3.is_empty() || block4.is_empty() {
             return Err(loader.fail(path, "block2, block3 and block4 must not be empty"));
         }
-        let net = Self { input_block, pool0, block2, block3, block4, block5 };
+        let net = Self { input_block, pool0, block2, block3, block4, block5, buffers: KeptPool::default() };
         if net.check_channels().is_none() {
             return Err(loader.fail(path, "the channels or sizes of its modules do not fit together"));
         }
@@ -302,11 +303,15 @@ mod tests {
             block3: vec![block(30, 16, 8, 2, false, cpu(3))],
             block4: vec![block(40, 32, 0, 1, true, cpu(4))],
             block5: vec![block(50, 32, 16, 2, false, cpu(5))],
+            buffers: KeptPool::default(),
         }
     }
 
     fn output(net: &Resnet) -> (Vec<usize>, Vec<f32>) {
-        let (h, w) = (37, 29);
+        output_of(net, (37, 29))
+    }
+
+    fn output_of(net: &Resnet, (h, w): (usize, usize)) -> (Vec<usize>, Vec<f32>) {
         let x: Vec<f32> = (0..2 * 3 * h * w).map(value).collect();
         let y = net.forward(Tensor::from_data(TensorData::new(x, [2, 3, h, w]), &Device::flex()));
         (y.dims().to_vec(), y.into_data().try_into_vec::<f32>().unwrap())
@@ -334,6 +339,18 @@ mod tests {
             let scale = expected.iter().fold(0.0f32, |m, v| m.max(v.abs()));
             assert!(diff <= 1e-5 * scale.max(1.0), "{case}: max |diff| {diff} of {scale}");
         }
+    }
+
+    /// The buffers a forward pass keeps for the next one (of any values, of any sizes) change
+    /// nothing: a pass after passes on other input sizes equals a new network's.
+    #[test]
+    fn kept_buffers_change_nothing() {
+        let net = resnet(|_| true);
+        let first = output(&net);
+        let other = output_of(&net, (23, 41));
+        assert_eq!(output(&net), first);
+        assert_eq!(other, output_of(&resnet(|_| true), (23, 41)));
+        assert_eq!(output_of(&net, (45, 33)), output_of(&resnet(|_| true), (45, 33)));
     }
 
     #[test]

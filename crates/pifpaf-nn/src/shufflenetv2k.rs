@@ -10,7 +10,7 @@ use burn::tensor::Tensor;
 use rayon::prelude::*;
 
 use crate::Result;
-use crate::layers::cpu::{Channels, Placement, Planes, Pool, apply_chain};
+use crate::layers::cpu::{Channels, KeptPool, Placement, Planes, Pool, apply_chain};
 use crate::layers::{ConvBn, chain_channels, chain_size, cpu_chain, forward_chain};
 use crate::loader::Loader;
 
@@ -127,6 +127,9 @@ pub struct ShuffleNetV2K {
     pub conv5: Vec<ConvBn>,
     /// `conv5_as_stage`: two inverted-residual blocks in place of `conv5`.
     pub conv5_stage: Vec<InvertedResidualK>,
+    /// The buffers of the blocks on [`Planes`], kept for the next forward pass.
+    #[module(skip)]
+    pub buffers: KeptPool,
 }
 
 impl ShuffleNetV2K {
@@ -137,27 +140,32 @@ impl ShuffleNetV2K {
         let x = forward_chain(&self.input_block, x);
         if self.runs_on_planes() {
             let device = x.device();
-            let mut pool = Pool::default();
-            let planes = self.blocks().fold(Planes::from_tensor(x), |x, block| {
-                let out = block.forward_planes(&x, &mut pool).expect("runs_on_planes: every block has CPU kernels");
-                pool.recycle(x);
-                out
-            });
-            return match cpu_chain(&self.conv5) {
-                Some(conv5) if !conv5.is_empty() => {
-                    let [n, c, h, w] = planes.shape;
-                    let out_channels = conv5.last().map_or(c, |unit| unit.channels_out());
-                    let mut out = pool.planes([n, out_channels, h, w]);
-                    let all = Channels { first: 0, channels: c };
-                    apply_chain(&conv5, &planes, all, &mut out, Placement::DENSE, &mut pool);
-                    out.into_tensor(&device)
-                }
-                _ => planes.into_tensor(&device),
-            };
+            return self.buffers.with(|pool| self.forward_blocks(Planes::from_tensor(x), pool)).into_tensor(&device);
         }
         let x = [&self.stage2, &self.stage3, &self.stage4].into_iter().flatten().fold(x, |x, block| block.forward(x));
         let x = forward_chain(&self.conv5, x);
         self.conv5_stage.iter().fold(x, |x, block| block.forward(x))
+    }
+
+    /// The blocks and `conv5` on [`Planes`] (see [`ShuffleNetV2K::runs_on_planes`]), their
+    /// buffers from `pool`.
+    fn forward_blocks(&self, x: Planes, pool: &mut Pool) -> Planes {
+        let planes = self.blocks().fold(x, |x, block| {
+            let out = block.forward_planes(&x, pool).expect("runs_on_planes: every block has CPU kernels");
+            pool.recycle(x);
+            out
+        });
+        match cpu_chain(&self.conv5) {
+            Some(conv5) if !conv5.is_empty() => {
+                let [n, c, h, w] = planes.shape;
+                let out_channels = conv5.last().map_or(c, |unit| unit.channels_out());
+                let mut out = pool.planes([n, out_channels, h, w]);
+                apply_chain(&conv5, &planes, Channels { first: 0, channels: c }, &mut out, Placement::DENSE, pool);
+                pool.recycle(planes);
+                out
+            }
+            _ => planes,
+        }
     }
 
     /// The inverted-residual blocks in order; `conv5` comes between stage 4 and `conv5_stage`,
@@ -207,7 +215,7 @@ impl ShuffleNetV2K {
             true => (Vec::new(), stage(loader, "conv5")?),
             false => (ConvBn::load_sequential(loader, &conv5_path)?, Vec::new()),
         };
-        let net = Self { input_block, stage2, stage3, stage4, conv5, conv5_stage };
+        let net = Self { input_block, stage2, stage3, stage4, conv5, conv5_stage, buffers: KeptPool::default() };
         if net.check_channels().is_none() {
             return Err(loader.fail(path, "the channels or sizes of its modules do not fit together"));
         }

@@ -3,19 +3,22 @@
 //! burn-flex runs a 1x1 convolution as a matrix product into a zeroed buffer, then adds the
 //! bias, then applies ReLU into a new tensor, and ShuffleNetV2K's concatenations and channel
 //! shuffles copy every feature map once more. Here a 1x1 convolution is one matrix product
-//! (the `gemm` crate, which burn-flex also uses) written straight to where its channels belong
-//! — every other plane of a shuffled block output, say — followed by one pass that adds the bias
-//! and applies ReLU; a depth-wise convolution copies each plane with its padding (split into
-//! column phases for a stride), then sums the kernel taps of a chunk of output columns in
-//! registers, starting at the bias, and applies ReLU on the way out; any other convolution
-//! (groups 1: ResNet's 3x3 and strided ones, the input blocks' 7x7 and 3x3) copies its planes
-//! the same way, gathers the taps of a band of output rows as contiguous runs (an im2col
-//! without index arithmetic) and makes the band one matrix product written straight to the
-//! output planes, where burn-flex's convolution builds the whole im2col matrix and copies the
-//! result out of it. A residual block's last convolution adds onto its identity in the same
-//! product ([`CpuConv::apply_residual`]). Buffers are reused from layer to layer ([`Pool`]).
-//! SIMD paths are chosen at run time (`multiversion`); the floating-point operations are the
-//! same on every path.
+//! written straight to where its channels belong — every other plane of a shuffled block
+//! output, say — its bias, ReLU and any residual applied as each tile of it is stored (on
+//! AVX2 + FMA, with the weights packed at load, `matmul`; elsewhere the `gemm` crate, which
+//! burn-flex also uses, then one pass for the bias and ReLU); a depth-wise convolution copies
+//! each plane with its padding (split into column phases for a stride), then sums the kernel
+//! taps of a chunk of output columns in registers, starting at the bias, and applies ReLU on
+//! the way out; any other convolution (groups 1: ResNet's 3x3 and strided ones, the input
+//! blocks' 7x7 and 3x3) copies its planes the same way, gathers the taps of a band of output
+//! rows as contiguous runs (an im2col without index arithmetic) and makes the band one matrix
+//! product written straight to the output planes, where burn-flex's convolution builds the
+//! whole im2col matrix and copies the result out of it. A residual block's last convolution
+//! adds onto its identity in the same product ([`CpuConv::apply_residual`]). Buffers are
+//! reused from layer to layer and, kept by the network, from one forward pass to the next
+//! ([`Pool`], [`KeptPool`]). SIMD paths are chosen at run time.
+
+use std::sync::{Mutex, TryLockError};
 
 use burn::tensor::{Device, Tensor, TensorData};
 use multiversion::multiversion;
@@ -23,6 +26,8 @@ use rayon::prelude::*;
 
 use super::conv_bn::output_length;
 use crate::profile;
+
+mod matmul;
 
 /// A batch of feature maps `[batch, channels, height, width]` in one row-major buffer.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,14 +76,23 @@ impl Planes {
 #[derive(Debug, Default)]
 pub struct Pool(Vec<Vec<f32>>);
 
+/// The most buffers a [`Pool`] keeps: more than a forward pass has finished at once (the
+/// smallest go first).
+const POOL_BUFFERS: usize = 16;
+
 impl Pool {
     /// Planes of `shape` (of arbitrary values) for a layer to write.
     pub fn planes(&mut self, shape: [usize; 4]) -> Planes {
         let len = shape.iter().product();
-        // the smallest buffer that is large enough, else the largest
+        // a buffer of that length (nothing to fill), else the smallest that is large enough,
+        // else the largest
         let best = (0..self.0.len()).min_by_key(|&i| {
-            let capacity = self.0[i].capacity();
-            if capacity >= len { (0, capacity) } else { (1, usize::MAX - capacity) }
+            let buffer = &self.0[i];
+            match (buffer.len() == len, buffer.capacity() >= len) {
+                (true, _) => (0, 0),
+                (false, true) => (1, buffer.capacity()),
+                (false, false) => (2, usize::MAX - buffer.capacity()),
+            }
         });
         let mut data = best.map(|i| self.0.swap_remove(i)).unwrap_or_default();
         data.resize(len, 0.0);
@@ -88,6 +102,35 @@ impl Pool {
     /// Hands `planes`' buffer back for reuse.
     pub fn recycle(&mut self, planes: Planes) {
         self.0.push(planes.data);
+        if self.0.len() > POOL_BUFFERS {
+            let smallest = (0..self.0.len()).min_by_key(|&i| self.0[i].capacity());
+            smallest.map(|i| self.0.swap_remove(i));
+        }
+    }
+}
+
+/// A network's [`Pool`], kept from one forward pass to the next: the buffers of the next
+/// pass are already in memory, neither faulted in from the system again nor zeroed. It holds
+/// at most what one pass had finished at once. A pass that finds it taken (by a pass on
+/// another thread) uses a pool of its own; a clone of the network starts with an empty one.
+#[derive(Debug, Default)]
+pub struct KeptPool(Mutex<Pool>);
+
+impl Clone for KeptPool {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl KeptPool {
+    /// Runs `f` on the kept pool, or on a new one while it is taken.
+    pub fn with<T>(&self, f: impl FnOnce(&mut Pool) -> T) -> T {
+        match self.0.try_lock() {
+            Ok(mut pool) => f(&mut pool),
+            // a pass that panicked left buffers of arbitrary values: what a pool holds anyway
+            Err(TryLockError::Poisoned(poisoned)) => f(&mut poisoned.into_inner()),
+            Err(TryLockError::WouldBlock) => f(&mut Pool::default()),
+        }
     }
 }
 
@@ -120,8 +163,8 @@ impl Placement {
 /// A 1x1 convolution (stride 1, no padding), bias and optional ReLU.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pointwise {
-    /// `[channels_out, channels_in]` row-major.
-    weight: Vec<f32>,
+    /// `[channels_out, channels_in]`.
+    weight: Weights,
     bias: Vec<f32>,
     relu: bool,
 }
@@ -140,9 +183,9 @@ pub struct Depthwise {
 /// optional ReLU.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dense {
-    /// `[channels_out, channels_in * kh * kw]` row-major, PyTorch's order: a row's values are
-    /// by input channel, then kernel row, then kernel column.
-    weight: Vec<f32>,
+    /// `[channels_out, channels_in * kh * kw]`, PyTorch's order: a row's values are by input
+    /// channel, then kernel row, then kernel column.
+    weight: Weights,
     bias: Vec<f32>,
     window: Window,
     relu: bool,
@@ -184,6 +227,12 @@ impl Window {
     /// `stride[1] * padded height * phase width` values.
     fn phased_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
         (h + 2 * self.padding[0], (w + 2 * self.padding[1]).div_ceil(self.stride[1]))
+    }
+
+    /// The values of the phased copy of an `(h, w)` plane.
+    fn phased_len(&self, size: (usize, usize)) -> usize {
+        let (padded_h, width) = self.phased_size(size);
+        self.stride[1] * padded_h * width
     }
 
     /// Copies the `(h, w)` plane `input` into its phased copy `phased`, whose padding must
@@ -248,8 +297,8 @@ impl CpuConv {
     ) -> Option<Self> {
         let bias = bias.to_vec();
         if kernel == [1, 1] && stride == [1, 1] && padding == [0, 0] && groups == 1 {
-            debug_assert_eq!(weight.len(), out_channels * in_channels);
-            return Some(Self::Pointwise(Pointwise { weight: weight.to_vec(), bias, relu }));
+            let weight = Weights::new(weight, out_channels, in_channels);
+            return Some(Self::Pointwise(Pointwise { weight, bias, relu }));
         }
         if dilation != [1, 1] || kernel.contains(&0) || stride.contains(&0) {
             return None;
@@ -259,8 +308,8 @@ impl CpuConv {
             return Some(Self::Depthwise(Depthwise { weight: weight.to_vec(), bias, window, relu }));
         }
         (groups == 1).then(|| {
-            debug_assert_eq!(weight.len(), out_channels * in_channels * kernel[0] * kernel[1]);
-            Self::Dense(Dense { weight: weight.to_vec(), bias, window, relu })
+            let weight = Weights::new(weight, out_channels, in_channels * kernel[0] * kernel[1]);
+            Self::Dense(Dense { weight, bias, window, relu })
         })
     }
 
@@ -423,7 +472,7 @@ impl Pointwise {
     fn apply(&self, input: &Planes, channels: Channels, output: &mut Planes, placement: Placement, residual: bool) {
         let (n, c_in, plane) = (input.shape[0], input.shape[1], input.plane());
         let (m, k) = (self.bias.len(), channels.channels);
-        assert_eq!(self.weight.len(), m * k, "1x1 weights for {k} -> {m} channels");
+        assert_eq!(self.weight.shape(), (m, k), "1x1 weights for {k} -> {m} channels");
         if m == 0 || plane == 0 {
             return;
         }
@@ -437,10 +486,37 @@ impl Pointwise {
     }
 }
 
-/// `weight` (`m x k`, row-major) times a matrix of `k` rows, plus `bias` (`m` values), then
-/// ReLU if `relu`.
+/// A convolution's `m x k` weights as the matrix product takes them: packed once for the
+/// register tile where the CPU has AVX2 and FMA ([`matmul`]), else row-major for the `gemm`
+/// crate.
+#[derive(Debug, Clone, PartialEq)]
+enum Weights {
+    Packed(matmul::PackedWeights),
+    RowMajor { values: Vec<f32>, m: usize, k: usize },
+}
+
+impl Weights {
+    fn new(weight: &[f32], m: usize, k: usize) -> Self {
+        assert_eq!(weight.len(), m * k, "{m} x {k} weights");
+        match matmul::available() {
+            true => Self::Packed(matmul::PackedWeights::new(weight, m, k)),
+            false => Self::RowMajor { values: weight.to_vec(), m, k },
+        }
+    }
+
+    /// `(m, k)`.
+    fn shape(&self) -> (usize, usize) {
+        match self {
+            Self::Packed(packed) => packed.shape(),
+            Self::RowMajor { m, k, .. } => (*m, *k),
+        }
+    }
+}
+
+/// `weight` (`m x k`) times a matrix of `k` rows, plus `bias` (`m` values), then ReLU if
+/// `relu`.
 struct Product<'a> {
-    weight: &'a [f32],
+    weight: &'a Weights,
     bias: &'a [f32],
     relu: bool,
 }
@@ -450,13 +526,20 @@ impl Product<'_> {
     /// added to, the first `columns` values of `m` rows of `dst`, `row_stride` apart.
     fn write(&self, rhs: &[f32], columns: usize, dst: &mut [f32], row_stride: usize, residual: bool) {
         let m = self.bias.len();
-        let k = self.weight.len() / m.max(1);
-        assert_eq!(self.weight.len(), m * k);
+        let (rows, k) = self.weight.shape();
+        assert_eq!(rows, m);
         assert_eq!(rhs.len(), k * columns);
         if m == 0 || columns == 0 {
             return;
         }
         assert!(row_stride >= columns && dst.len() >= row_stride * (m - 1) + columns);
+        let values = match self.weight {
+            Weights::Packed(packed) => {
+                let epilogue = matmul::Epilogue { bias: self.bias, residual, relu: self.relu };
+                return matmul::product(packed, rhs, columns, dst, row_stride, epilogue);
+            }
+            Weights::RowMajor { values, .. } => values,
+        };
         if k == 0 {
             if !residual {
                 dst.chunks_mut(row_stride).take(m).for_each(|row| row[..columns].fill(0.0));
@@ -474,7 +557,7 @@ impl Product<'_> {
                     1,
                     row_stride as isize,
                     residual,
-                    self.weight.as_ptr(),
+                    values.as_ptr(),
                     1,
                     k as isize,
                     rhs.as_ptr(),
@@ -512,7 +595,7 @@ impl Dense {
         let [kh, kw] = window.kernel;
         let (taps, sy) = (kh * kw, window.stride[0]);
         let k = c * taps;
-        assert_eq!(self.weight.len(), m * k, "{kh}x{kw} weights for {c} -> {m} channels");
+        assert_eq!(self.weight.shape(), (m, k), "{kh}x{kw} weights for {c} -> {m} channels");
         let size = (input.shape[2], input.shape[3]);
         let (oh, ow) = (output.shape[2], output.shape[3]);
         let out_plane = oh * ow;
@@ -520,7 +603,7 @@ impl Dense {
             return;
         }
         let phased_size = window.phased_size(size);
-        let phased_len = window.stride[1] * phased_size.0 * phased_size.1;
+        let phased_len = window.phased_len(size);
         let band_rows = (BAND_VALUES / (k * ow).max(1)).clamp(1, oh);
         // the padding stays zero from image to image: only the planes' values are rewritten
         let mut phased = vec![0.0f32; c * phased_len];
@@ -575,13 +658,19 @@ impl Depthwise {
             return;
         }
         let placed = &mut output.data[placement.first * out_plane..];
-        placed.par_chunks_mut(placement.stride * out_plane).take(n * c).enumerate().for_each(|(index, out)| {
-            let (image, channel) = (index / c, index % c);
-            let source = &input.data[(image * c_in + channels.first + channel) * plane..][..plane];
-            let [kh, kw] = self.window.kernel;
-            let weights = &self.weight[channel * kh * kw..(channel + 1) * kh * kw];
-            depthwise_plane(self, source, size, &mut out[..out_plane], ow, weights, self.bias[channel]);
-        });
+        // each task's padded copy, zeroed once: its padding stays zero from plane to plane
+        // (and 16 more values: the last columns of a row are summed as a chunk of 16 too)
+        let padded_len = self.window.phased_len(size) + 16;
+        placed.par_chunks_mut(placement.stride * out_plane).take(n * c).enumerate().for_each_init(
+            || vec![0.0f32; padded_len],
+            |padded, (index, out)| {
+                let (image, channel) = (index / c, index % c);
+                let source = &input.data[(image * c_in + channels.first + channel) * plane..][..plane];
+                let [kh, kw] = self.window.kernel;
+                let weights = &self.weight[channel * kh * kw..(channel + 1) * kh * kw];
+                depthwise_plane(self, source, size, padded, &mut out[..out_plane], ow, weights, self.bias[channel]);
+            },
+        );
     }
 }
 
@@ -589,15 +678,17 @@ impl Depthwise {
 const CHUNK: usize = 64;
 
 /// One depth-wise convolution of an `(h, w)` input plane into its output plane of width `ow`,
-/// compiled for the best SIMD instructions at hand. The plane is first copied with its zero
-/// padding in column phases ([`Window`]), so that every kernel tap reads a contiguous run;
-/// then each chunk of output columns starts at the bias and sums the taps (kernel row, then
-/// column) in registers.
+/// compiled for the best SIMD instructions at hand. The plane is first copied into `padded`
+/// in column phases ([`Window`]; its padding must hold zeros), so that every kernel tap reads
+/// a contiguous run; then each chunk of output columns starts at the bias and sums the taps
+/// (kernel row, then column) in registers, with fused multiply-adds where the CPU has them.
+#[allow(clippy::too_many_arguments)]
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma"))]
 fn depthwise_plane(
     conv: &Depthwise,
     input: &[f32],
     size: (usize, usize),
+    padded: &mut [f32],
     out: &mut [f32],
     ow: usize,
     weights: &[f32],
@@ -607,9 +698,9 @@ fn depthwise_plane(
     let [kh, kw] = window.kernel;
     let sy = window.stride[0];
     let phased_size = window.phased_size(size);
-    // (and 16 more values: the last columns of a row are summed as a chunk of 16 too)
-    let mut padded = vec![0.0f32; window.stride[1] * phased_size.0 * phased_size.1 + 16];
-    window.phase_plane(input, size, &mut padded);
+    debug_assert_eq!(padded.len(), window.phased_len(size) + 16);
+    window.phase_plane(input, size, padded);
+    let fused = multiversion::target::target_cfg_f!(target_feature = "fma");
     // per tap (kernel row, then column): its weight and where its run starts for output
     // column 0 of output row 0 (output row `y` reads `sy * y` rows further)
     let taps: Vec<(f32, usize)> = (0..kh)
@@ -620,21 +711,23 @@ fn depthwise_plane(
         let runs = taps.iter().map(|&(weight, start)| (weight, start + sy * y * phased_size.1));
         let (wide, rest) = out_row.split_at_mut(ow / CHUNK * CHUNK);
         for (i, chunk) in wide.chunks_exact_mut(CHUNK).enumerate() {
-            chunk.copy_from_slice(&sum_taps::<CHUNK>(&padded, runs.clone(), i * CHUNK, bias, conv.relu));
+            chunk.copy_from_slice(&sum_taps::<CHUNK>(padded, runs.clone(), i * CHUNK, bias, conv.relu, fused));
         }
         let (narrow, rest) = rest.split_at_mut(rest.len() / 16 * 16);
         for (i, chunk) in narrow.chunks_exact_mut(16).enumerate() {
-            chunk.copy_from_slice(&sum_taps::<16>(&padded, runs.clone(), wide.len() + i * 16, bias, conv.relu));
+            chunk.copy_from_slice(&sum_taps::<16>(padded, runs.clone(), wide.len() + i * 16, bias, conv.relu, fused));
         }
         if !rest.is_empty() {
-            let sum = sum_taps::<16>(&padded, runs, ow - rest.len(), bias, conv.relu);
+            let sum = sum_taps::<16>(padded, runs, ow - rest.len(), bias, conv.relu, fused);
             rest.copy_from_slice(&sum[..rest.len()]);
         }
     }
 }
 
 /// `bias + sum of weight * run[x0..x0 + N]` over the taps' `(weight, run start)`, then ReLU if
-/// `relu`: `N` output columns of a depth-wise convolution, summed in registers.
+/// `relu`: `N` output columns of a depth-wise convolution, summed in registers, with fused
+/// multiply-adds if `fused` (a constant of the caller's target: without FMA instructions
+/// `mul_add` would call the C library).
 #[inline(always)]
 fn sum_taps<const N: usize>(
     padded: &[f32],
@@ -642,12 +735,13 @@ fn sum_taps<const N: usize>(
     x0: usize,
     bias: f32,
     relu: bool,
+    fused: bool,
 ) -> [f32; N] {
     let mut sum = [bias; N];
     for (weight, first) in runs {
         let run: &[f32; N] = padded[first + x0..].first_chunk().expect("the padded plane holds every run");
         for j in 0..N {
-            sum[j] += weight * run[j];
+            sum[j] = if fused { weight.mul_add(run[j], sum[j]) } else { sum[j] + weight * run[j] };
         }
     }
     if relu {
@@ -708,6 +802,25 @@ mod tests {
     fn max_diff(a: &[f32], b: &[f32]) -> f32 {
         assert_eq!(a.len(), b.len());
         a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    /// A pool hands out a buffer of the asked length where it has one, and keeps at most
+    /// `POOL_BUFFERS`, the largest.
+    #[test]
+    fn pools_reuse_buffers_of_the_same_length_and_keep_few() {
+        let mut pool = Pool::default();
+        let (small, large) = (pool.planes([1, 2, 3, 4]), pool.planes([1, 4, 5, 6]));
+        let large_at = large.data.as_ptr();
+        pool.recycle(small);
+        pool.recycle(large);
+        let again = pool.planes([2, 2, 5, 6]);
+        assert_eq!((again.data.as_ptr(), again.data.len()), (large_at, 120));
+        pool.recycle(again);
+        for c in 1..=2 * POOL_BUFFERS {
+            pool.recycle(Planes::for_output([1, c, 1, 1]));
+        }
+        assert_eq!(pool.0.len(), POOL_BUFFERS);
+        assert!(pool.0.iter().all(|buffer| buffer.capacity() > POOL_BUFFERS), "the largest are kept");
     }
 
     #[test]

@@ -61,13 +61,16 @@ impl HeadDiff {
     }
 }
 
-/// Runs the checkpoint in `dir` on its `input.npy` and compares every head.
+/// Runs the checkpoint in `dir` on its `input.npy` and compares every head. A pass on a
+/// smaller crop comes first: the buffers it leaves for the next pass must change nothing.
 fn compare(dir: &Path, checkpoint: &str, options: LoadOptions) -> Vec<HeadDiff> {
     let device = crate::device();
     let network = Network::from_checkpoint(&dir.join(checkpoint), &device, options).unwrap();
     let input = read(&dir.join("input.npy"));
     let shape: [usize; 4] = input.shape().try_into().unwrap();
     let x = Tensor::<4>::from_data(TensorData::new(input.iter().copied().collect(), shape), &device);
+    let crop = x.clone().narrow(2, 0, shape[2] / 2 + 3).narrow(3, 0, shape[3] / 2 + 5);
+    drop(network.shell.forward(crop));
     let outputs = network.shell.forward(x);
     outputs
         .into_iter()

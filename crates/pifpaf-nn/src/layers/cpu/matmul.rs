@@ -1,0 +1,361 @@
+//! The matrix product of the 1x1 and banded convolutions on AVX2 + FMA: the weights packed
+//! once, when the network is loaded, the bias, residual and ReLU applied as each tile of the
+//! result is stored.
+//!
+//! A product `weights (m x k) times rhs (k x n)` goes in blocks of up to [`NC`] columns over
+//! rayon's threads. Each block packs its columns of up to [`KC`] rows of `rhs` at a time into
+//! panels of [`NR`] columns (a panel's rows are consecutive, in cache for all the rows of
+//! weights), then runs the [`MR`] x [`NR`] register tile over every panel of weights and of
+//! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
+//! steps (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly
+//! Instantiating BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA
+//! use the `gemm` crate ([`super::Product`]).
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+#[cfg(target_arch = "x86_64")]
+use rayon::prelude::*;
+
+/// Rows of weights in a register tile.
+const MR: usize = 6;
+/// Columns in a register tile: two 8-wide vectors.
+const NR: usize = 16;
+/// The most rows of `rhs` packed at a time (a `KC x NR` panel, 16 KiB, stays in the L1
+/// cache); `k` is cut into blocks of equal size up to this.
+const KC: usize = 256;
+/// The most columns per task (their packed rows, 256 KiB, stay in the L2 cache): long runs of
+/// each row of `rhs` are read at once, fewer where that leaves the threads too few tasks.
+const NC: usize = 16 * NR;
+
+/// Weights packed for the register tile: for each panel of [`MR`] rows (the last one padded
+/// with zero rows), the `k` columns in order, each as its `MR` values.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct PackedWeights {
+    m: usize,
+    k: usize,
+    data: Vec<f32>,
+}
+
+impl PackedWeights {
+    /// Packs `weight` (`m x k`, row-major).
+    pub(super) fn new(weight: &[f32], m: usize, k: usize) -> Self {
+        assert_eq!(weight.len(), m * k, "{m} x {k} weights");
+        let panels = m.div_ceil(MR);
+        let mut data = vec![0.0; panels * k * MR];
+        for (panel, packed) in data.chunks_exact_mut((k * MR).max(1)).enumerate().take(panels) {
+            for (p, column) in packed.chunks_exact_mut(MR).enumerate() {
+                for (r, value) in column.iter_mut().enumerate() {
+                    let row = panel * MR + r;
+                    if row < m {
+                        *value = weight[row * k + p];
+                    }
+                }
+            }
+        }
+        Self { m, k, data }
+    }
+
+    /// `(m, k)`.
+    pub(super) fn shape(&self) -> (usize, usize) {
+        (self.m, self.k)
+    }
+
+    /// The `kc` columns from `p0` of row panel `panel`.
+    fn panel(&self, panel: usize, p0: usize, kc: usize) -> &[f32] {
+        &self.data[(panel * self.k + p0) * MR..][..kc * MR]
+    }
+}
+
+/// Whether this CPU runs [`product`].
+pub(super) fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// What is done with a finished tile of the product.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Epilogue<'a> {
+    /// Added to each row.
+    pub bias: &'a [f32],
+    /// Whether the product is added to what the destination holds.
+    pub residual: bool,
+    /// Whether ReLU follows.
+    pub relu: bool,
+}
+
+/// `dst[i][j] (+)= sum_p weights[i][p] * rhs[p][j] + bias[i]`, then ReLU, for the `m` rows of
+/// `dst` (`row_stride` apart, `n` values each) and `rhs`'s `k` rows of `n` values.
+///
+/// # Panics
+/// Where [`available`] is false, or the sizes do not fit.
+pub(super) fn product(
+    weights: &PackedWeights,
+    rhs: &[f32],
+    n: usize,
+    dst: &mut [f32],
+    row_stride: usize,
+    epilogue: Epilogue,
+) {
+    let (m, k) = (weights.m, weights.k);
+    assert!(available(), "the AVX2 + FMA matrix product on a CPU without them");
+    assert_eq!(rhs.len(), k * n);
+    assert_eq!(epilogue.bias.len(), m);
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(row_stride >= n && dst.len() >= row_stride * (m - 1) + n);
+    #[cfg(target_arch = "x86_64")]
+    {
+        let dst = Destination { ptr: dst.as_mut_ptr(), row_stride };
+        // four tasks a thread at least, while they keep four panels each
+        let per_task = n.div_ceil(4 * rayon::current_num_threads()).next_multiple_of(NR).clamp(4 * NR, NC);
+        let kc = k.div_ceil(k.div_ceil(KC).max(1));
+        (0..n.div_ceil(per_task)).into_par_iter().for_each(|block| {
+            let j0 = block * per_task;
+            let nc = per_task.min(n - j0);
+            PACKED.with_borrow_mut(|packed| {
+                if packed.len() < kc * per_task {
+                    packed.resize(kc * per_task, 0.0);
+                }
+                // SAFETY: AVX2 and FMA are available (asserted above); the block writes only its
+                // own columns `j0..j0 + nc` of the `m` rows of `dst`, which hold them (checked
+                // above).
+                unsafe { column_block(weights, rhs, n, (j0, nc), kc, packed, dst, epilogue) }
+            });
+        });
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+thread_local! {
+    /// Each thread's packed rows of `rhs` ([`KC`] x [`NC`] values at most), kept from task to
+    /// task and product to product.
+    static PACKED: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The rows of the destination, shared by the tasks, each writing its own columns.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Destination {
+    ptr: *mut f32,
+    row_stride: usize,
+}
+
+// SAFETY: the tasks of one product write disjoint columns of the destination.
+#[cfg(target_arch = "x86_64")]
+unsafe impl Send for Destination {}
+#[cfg(target_arch = "x86_64")]
+unsafe impl Sync for Destination {}
+
+/// One block of `nc` columns from `j0`: `rhs` packed `block_k` rows at a time into `packed`
+/// (`block_k x nc` values at least; what it holds is overwritten), every tile of it.
+///
+/// # Safety
+/// AVX2 and FMA must be available; `dst` must hold `weights.m` rows of `j0 + nc` values.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn column_block(
+    weights: &PackedWeights,
+    rhs: &[f32],
+    n: usize,
+    (j0, nc): (usize, usize),
+    block_k: usize,
+    packed: &mut [f32],
+    dst: Destination,
+    epilogue: Epilogue,
+) {
+    let (m, k) = (weights.m, weights.k);
+    let panels = nc.div_ceil(NR);
+    let mut p0 = 0;
+    // k = 0: one pass over no rows, for the epilogue
+    loop {
+        let kc = block_k.min(k - p0);
+        // pack: panel q holds columns j0 + q * NR.. of rows p0..p0 + kc, zeros past the end
+        for q in 0..panels {
+            let (c0, width) = (j0 + q * NR, NR.min(nc - q * NR));
+            let panel = &mut packed[q * block_k * NR..][..kc * NR];
+            let rows = panel.chunks_exact_mut(NR).zip(rhs[p0 * n + c0..].chunks(n));
+            if width == NR {
+                // (copies of a known length: two vector moves, not a call to memcpy)
+                rows.for_each(|(row, source)| {
+                    *row.first_chunk_mut::<NR>().expect("NR") = source[..NR].try_into().expect("NR")
+                });
+            } else {
+                for (row, source) in rows {
+                    row[..width].copy_from_slice(&source[..width]);
+                    row[width..].fill(0.0);
+                }
+            }
+        }
+        let (first, last) = (p0 == 0, p0 + kc == k);
+        for q in 0..panels {
+            let (c0, width) = (j0 + q * NR, NR.min(nc - q * NR));
+            let panel = &packed[q * block_k * NR..][..kc * NR];
+            for r in 0..m.div_ceil(MR) {
+                let (i0, height) = (r * MR, MR.min(m - r * MR));
+                let tile = tile(weights.panel(r, p0, kc), panel);
+                // SAFETY: rows i0..i0 + height and columns c0..c0 + width are in `dst`
+                unsafe { store(&tile, dst, i0, c0, height, width, first, last, epilogue) };
+            }
+        }
+        p0 += kc;
+        if p0 >= k {
+            break;
+        }
+    }
+}
+
+/// The register tile: the sum over the `kc` steps of `a`'s [`MR`] values (broadcast) times
+/// `b`'s [`NR`] values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn tile(a: &[f32], b: &[f32]) -> [[__m256; 2]; MR] {
+    let mut c = [[_mm256_setzero_ps(); 2]; MR];
+    for (a, b) in a.chunks_exact(MR).zip(b.chunks_exact(NR)) {
+        let b: &[f32; NR] = b.try_into().expect("chunks of NR");
+        // SAFETY: `b` holds 16 values
+        let (b0, b1) = unsafe { (_mm256_loadu_ps(b.as_ptr()), _mm256_loadu_ps(b.as_ptr().add(8))) };
+        for (row, &a) in c.iter_mut().zip(a) {
+            let a = _mm256_set1_ps(a);
+            row[0] = _mm256_fmadd_ps(a, b0, row[0]);
+            row[1] = _mm256_fmadd_ps(a, b1, row[1]);
+        }
+    }
+    c
+}
+
+/// Stores `height x width` values of a tile at row `i0`, column `c0` of `dst`: added to what
+/// it holds unless this is the `first` block of rows of `rhs` and no residual is asked for;
+/// with the bias and ReLU after the `last` block.
+///
+/// # Safety
+/// `dst` must hold rows `i0..i0 + height` of `c0 + width` values.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn store(
+    tile: &[[__m256; 2]; MR],
+    dst: Destination,
+    i0: usize,
+    c0: usize,
+    height: usize,
+    width: usize,
+    first: bool,
+    last: bool,
+    epilogue: Epilogue,
+) {
+    let accumulate = !first || epilogue.residual;
+    if width == NR {
+        let zero = _mm256_setzero_ps();
+        for (r, &[mut v0, mut v1]) in tile.iter().enumerate().take(height) {
+            let i = i0 + r;
+            // SAFETY: row i's columns c0..c0 + 16 are in `dst` (the caller's promise)
+            let out = unsafe { dst.ptr.add(i * dst.row_stride + c0) };
+            if accumulate {
+                // SAFETY: as above
+                unsafe {
+                    v0 = _mm256_add_ps(v0, _mm256_loadu_ps(out));
+                    v1 = _mm256_add_ps(v1, _mm256_loadu_ps(out.add(8)));
+                }
+            }
+            if last {
+                let bias = _mm256_set1_ps(epilogue.bias[i]);
+                (v0, v1) = (_mm256_add_ps(v0, bias), _mm256_add_ps(v1, bias));
+                if epilogue.relu {
+                    // (0 for NaN, as f32::max)
+                    (v0, v1) = (_mm256_max_ps(v0, zero), _mm256_max_ps(v1, zero));
+                }
+            }
+            // SAFETY: as above
+            unsafe {
+                _mm256_storeu_ps(out, v0);
+                _mm256_storeu_ps(out.add(8), v1);
+            }
+        }
+        return;
+    }
+    for (r, row) in tile.iter().enumerate().take(height) {
+        let i = i0 + r;
+        // SAFETY: row i's columns c0..c0 + width are in `dst` (the caller's promise)
+        let out = unsafe { std::slice::from_raw_parts_mut(dst.ptr.add(i * dst.row_stride + c0), width) };
+        let mut values = [0.0f32; NR];
+        // SAFETY: `values` holds 16 values
+        unsafe {
+            _mm256_storeu_ps(values.as_mut_ptr(), row[0]);
+            _mm256_storeu_ps(values.as_mut_ptr().add(8), row[1]);
+        }
+        let values = &mut values[..width];
+        if accumulate {
+            values.iter_mut().zip(out.iter()).for_each(|(v, o)| *v += o);
+        }
+        if last {
+            let bias = epilogue.bias[i];
+            values.iter_mut().for_each(|v| *v += bias);
+            if epilogue.relu {
+                values.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+        }
+        out.copy_from_slice(values);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn value(i: usize) -> f32 {
+        ((i * 7919 % 1000) as f32 / 500.0) - 1.0
+    }
+
+    /// Every size around the tile and block edges, with and without residual and ReLU, equals
+    /// the product summed in f64.
+    #[test]
+    fn products_equal_the_sums() {
+        if !available() {
+            eprintln!("no AVX2 + FMA here: the matrix product is not run");
+            return;
+        }
+        for (m, k, n) in [(1, 1, 1), (6, 16, 16), (7, 3, 17), (13, 300, 70), (5, 0, 9), (12, 513, 33), (2, 257, 130)] {
+            let weight: Vec<f32> = (0..m * k).map(|i| value(i * 31 + 5)).collect();
+            let rhs: Vec<f32> = (0..k * n).map(|i| value(i * 13 + 1)).collect();
+            let bias: Vec<f32> = (0..m).map(|i| value(i * 7 + 3)).collect();
+            let packed = PackedWeights::new(&weight, m, k);
+            for (residual, relu) in [(false, false), (false, true), (true, true)] {
+                let row_stride = n + 3;
+                let initial: Vec<f32> = (0..m * row_stride).map(|i| value(i * 17 + 11)).collect();
+                let mut dst = initial.clone();
+                product(&packed, &rhs, n, &mut dst, row_stride, Epilogue { bias: &bias, residual, relu });
+                for i in 0..m {
+                    for j in 0..row_stride {
+                        let got = dst[i * row_stride + j];
+                        if j >= n {
+                            assert_eq!(got, initial[i * row_stride + j], "column {j} past the end is kept");
+                            continue;
+                        }
+                        let sum: f64 = (0..k).map(|p| f64::from(weight[i * k + p]) * f64::from(rhs[p * n + j])).sum();
+                        let mut expected = sum + f64::from(bias[i]);
+                        if residual {
+                            expected += f64::from(initial[i * row_stride + j]);
+                        }
+                        if relu {
+                            expected = expected.max(0.0);
+                        }
+                        let tolerance = 1e-5 * (k as f64 + 1.0);
+                        assert!(
+                            (f64::from(got) - expected).abs() <= tolerance,
+                            "{m}x{k}x{n} residual {residual} relu {relu} [{i}][{j}]: {got} vs {expected}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
