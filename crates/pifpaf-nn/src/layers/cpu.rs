@@ -824,32 +824,39 @@ mod tests {
     }
 
     /// The `gemm` crate's product (CPUs without AVX2 + FMA) and the one this CPU runs give the
-    /// sums of the products, written and added to a residual, with and without ReLU.
+    /// sums of the products, written and added to a residual, with and without ReLU, for every
+    /// size around the register tile's and the blocks' edges.
     #[test]
     fn both_matrix_products_give_the_sums() {
-        let (m, k, n, row_stride) = (13, 70, 45, 47);
-        let weight: Vec<f32> = (0..m * k).map(|i| value(i * 31 + 5)).collect();
-        let rhs: Vec<f32> = (0..k * n).map(|i| value(i * 13 + 1)).collect();
-        let bias: Vec<f32> = (0..m).map(|i| value(i * 7 + 3)).collect();
-        let initial: Vec<f32> = (0..m * row_stride).map(|i| value(i * 17 + 11)).collect();
-        let row_major = Weights::RowMajor { values: weight.clone(), m, k };
-        for weights in [&row_major, &Weights::new(&weight, m, k)] {
-            for (residual, relu) in [(false, false), (false, true), (true, true)] {
-                let mut dst = initial.clone();
-                Product { weight: weights, bias: &bias, relu }.write(&rhs, n, &mut dst, row_stride, residual);
-                for (i, (row, before)) in dst.chunks(row_stride).zip(initial.chunks(row_stride)).enumerate() {
-                    assert_eq!(row[n..], before[n..], "columns past the end are kept");
-                    for (j, &got) in row[..n].iter().enumerate() {
-                        let sum: f64 = (0..k).map(|p| f64::from(weight[i * k + p]) * f64::from(rhs[p * n + j])).sum();
-                        let mut expected = sum + f64::from(bias[i]) + if residual { f64::from(before[j]) } else { 0.0 };
-                        if relu {
-                            expected = expected.max(0.0);
+        for (m, k, n) in
+            [(1, 1, 1), (6, 16, 16), (7, 3, 17), (13, 70, 45), (13, 300, 70), (5, 0, 9), (12, 513, 33), (2, 257, 130)]
+        {
+            let row_stride = n + 2;
+            let weight: Vec<f32> = (0..m * k).map(|i| value(i * 31 + 5)).collect();
+            let rhs: Vec<f32> = (0..k * n).map(|i| value(i * 13 + 1)).collect();
+            let bias: Vec<f32> = (0..m).map(|i| value(i * 7 + 3)).collect();
+            let initial: Vec<f32> = (0..m * row_stride).map(|i| value(i * 17 + 11)).collect();
+            let row_major = Weights::RowMajor { values: weight.clone(), m, k };
+            for weights in [&row_major, &Weights::new(&weight, m, k)] {
+                for (residual, relu) in [(false, false), (false, true), (true, true)] {
+                    let mut dst = initial.clone();
+                    Product { weight: weights, bias: &bias, relu }.write(&rhs, n, &mut dst, row_stride, residual);
+                    for (i, (row, before)) in dst.chunks(row_stride).zip(initial.chunks(row_stride)).enumerate() {
+                        assert_eq!(row[n..], before[n..], "columns past the end are kept");
+                        for (j, &got) in row[..n].iter().enumerate() {
+                            let sum: f64 =
+                                (0..k).map(|p| f64::from(weight[i * k + p]) * f64::from(rhs[p * n + j])).sum();
+                            let mut expected =
+                                sum + f64::from(bias[i]) + if residual { f64::from(before[j]) } else { 0.0 };
+                            if relu {
+                                expected = expected.max(0.0);
+                            }
+                            let packed = matches!(weights, Weights::Packed(_));
+                            let case =
+                                format!("{m}x{k}x{n} packed {packed} residual {residual} relu {relu} [{i}][{j}]");
+                            let tolerance = 1e-5 * (k as f64 + 1.0);
+                            assert!((f64::from(got) - expected).abs() <= tolerance, "{case}: {got} vs {expected}");
                         }
-                        let case = format!(
-                            "{} residual {residual} relu {relu} [{i}][{j}]",
-                            matches!(weights, Weights::Packed(_))
-                        );
-                        assert!((f64::from(got) - expected).abs() < 1e-4, "{case}: {got} vs {expected}");
                     }
                 }
             }
