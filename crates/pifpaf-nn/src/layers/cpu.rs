@@ -7,9 +7,9 @@
 //! output, say — its bias, ReLU and any residual applied as each tile of it is stored (on
 //! AVX2 + FMA, with the weights packed at load, `matmul`; elsewhere the `gemm` crate, which
 //! burn-flex also uses, then one pass for the bias and ReLU); a depth-wise convolution copies
-//! each plane with its padding (split into column phases for a stride), then sums the kernel
-//! taps of a chunk of output columns in registers, starting at the bias, and applies ReLU on
-//! the way out; any other convolution (groups 1: ResNet's 3x3 and strided ones, the input
+//! each plane with its padding (split into row and column phases for a stride), then sums the
+//! kernel taps of chunks of the flattened output plane in registers, starting at the bias, and
+//! applies ReLU on the way out; any other convolution (groups 1: ResNet's 3x3 and strided ones, the input
 //! blocks' 7x7 and 3x3) copies its planes the same way, gathers the taps of a band of output
 //! rows as contiguous runs (an im2col without index arithmetic) and makes the band one matrix
 //! product written straight to the output planes, where burn-flex's convolution builds the
@@ -205,10 +205,13 @@ pub enum CpuConv {
 /// A convolution window: kernel size, stride and zero padding on each side, `[height, width]`
 /// each (dilation 1).
 ///
-/// The kernels read a zero-padded copy of each input plane whose padded columns are split
-/// into `stride[1]` phases, phase `r` holding columns `r, r + stride, ...` of every padded
-/// row, all phases `width` columns wide: then the inputs of one kernel tap for consecutive
-/// output columns are consecutive values ([`Window::tap_start`]).
+/// The kernels read a zero-padded copy of each input plane split into `stride[0] *
+/// stride[1]` phases: phase `(ry, rx)` holds padded rows `ry, ry + stride[0], ...` and of
+/// each of them columns `rx, rx + stride[1], ...`, every phase `rows x width` values. Then the
+/// inputs of one kernel tap for consecutive output columns are consecutive values, and those
+/// for output row `y + 1` follow those for row `y` one phase row (`width` values) later
+/// ([`Window::tap_start`]): the taps of a whole output plane, each output row followed by
+/// `width - output width` columns of no use, are runs of one flat buffer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Window {
     kernel: [usize; 2],
@@ -223,16 +226,17 @@ impl Window {
         (size(0, h), size(1, w))
     }
 
-    /// `(padded height, phase width)` of the phased copy of an `(h, w)` plane, which holds
-    /// `stride[1] * padded height * phase width` values.
+    /// `(rows, width)` of each phase of the phased copy of an `(h, w)` plane.
     fn phased_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
-        (h + 2 * self.padding[0], (w + 2 * self.padding[1]).div_ceil(self.stride[1]))
+        let [ph, pw] = self.padding;
+        let [sy, sx] = self.stride;
+        ((h + 2 * ph).div_ceil(sy), (w + 2 * pw).div_ceil(sx))
     }
 
     /// The values of the phased copy of an `(h, w)` plane.
     fn phased_len(&self, size: (usize, usize)) -> usize {
-        let (padded_h, width) = self.phased_size(size);
-        self.stride[1] * padded_h * width
+        let (rows, width) = self.phased_size(size);
+        self.stride[0] * self.stride[1] * rows * width
     }
 
     /// Copies the `(h, w)` plane `input` into its phased copy `phased`, whose padding must
@@ -240,47 +244,49 @@ impl Window {
     #[inline]
     fn phase_plane(&self, input: &[f32], (h, w): (usize, usize), phased: &mut [f32]) {
         let [ph, pw] = self.padding;
-        let sx = self.stride[1];
-        let (padded_h, width) = self.phased_size((h, w));
+        let [sy, sx] = self.stride;
+        let (rows, width) = self.phased_size((h, w));
         if w == 0 {
             return;
         }
+        let phase = rows * width;
+        // where padded row `py`'s first phase (column phase 0) starts
+        let row_start = |py: usize| ((py % sy) * sx * rows + py / sy) * width;
         if sx == 1 {
             for (y, row) in input.chunks_exact(w).enumerate() {
-                let at = (y + ph) * width + pw;
+                let at = row_start(y + ph) + pw;
                 phased[at..at + w].copy_from_slice(row);
             }
             return;
         }
-        let phase = padded_h * width;
-        // each padded row (zeros past its end up to `sx * width`), then its phases; for
-        // stride 2 a de-interleave the compiler vectorizes
+        // each padded row (zeros past its end up to `sx * width`), then its column phases;
+        // for stride 2 a de-interleave the compiler vectorizes
         let mut padded_row = vec![0.0f32; sx * width];
         for (y, row) in input.chunks_exact(w).enumerate() {
             padded_row[pw..pw + w].copy_from_slice(row);
-            let at = (y + ph) * width;
+            let at = row_start(y + ph);
             if sx == 2 {
-                let (even, odd) = phased.split_at_mut(phase);
-                let pairs = padded_row.chunks_exact(2).zip(&mut even[at..at + width]).zip(&mut odd[at..at + width]);
+                let (even, odd) = phased[at..].split_at_mut(phase);
+                let pairs = padded_row.chunks_exact(2).zip(&mut even[..width]).zip(&mut odd[..width]);
                 for ((pair, e), o) in pairs {
                     (*e, *o) = (pair[0], pair[1]);
                 }
             } else {
                 for (q, group) in padded_row.chunks_exact(sx).enumerate() {
                     for (r, &v) in group.iter().enumerate() {
-                        phased[r * phase + at + q] = v;
+                        phased[at + r * phase + q] = v;
                     }
                 }
             }
         }
     }
 
-    /// Where in the phased copy (of `phased_size` `(padded_h, width)`) the inputs of kernel
-    /// tap `(ky, kx)` for output row 0 start; those of output column `x` of row `y` are
-    /// `stride[0] * y * width + x` further.
-    fn tap_start(&self, (ky, kx): (usize, usize), (padded_h, width): (usize, usize)) -> usize {
-        let sx = self.stride[1];
-        ((kx % sx) * padded_h + ky) * width + kx / sx
+    /// Where in the phased copy (of phases of `phased_size` `(rows, width)`) the inputs of
+    /// kernel tap `(ky, kx)` for output row 0 start; those of output column `x` of row `y` are
+    /// `y * width + x` further.
+    fn tap_start(&self, (ky, kx): (usize, usize), (rows, width): (usize, usize)) -> usize {
+        let [sy, sx] = self.stride;
+        (((ky % sy) * sx + kx % sx) * rows + ky / sy) * width + kx / sx
     }
 }
 
@@ -583,7 +589,7 @@ impl Product<'_> {
 const BAND_VALUES: usize = 1 << 20;
 
 impl Dense {
-    /// Per image: the input planes copied with their padding in column phases (in
+    /// Per image: the input planes copied with their padding in phases (in
     /// parallel), then, band of output rows by band, the taps gathered (row `(channel, ky,
     /// kx)` of the band's matrix: for each output row of the band, a contiguous run of the
     /// phased copy) and multiplied by the weights straight into the output planes, written or,
@@ -593,7 +599,7 @@ impl Dense {
         let (m, c) = (self.bias.len(), channels.channels);
         let window = self.window;
         let [kh, kw] = window.kernel;
-        let (taps, sy) = (kh * kw, window.stride[0]);
+        let taps = kh * kw;
         let k = c * taps;
         assert_eq!(self.weight.shape(), (m, k), "{kh}x{kw} weights for {c} -> {m} channels");
         let size = (input.shape[2], input.shape[3]);
@@ -625,7 +631,7 @@ impl Dense {
                     let source = &phased[channel * phased_len..][..phased_len];
                     let start = window.tap_start((tap / kw, tap % kw), phased_size);
                     for (y, run) in (y0..).zip(gathered.chunks_exact_mut(ow)) {
-                        let at = start + sy * y * phased_size.1;
+                        let at = start + y * phased_size.1;
                         run.copy_from_slice(&source[at..at + ow]);
                     }
                 });
@@ -658,89 +664,100 @@ impl Depthwise {
             return;
         }
         let placed = &mut output.data[placement.first * out_plane..];
-        // each task's padded copy, zeroed once: its padding stays zero from plane to plane
-        // (and 16 more values: the last columns of a row are summed as a chunk of 16 too)
-        let padded_len = self.window.phased_len(size) + 16;
+        let scratch = DepthwiseScratch::lengths(self.window, size, oh);
         placed.par_chunks_mut(placement.stride * out_plane).take(n * c).enumerate().for_each_init(
-            || vec![0.0f32; padded_len],
-            |padded, (index, out)| {
+            || DepthwiseScratch::new(scratch),
+            |scratch, (index, out)| {
                 let (image, channel) = (index / c, index % c);
-                let source = &input.data[(image * c_in + channels.first + channel) * plane..][..plane];
-                let [kh, kw] = self.window.kernel;
-                let weights = &self.weight[channel * kh * kw..(channel + 1) * kh * kw];
-                depthwise_plane(self, source, size, padded, &mut out[..out_plane], ow, weights, self.bias[channel]);
+                let input = &input.data[(image * c_in + channels.first + channel) * plane..][..plane];
+                let plane = PlaneIo { input, size, output: &mut out[..out_plane], ow };
+                depthwise_plane(self, channel, plane, scratch);
             },
         );
     }
 }
 
-/// Output columns summed in registers at a time (then chunks of 16, then the rest).
+/// One plane a depth-wise convolution reads, of `size`, and the one it writes, `ow` wide.
+struct PlaneIo<'a> {
+    input: &'a [f32],
+    size: (usize, usize),
+    output: &'a mut [f32],
+    ow: usize,
+}
+
+/// A depth-wise task's buffers, allocated (and zeroed) once for all its planes of one size.
+struct DepthwiseScratch {
+    /// The phased copy of the input plane ([`Window`]): its padding stays zero from plane to
+    /// plane. A phase row and a [`CHUNK`] more values: the last chunk of the output reads
+    /// that far.
+    phased: Vec<f32>,
+    /// The sums of every phase-wide output row, a whole number of chunks.
+    sums: Vec<f32>,
+}
+
+impl DepthwiseScratch {
+    /// The lengths of the buffers for `(h, w)` input planes and `oh` output rows.
+    fn lengths(window: Window, size: (usize, usize), oh: usize) -> (usize, usize) {
+        let width = window.phased_size(size).1;
+        (window.phased_len(size) + width + CHUNK, (oh * width).next_multiple_of(CHUNK))
+    }
+
+    fn new((phased, sums): (usize, usize)) -> Self {
+        Self { phased: vec![0.0; phased], sums: vec![0.0; sums] }
+    }
+}
+
+/// Output values summed in registers at a time.
 const CHUNK: usize = 64;
 
-/// One depth-wise convolution of an `(h, w)` input plane into its output plane of width `ow`,
-/// compiled for the best SIMD instructions at hand. The plane is first copied into `padded`
-/// in column phases ([`Window`]; its padding must hold zeros), so that every kernel tap reads
-/// a contiguous run; then each chunk of output columns starts at the bias and sums the taps
-/// (kernel row, then column) in registers, with fused multiply-adds where the CPU has them.
-#[allow(clippy::too_many_arguments)]
+/// The depth-wise convolution of one plane of `channel`, compiled for the best SIMD
+/// instructions at hand. The plane is first copied into its phased copy ([`Window`]), then
+/// the whole output plane is summed as one flat run: every output row together with the
+/// `phase width - ow` columns after it, which are of no use, so that every chunk of
+/// [`CHUNK`] values, however narrow the plane, starts at the bias and sums the taps (kernel
+/// row, then column) in registers, with fused multiply-adds where the CPU has them; then the
+/// output rows are copied out. (Row by row, a plane 21 wide would have summed 32 columns,
+/// the last 16 with too few registers to hide the latency of the additions.)
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma"))]
-fn depthwise_plane(
-    conv: &Depthwise,
-    input: &[f32],
-    size: (usize, usize),
-    padded: &mut [f32],
-    out: &mut [f32],
-    ow: usize,
-    weights: &[f32],
-    bias: f32,
-) {
+fn depthwise_plane(conv: &Depthwise, channel: usize, plane: PlaneIo, scratch: &mut DepthwiseScratch) {
     let window = conv.window;
     let [kh, kw] = window.kernel;
-    let sy = window.stride[0];
-    let phased_size = window.phased_size(size);
-    debug_assert_eq!(padded.len(), window.phased_len(size) + 16);
-    window.phase_plane(input, size, padded);
+    let phased_size = window.phased_size(plane.size);
+    window.phase_plane(plane.input, plane.size, &mut scratch.phased);
     let fused = multiversion::target::target_cfg_f!(target_feature = "fma");
-    // per tap (kernel row, then column): its weight and where its run starts for output
-    // column 0 of output row 0 (output row `y` reads `sy * y` rows further)
+    let weights = &conv.weight[channel * kh * kw..][..kh * kw];
+    let bias = conv.bias[channel];
+    // per tap (kernel row, then column): its weight and where its run starts
     let taps: Vec<(f32, usize)> = (0..kh)
         .flat_map(|ky| (0..kw).map(move |kx| (ky, kx)))
         .map(|(ky, kx)| (weights[ky * kw + kx], window.tap_start((ky, kx), phased_size)))
         .collect();
-    for (y, out_row) in out.chunks_exact_mut(ow).enumerate() {
-        let runs = taps.iter().map(|&(weight, start)| (weight, start + sy * y * phased_size.1));
-        let (wide, rest) = out_row.split_at_mut(ow / CHUNK * CHUNK);
-        for (i, chunk) in wide.chunks_exact_mut(CHUNK).enumerate() {
-            chunk.copy_from_slice(&sum_taps::<CHUNK>(padded, runs.clone(), i * CHUNK, bias, conv.relu, fused));
-        }
-        let (narrow, rest) = rest.split_at_mut(rest.len() / 16 * 16);
-        for (i, chunk) in narrow.chunks_exact_mut(16).enumerate() {
-            chunk.copy_from_slice(&sum_taps::<16>(padded, runs.clone(), wide.len() + i * 16, bias, conv.relu, fused));
-        }
-        if !rest.is_empty() {
-            let sum = sum_taps::<16>(padded, runs, ow - rest.len(), bias, conv.relu, fused);
-            rest.copy_from_slice(&sum[..rest.len()]);
-        }
+    for (i, chunk) in scratch.sums.chunks_exact_mut(CHUNK).enumerate() {
+        let sums = sum_taps(&scratch.phased, taps.iter().copied(), i * CHUNK, bias, conv.relu, fused);
+        chunk.copy_from_slice(&sums);
+    }
+    for (row, sums) in plane.output.chunks_exact_mut(plane.ow).zip(scratch.sums.chunks(phased_size.1)) {
+        row.copy_from_slice(&sums[..plane.ow]);
     }
 }
 
-/// `bias + sum of weight * run[x0..x0 + N]` over the taps' `(weight, run start)`, then ReLU if
-/// `relu`: `N` output columns of a depth-wise convolution, summed in registers, with fused
+/// `bias + sum of weight * run[x0..x0 + CHUNK]` over the taps' `(weight, run start)`, then ReLU
+/// if `relu`: a chunk of a depth-wise convolution's flat output plane, summed in registers, with fused
 /// multiply-adds if `fused` (a constant of the caller's target: without FMA instructions
 /// `mul_add` would call the C library).
 #[inline(always)]
-fn sum_taps<const N: usize>(
-    padded: &[f32],
+fn sum_taps(
+    phased: &[f32],
     runs: impl Iterator<Item = (f32, usize)>,
     x0: usize,
     bias: f32,
     relu: bool,
     fused: bool,
-) -> [f32; N] {
-    let mut sum = [bias; N];
+) -> [f32; CHUNK] {
+    let mut sum = [bias; CHUNK];
     for (weight, first) in runs {
-        let run: &[f32; N] = padded[first + x0..].first_chunk().expect("the padded plane holds every run");
-        for j in 0..N {
+        let run: &[f32; CHUNK] = phased[first + x0..].first_chunk().expect("the phased copy holds every run");
+        for j in 0..CHUNK {
             sum[j] = if fused { weight.mul_add(run[j], sum[j]) } else { sum[j] + weight * run[j] };
         }
     }
@@ -828,9 +845,17 @@ mod tests {
     /// size around the register tile's and the blocks' edges.
     #[test]
     fn both_matrix_products_give_the_sums() {
-        for (m, k, n) in
-            [(1, 1, 1), (6, 16, 16), (7, 3, 17), (13, 70, 45), (13, 300, 70), (5, 0, 9), (12, 513, 33), (2, 257, 130)]
-        {
+        for (m, k, n) in [
+            (1, 1, 1),
+            (6, 16, 16),
+            (7, 3, 17),
+            (13, 70, 45),
+            (13, 300, 70),
+            (5, 0, 9),
+            (12, 513, 33),
+            (2, 257, 130),
+            (131, 1000, 21),
+        ] {
             let row_stride = n + 2;
             let weight: Vec<f32> = (0..m * k).map(|i| value(i * 31 + 5)).collect();
             let rhs: Vec<f32> = (0..k * n).map(|i| value(i * 13 + 1)).collect();
@@ -874,6 +899,9 @@ mod tests {
             (3, 9, 11, 5, 1, 2),
             (2, 4, 3, 5, 1, 2),
             (2, 8, 9, 3, 3, 1),
+            (2, 9, 70, 5, 2, 2),
+            (2, 6, 67, 5, 1, 2),
+            (1, 3, 100, 3, 1, 0),
         ] {
             let x = Planes { data: (0..2 * c * h * w).map(value).collect(), shape: [2, c, h, w] };
             let weight: Vec<f32> = (0..c * k * k).map(|i| value(i * 31 + 5)).collect();

@@ -4,8 +4,9 @@
 //!
 //! A product `weights (m x k) times rhs (k x n)` goes in blocks of up to [`NC`] columns over
 //! rayon's threads. Each block packs its columns of up to [`KC`] rows of `rhs` at a time into
-//! panels of [`NR`] columns (a panel's rows are consecutive, in cache for all the rows of
-//! weights), then runs the [`MR`] x [`NR`] register tile over every panel of weights and of
+//! panels of [`NR`] columns (a panel's rows are consecutive, in cache for the rows of
+//! weights), then, for each block of rows of weights small enough to stay in the L2 cache
+//! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
 //! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
 //! steps (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly
 //! Instantiating BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA
@@ -27,6 +28,11 @@ const KC: usize = 256;
 /// The most columns per task (their packed rows, 256 KiB, stay in the L2 cache): long runs of
 /// each row of `rhs` are read at once, fewer where that leaves the threads too few tasks.
 const NC: usize = 16 * NR;
+/// The most weights a block of rows holds for one block of `k` (128 KiB): they stay in the L2
+/// cache beside a task's packed rows of `rhs` while each panel of those passes them, where all
+/// the weights of a wide layer (1392 rows of 232 columns in ShuffleNetV2K16's last 1x1
+/// convolution, 1.3 MiB) would come from the L3 cache for every panel (BLIS's `MC`).
+const MC_VALUES: usize = 32 * 1024;
 
 /// Weights packed for the register tile: for each panel of [`MR`] rows (the last one padded
 /// with zero rows), the `k` columns in order, each as its `MR` values.
@@ -196,14 +202,20 @@ unsafe fn column_block(
             }
         }
         let (first, last) = (p0 == 0, p0 + kc == k);
-        for q in 0..panels {
-            let (c0, width) = (j0 + q * NR, NR.min(nc - q * NR));
-            let panel = &packed[q * block_k * NR..][..kc * NR];
-            for r in 0..m.div_ceil(MR) {
-                let (i0, height) = (r * MR, MR.min(m - r * MR));
-                let tile = tile(weights.panel(r, p0, kc), panel);
-                // SAFETY: rows i0..i0 + height and columns c0..c0 + width are in `dst`
-                unsafe { store(&tile, dst, i0, c0, height, width, first, last, epilogue) };
+        let row_panels = m.div_ceil(MR);
+        // the weights of `mc` row panels at a time, which stay in the L2 cache while every
+        // panel of columns passes them
+        let mc = (MC_VALUES / (kc * MR).max(1)).clamp(1, row_panels);
+        for r0 in (0..row_panels).step_by(mc) {
+            for q in 0..panels {
+                let (c0, width) = (j0 + q * NR, NR.min(nc - q * NR));
+                let panel = &packed[q * block_k * NR..][..kc * NR];
+                for r in r0..(r0 + mc).min(row_panels) {
+                    let (i0, height) = (r * MR, MR.min(m - r * MR));
+                    let tile = tile(weights.panel(r, p0, kc), panel);
+                    // SAFETY: rows i0..i0 + height and columns c0..c0 + width are in `dst`
+                    unsafe { store(&tile, dst, i0, c0, height, width, first, last, epilogue) };
+                }
             }
         }
         p0 += kc;
