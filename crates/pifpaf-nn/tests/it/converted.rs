@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use ndarray::ArrayD;
 use ndarray_npy::read_npy;
 use pifpaf::checkpoint::saved::SavedModel;
-use pifpaf_nn::{LoadOptions, Network};
+use pifpaf_nn::{DeviceName, LoadOptions, Network};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
 fn tiny() -> PathBuf {
@@ -21,8 +21,10 @@ fn temp_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// On the CPU whatever `PIFPAF_TEST_DEVICE` says: what is checked is the file format, and the
+/// networks' outputs on other devices are `network_parity`'s.
 fn load(path: &Path, fold_batchnorm: bool) -> pifpaf_nn::Result<Network> {
-    Network::from_checkpoint(path, &crate::device(), LoadOptions { fold_batchnorm })
+    Network::from_checkpoint(path, &DeviceName::Cpu.device().unwrap(), LoadOptions { fold_batchnorm })
 }
 
 fn convert(checkpoint: &Path, out: &Path) {

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Tensor, TensorData};
 use ndarray::ArrayD;
 use ndarray_npy::read_npy;
-use pifpaf_nn::{LoadOptions, Network};
+use pifpaf_nn::{DeviceName, LoadOptions, Network};
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/fixtures/network")
@@ -61,16 +61,19 @@ impl HeadDiff {
     }
 }
 
-/// Runs the checkpoint in `dir` on its `input.npy` and compares every head. A pass on a
-/// smaller crop comes first: the buffers it leaves for the next pass must change nothing.
+/// Runs the checkpoint in `dir` on its `input.npy` and compares every head. On the CPU a pass
+/// on a smaller crop comes first: the buffers it leaves for the next pass must change nothing
+/// (elsewhere the pass would only add kernels to compile).
 fn compare(dir: &Path, checkpoint: &str, options: LoadOptions) -> Vec<HeadDiff> {
     let device = crate::device();
     let network = Network::from_checkpoint(&dir.join(checkpoint), &device, options).unwrap();
     let input = read(&dir.join("input.npy"));
     let shape: [usize; 4] = input.shape().try_into().unwrap();
     let x = Tensor::<4>::from_data(TensorData::new(input.iter().copied().collect(), shape), &device);
-    let crop = x.clone().narrow(2, 0, shape[2] / 2 + 3).narrow(3, 0, shape[3] / 2 + 5);
-    drop(network.shell.forward(crop));
+    if device == DeviceName::Cpu.device().unwrap() {
+        let crop = x.clone().narrow(2, 0, shape[2] / 2 + 3).narrow(3, 0, shape[3] / 2 + 5);
+        drop(network.shell.forward(crop));
+    }
     let outputs = network.shell.forward(x);
     outputs
         .into_iter()
@@ -196,7 +199,6 @@ fn assert_tracking_parity(dir: &Path, basenet: &str) {
 #[test]
 fn a_network_folded_for_the_cpu_keeps_its_weights_once() {
     use burn::module::Module;
-    use pifpaf_nn::DeviceName;
 
     let checkpoint = fixtures().join("shufflenetv2k16/shufflenetv2k16.pkl");
     let device = DeviceName::Cpu.device().unwrap();
