@@ -4,7 +4,7 @@
 # alternating, and the fastest median of each counts (the machines are noisy); prints both
 # medians and the ratio.
 #
-#   [REF_ENV=DIR] [ROUNDS=3] reference/bench_decoder.sh [CASE_DIR...]
+#   [REF_ENV=DIR] [ROUNDS=3] [PIFPAF=BINARY] reference/bench_decoder.sh [CASE_DIR...]
 # REF_ENV: the reference environment (../shared/reference/setup.sh; default
 # ~/.cache/pifpaf-reference); CASE_DIRs default to every case of the decoder fixtures
 # (../shared/reference/fixtures/decoder/*/ and reference/fixtures/decoder-dense/*/ are not
@@ -16,11 +16,11 @@ ref_env=${REF_ENV:-$HOME/.cache/pifpaf-reference}
 [ -x "$ref_env/bin/python" ] || { echo "no reference environment at $ref_env (see ../shared/reference/setup.sh)" >&2; exit 1; }
 cases=("$@")
 [ ${#cases[@]} -gt 0 ] || cases=("$root"/../shared/reference/fixtures/decoder/*/)
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli
+. "$here/pifpaf_binary.sh"
 ours=""
 theirs=""
 for _ in $(seq "${ROUNDS:-3}"); do
-    ours+=$(RAYON_NUM_THREADS=1 "$root/target/release/pifpaf" bench decoder --json "${cases[@]}")$'\n'
+    ours+=$(RAYON_NUM_THREADS=1 "$pifpaf" bench decoder --json "${cases[@]}")$'\n'
     theirs+=$(OMP_NUM_THREADS=1 "$ref_env/bin/python" "$here/bench_decoder.py" "${cases[@]}")$'\n'
 done
 python3 - "$ours" "$theirs" <<'PY'

@@ -4,7 +4,7 @@
 # sides ROUNDS times (default 3), alternating; the fastest median of each counts. Prints both
 # and the ratio (PyTorch time / pifpaf time: above 1 means pifpaf is faster).
 #
-#   [REF_ENV=DIR] [ROUNDS=3] reference/bench_forward.sh CHECKPOINT (--input X.npy | --size 481x641)
+#   [REF_ENV=DIR] [ROUNDS=3] [PIFPAF=BINARY] reference/bench_forward.sh CHECKPOINT (--input X.npy | --size 481x641)
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(dirname "$here")
@@ -12,11 +12,11 @@ ref_env=${REF_ENV:-$HOME/.cache/pifpaf-reference}
 [ -x "$ref_env/bin/python" ] || { echo "no reference environment at $ref_env (see ../shared/reference/setup.sh)" >&2; exit 1; }
 checkpoint=$1
 shift
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli ${FEATURES:+--features "$FEATURES"}
+. "$here/pifpaf_binary.sh"
 ours=""
 theirs=""
 for _ in $(seq "${ROUNDS:-3}"); do
-    ours+=$(RAYON_NUM_THREADS=2 "$root/target/release/pifpaf" bench forward --checkpoint "$checkpoint" --json "$@")$'\n'
+    ours+=$(RAYON_NUM_THREADS=2 "$pifpaf" bench forward --checkpoint "$checkpoint" --json "$@")$'\n'
     theirs+=$("$ref_env/bin/python" "$here/bench_forward.py" --checkpoint "$checkpoint" --threads 2 "$@" 2>/dev/null)$'\n'
 done
 python3 - "$ours" "$theirs" <<'PY'

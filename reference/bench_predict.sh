@@ -5,7 +5,7 @@
 # (reference/peak_rss.py: the largest process's peak resident set, and the process tree's);
 # prints both and the ratios.
 #
-#   [REF_ENV=DIR] reference/bench_predict.sh [CHECKPOINT] [IMAGE...]
+#   [REF_ENV=DIR] [PIFPAF=BINARY] reference/bench_predict.sh [CHECKPOINT] [IMAGE...]
 # CHECKPOINT defaults to the shufflenetv2k16 network fixture, the images to the first 20 of
 # ../shared/data/coco-mini/val2017.
 set -euo pipefail
@@ -17,10 +17,10 @@ checkpoint=${1:-$root/../shared/reference/fixtures/network/shufflenetv2k16/shuff
 shift || true
 images=("$@")
 [ ${#images[@]} -gt 0 ] || mapfile -t images < <(ls "$root"/../shared/data/coco-mini/val2017/*.jpg | head -20)
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli
+. "$here/pifpaf_binary.sh"
 out=$(mktemp -d)
 start=$(date +%s.%N)
-RAYON_NUM_THREADS=2 "$here/peak_rss.py" "$out/ours.rss" "$root/target/release/pifpaf" predict --quiet --checkpoint "$checkpoint" --json-output "$out" "${images[@]}"
+RAYON_NUM_THREADS=2 "$here/peak_rss.py" "$out/ours.rss" "$pifpaf" predict --quiet --checkpoint "$checkpoint" --json-output "$out" "${images[@]}"
 mid=$(date +%s.%N)
 mkdir -p "$out/ref"
 OMP_NUM_THREADS=2 "$here/peak_rss.py" "$out/theirs.rss" "$ref_env/bin/python" -m openpifpaf.predict --disable-cuda --checkpoint "$checkpoint" \

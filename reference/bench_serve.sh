@@ -19,11 +19,7 @@ clients=${CLIENTS:-4}
 requests=${REQUESTS:-80}
 soak=${SOAK_S:-180}
 long_edge=${LONG_EDGE:-321}
-pifpaf=${PIFPAF:-}
-if [ -z "$pifpaf" ]; then
-    cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli
-    pifpaf=$root/target/release/pifpaf
-fi
+. "$here/pifpaf_binary.sh"
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-2}
 
 # sequential: the images once over (warm-up), then timed, one image at a time

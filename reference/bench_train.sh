@@ -20,8 +20,8 @@ BATCH=${BATCH:-4}
 EDGE=${EDGE:-321}
 IMAGES=${IMAGES:-4}
 EPOCHS=${EPOCHS:-1000}
-PIFPAF=${PIFPAF:-target/release/pifpaf}
-if [ "$PIFPAF" = target/release/pifpaf ]; then cargo build --release -q -p pifpaf-cli; fi
+root=$PWD
+. reference/pifpaf_binary.sh
 if [ -n "${WORK:-}" ]; then mkdir -p "$WORK"; else WORK=$(mktemp -d); trap 'rm -rf "$WORK"' EXIT; fi
 TRAIN_DIR=$SHARED/data/coco-mini/train2017
 
@@ -49,7 +49,7 @@ reference/peak_rss.py "$WORK/openpifpaf.rss" "$REF/bin/python" -m openpifpaf.tra
   --loader-workers 2 --disable-cuda -o "$WORK/openpifpaf.pkl" > "$WORK/openpifpaf.out" 2>&1 \
   || { tail -20 "$WORK/openpifpaf.out"; exit 1; }
 echo "== pifpaf: the same"
-reference/peak_rss.py "$WORK/pifpaf.rss" "$PIFPAF" train $COMMON --basenet shufflenetv2k16 --out "$WORK/pifpaf.pt" --quiet
+reference/peak_rss.py "$WORK/pifpaf.rss" "$pifpaf" train $COMMON --basenet shufflenetv2k16 --out "$WORK/pifpaf.pt" --quiet
 
 "$REF/bin/python" - "$WORK/openpifpaf.pkl.log" "$WORK/pifpaf.pt.log" "$STEPS" "$WORK/openpifpaf.rss" "$WORK/pifpaf.rss" <<'PY'
 import json, statistics, sys
@@ -76,7 +76,7 @@ PY
 
 echo "== pifpaf learning run: shufflenetv2k-mini from scratch, $EPOCHS epochs on $IMAGES images"
 start=$(date +%s)
-"$PIFPAF" train --cocokp-train-annotations "$WORK/subset.json" --cocokp-train-image-dir "$TRAIN_DIR" \
+"$pifpaf" train --cocokp-train-annotations "$WORK/subset.json" --cocokp-train-image-dir "$TRAIN_DIR" \
   --cocokp-square-edge "$EDGE" --cocokp-upsample 2 --batch-size "$IMAGES" --cocokp-no-augmentation \
   --basenet shufflenetv2k-mini --adam --lr 0.001 --lr-warm-up-epochs 5 \
   --lr-decay $(( EPOCHS * 7 / 10 )) --lr-decay-epochs $(( EPOCHS / 10 )) \
@@ -85,5 +85,5 @@ echo "trained in $(( $(date +%s) - start )) s"
 # scored as openpifpaf's evaluation scores (`pifpaf eval`: its eval preprocessing, the rescale
 # the training used, not the predictor's Pillow resize, which a network fitted to four images
 # does not carry over to), square padding to the edge as in training
-"$PIFPAF" eval --dataset cocokp --checkpoint "$WORK/mini.pt" --val-annotations "$WORK/subset.json" \
+"$pifpaf" eval --dataset cocokp --checkpoint "$WORK/mini.pt" --val-annotations "$WORK/subset.json" \
   --val-image-dir "$TRAIN_DIR" --eval-long-edge "$EDGE" --batch-size 2 -o "$WORK/mini.eval" --quiet

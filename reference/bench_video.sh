@@ -4,7 +4,7 @@
 # decoder on both sides (`--decoder trackingpose:0` for openpifpaf); wall time of the whole
 # command (start-up and checkpoint loading included), frames per second and the ratio.
 #
-#   [REF_ENV=DIR] reference/bench_video.sh [CHECKPOINT] [FRAMES]
+#   [REF_ENV=DIR] [PIFPAF=BINARY] reference/bench_video.sh [CHECKPOINT] [FRAMES]
 # CHECKPOINT defaults to the tshufflenetv2k16 network fixture (random weights: the network's
 # time is that of the published one, the decoder's is not), FRAMES to 30: a pan over a
 # coco-mini image, encoded with ffmpeg at long edge 641.
@@ -16,7 +16,7 @@ ref_env=${REF_ENV:-$HOME/.cache/pifpaf-reference}
 "$ref_env/bin/python" -c "import cv2" 2>/dev/null || "$ref_env/bin/pip" install -q "opencv-python-headless<4.9" "numpy<2"  # openpifpaf.video reads videos with OpenCV
 checkpoint=${1:-$root/../shared/reference/fixtures/network/tshufflenetv2k16/tshufflenetv2k16.pkl}
 frames=${2:-30}
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p pifpaf-cli
+. "$here/pifpaf_binary.sh"
 out=$(mktemp -d)
 image=$root/../shared/data/coco-mini/val2017/000000081988.jpg
 if [ ! -f "$image" ]; then
@@ -27,7 +27,7 @@ fi
 ffmpeg -v error -y -loop 1 -i "$image" -frames:v "$frames" -r 10 \
     -vf "scale=-2:560,crop=641:427:'min(t*30,in_w-641)':0" -c:v libx264 -crf 18 -pix_fmt yuv420p "$out/pan.mp4"
 start=$(date +%s.%N)
-RAYON_NUM_THREADS=2 "$root/target/release/pifpaf" video --quiet --source "$out/pan.mp4" --checkpoint "$checkpoint" \
+RAYON_NUM_THREADS=2 "$pifpaf" video --quiet --source "$out/pan.mp4" --checkpoint "$checkpoint" \
     --decoder trackingpose --json-output "$out/pifpaf.jsonl"
 mid=$(date +%s.%N)
 OMP_NUM_THREADS=2 "$ref_env/bin/python" -m openpifpaf.video --disable-cuda --source "$out/pan.mp4" \
