@@ -9,14 +9,15 @@
 //! burn-flex also uses, then one pass for the bias and ReLU); a depth-wise convolution copies
 //! each plane with its padding (split into row and column phases for a stride), then sums the
 //! kernel taps of chunks of the flattened output plane in registers, starting at the bias, and
-//! applies ReLU on the way out; any other convolution (groups 1: ResNet's 3x3 and strided ones, the input
-//! blocks' 7x7 and 3x3) copies its planes the same way, gathers the taps of a band of output
-//! rows as contiguous runs (an im2col without index arithmetic) and makes the band one matrix
-//! product written straight to the output planes, where burn-flex's convolution builds the
-//! whole im2col matrix and copies the result out of it. A residual block's last convolution
-//! adds onto its identity in the same product ([`CpuConv::apply_residual`]). Buffers are
-//! reused from layer to layer and, kept by the network, from one forward pass to the next
-//! ([`Pool`], [`KeptPool`]). SIMD paths are chosen at run time.
+//! applies ReLU on the way out; any other convolution (groups 1: ResNet's 3x3 and strided
+//! ones, the input blocks' 7x7 and 3x3) copies its planes the same way, gathers the taps of a
+//! band of output rows as contiguous runs (an im2col without index arithmetic) and makes the
+//! band one matrix product written straight to the output planes, where burn-flex's
+//! convolution builds the whole im2col matrix and copies the result out of it. A residual
+//! block's last convolution adds onto its identity in the same product
+//! ([`CpuConv::apply_residual`]). Buffers are reused from layer to layer and, kept by the
+//! network, from one forward pass to the next ([`Pool`], [`KeptPool`]). SIMD paths are chosen
+//! at run time.
 
 use std::sync::{Mutex, TryLockError};
 
@@ -742,9 +743,9 @@ fn depthwise_plane(conv: &Depthwise, channel: usize, plane: PlaneIo, scratch: &m
 }
 
 /// `bias + sum of weight * run[x0..x0 + CHUNK]` over the taps' `(weight, run start)`, then ReLU
-/// if `relu`: a chunk of a depth-wise convolution's flat output plane, summed in registers, with fused
-/// multiply-adds if `fused` (a constant of the caller's target: without FMA instructions
-/// `mul_add` would call the C library).
+/// if `relu`: a chunk of a depth-wise convolution's flat output plane, summed in registers,
+/// with fused multiply-adds if `fused` (a constant of the caller's target: without FMA
+/// instructions `mul_add` would call the C library).
 #[inline(always)]
 fn sum_taps(
     phased: &[f32],
