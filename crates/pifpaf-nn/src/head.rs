@@ -10,7 +10,7 @@ use burn::tensor::{Tensor, TensorData};
 use pifpaf::headmeta::{FieldLayout, HeadMeta};
 
 use crate::Result;
-use crate::layers::ConvBn;
+use crate::layers::{ConvBn, convolve};
 use crate::loader::Loader;
 
 /// A composite-field head.
@@ -57,7 +57,7 @@ impl CompositeField4 {
         let [out, features, kh, kw] = self.conv.weight.dims();
         let flops = 2.0 * (n * out * h * w * features * kh * kw) as f64;
         let kind = || format!("head {}", crate::profile::conv_kind("burn ", [kh, kw], self.conv.stride));
-        let mut x = crate::profile::layer(kind, flops, || self.conv.forward(self.dropout.forward(x)));
+        let mut x = crate::profile::layer(kind, flops, || convolve(&self.conv, self.dropout.forward(x)));
         if let Some(upsample) = &self.upsample {
             x = crate::profile::layer(|| "head pixel shuffle".into(), 0.0, || upsample.forward(x));
             let factor = upsample.upscale_factor;

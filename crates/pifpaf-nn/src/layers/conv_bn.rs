@@ -70,7 +70,7 @@ impl ConvBn {
         let ConvGeometry { in_channels, out_channels, groups, kernel, stride, .. } = self.geometry;
         let flops = 2.0 * (n * out_channels * oh * ow * in_channels / groups * kernel[0] * kernel[1]) as f64;
         let kind = || profile::conv_kind(if groups == 1 { "burn " } else { "burn grouped " }, kernel, stride);
-        let mut x = profile::layer(kind, flops, || conv.forward(x));
+        let mut x = profile::layer(kind, flops, || convolve(conv, x));
         if let Some(bn) = &self.bn {
             x = bn.forward(x);
         }
@@ -231,6 +231,39 @@ impl ConvBn {
     }
 }
 
+/// burn's convolution `conv` of `x`; on the CPU, a 1x1 one (stride 1, no padding, one group)
+/// as the matrix product it is ([`pointwise_product`]).
+pub(crate) fn convolve(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let unpadded =
+        matches!(conv.padding, PaddingConfig2d::Valid | PaddingConfig2d::Same | PaddingConfig2d::Explicit(0, 0, 0, 0));
+    let pointwise = conv.kernel_size == [1, 1] && conv.stride == [1, 1] && conv.groups == 1 && unpadded;
+    match pointwise && x.device().without_autodiff() == Device::flex() {
+        true => pointwise_product(conv, x),
+        false => conv.forward(x),
+    }
+}
+
+/// A 1x1 convolution (stride 1, no padding, one group) on the CPU as the matrix product it is,
+/// `weight [out, in] x input [in, h w]` per image: the same sums as burn-flex's convolution,
+/// whose backward pass (in training, unfolded) took 3–3.6x the time of the product's two
+/// products for ShuffleNetV2K16's 1x1 layers at batch 4 and 321 px on the AMD EPYC development
+/// machine (41 against 12 ms for 174 channels on 41x41, 34 against 12 ms for 348 on 21x21;
+/// equal for 696 on 11x11), and the whole training step about 1.4x.
+///
+/// # Shapes
+/// - `x`: `[batch, in, height, width]`
+/// - output: `[batch, out, height, width]`
+fn pointwise_product(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let [n, c, h, w] = x.dims();
+    let out = conv.weight.dims()[0];
+    let y = conv.weight.val().reshape([1, out, c]).matmul(x.reshape([n, c, h * w]));
+    let y = match &conv.bias {
+        Some(bias) => y + bias.val().reshape([1, out, 1]),
+        None => y,
+    };
+    y.reshape([n, out, h, w])
+}
+
 /// A convolution's output length along one axis for an input of `length`, with `padding` in
 /// all (both sides); zero where the kernel does not fit.
 pub(crate) fn output_length(length: usize, kernel: usize, stride: usize, padding: usize, dilation: usize) -> usize {
@@ -257,4 +290,37 @@ pub(crate) fn cpu_chain(units: &[ConvBn]) -> Option<Vec<&CpuConv>> {
 /// Applies a chain of units.
 pub fn forward_chain(units: &[ConvBn], x: Tensor<4>) -> Tensor<4> {
     units.iter().fold(x, |x, unit| unit.forward(x))
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::nn::conv::Conv2dConfig;
+    use burn::tensor::{Distribution, TensorData, Tolerance};
+
+    use super::*;
+
+    /// The product gives burn's convolution's outputs and gradients (of the input, weights and
+    /// bias), with and without a bias.
+    #[test]
+    fn pointwise_product_is_the_convolution() {
+        let device = Device::flex().autodiff();
+        for bias in [true, false] {
+            let conv = Conv2dConfig::new([5, 7], [1, 1]).with_bias(bias).init(&device);
+            let x: Tensor<4> = Tensor::random([2, 5, 3, 4], Distribution::Normal(0.0, 1.0), &device).require_grad();
+            let weights: Tensor<4> = Tensor::random([2, 7, 3, 4], Distribution::Normal(0.0, 1.0), &device);
+            let [ours, theirs] = [pointwise_product(&conv, x.clone()), conv.forward(x.clone())];
+            ours.to_data().assert_approx_eq::<f32>(&theirs.to_data(), Tolerance::absolute(1e-5));
+            let gradients = |y: Tensor<4>| {
+                let grads = (y * weights.clone()).sum().backward();
+                let mut out = vec![x.grad(&grads).unwrap().into_data(), conv.weight.grad(&grads).unwrap().into_data()];
+                out.extend(conv.bias.as_ref().map(|b| b.grad(&grads).unwrap().into_data()));
+                out
+            };
+            for (ours, theirs) in gradients(ours).iter().zip(&gradients(theirs)) {
+                ours.assert_approx_eq::<f32>(theirs, Tolerance::absolute(1e-4));
+            }
+            assert_ne!(gradients(pointwise_product(&conv, x.clone()))[0], TensorData::zeros::<f32, _>([2, 5, 3, 4]));
+            assert_eq!(convolve(&conv, x.clone()).into_data(), pointwise_product(&conv, x.clone()).into_data());
+        }
+    }
 }
