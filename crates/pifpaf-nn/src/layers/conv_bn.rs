@@ -248,8 +248,8 @@ pub(crate) fn convolve(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 /// whose backward pass (in training, unfolded) took 3–3.6x the time of the product's two
 /// products for ShuffleNetV2K16's 1x1 layers at batch 4 and 321 px on the AMD EPYC development
 /// machine (41 against 12 ms for 174 channels on 41x41, 34 against 12 ms for 348 on 21x21;
-/// equal for 696 on 11x11); the whole step went from 1.37x to 0.99–1.15x openpifpaf's time
-/// (`reference/bench_train.sh`).
+/// equal for 696 on 11x11); the whole step went from 1.37–1.45x to 0.99–1.34x (median 1.09x)
+/// openpifpaf's time (`reference/bench_train.sh`).
 ///
 /// # Shapes
 /// - `x`: `[batch, in, height, width]`
