@@ -5,9 +5,12 @@ use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
+use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Device, Tensor};
 
 use super::CpuConv;
+use super::batch_norm::{batch_norm_relu_train, fused_in_training};
+use super::depthwise::depthwise_conv2d;
 use crate::loader::Loader;
 use crate::{Result, profile};
 
@@ -70,10 +73,12 @@ impl ConvBn {
         let ConvGeometry { in_channels, out_channels, groups, kernel, stride, .. } = self.geometry;
         let flops = 2.0 * (n * out_channels * oh * ow * in_channels / groups * kernel[0] * kernel[1]) as f64;
         let kind = || profile::conv_kind(if groups == 1 { "burn " } else { "burn grouped " }, kernel, stride);
-        let mut x = profile::layer(kind, flops, || convolve(conv, x));
-        if let Some(bn) = &self.bn {
-            x = bn.forward(x);
-        }
+        let x = profile::layer(kind, flops, || convolve(conv, x));
+        let x = match &self.bn {
+            Some(bn) if fused_in_training(bn, &x) => return batch_norm_relu_train(bn, x, self.relu),
+            Some(bn) => bn.forward(x),
+            None => x,
+        };
         if self.relu { relu(x) } else { x }
     }
 
@@ -232,14 +237,30 @@ impl ConvBn {
 }
 
 /// burn's convolution `conv` of `x`; on the CPU, a 1x1 one (stride 1, no padding, one group)
-/// as the matrix product it is ([`pointwise_product`]).
+/// as the matrix product it is ([`pointwise_product`]), and a depth-wise one with the backward
+/// pass of [`depthwise_conv2d`].
 pub(crate) fn convolve(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    if x.device().without_autodiff() != Device::flex() {
+        return conv.forward(x);
+    }
     let unpadded =
         matches!(conv.padding, PaddingConfig2d::Valid | PaddingConfig2d::Same | PaddingConfig2d::Explicit(0, 0, 0, 0));
-    let pointwise = conv.kernel_size == [1, 1] && conv.stride == [1, 1] && conv.groups == 1 && unpadded;
-    match pointwise && x.device().without_autodiff() == Device::flex() {
-        true => pointwise_product(conv, x),
-        false => conv.forward(x),
+    let [out, per_group, ..] = conv.weight.dims();
+    let depthwise = conv.groups > 1 && out == conv.groups && per_group == 1;
+    match conv.padding {
+        _ if conv.kernel_size == [1, 1] && conv.stride == [1, 1] && conv.groups == 1 && unpadded => {
+            pointwise_product(conv, x)
+        }
+        PaddingConfig2d::Explicit(top, left, bottom, right) if depthwise => {
+            let options =
+                ConvOptions::new_with_padding(conv.stride, [(top, bottom), (left, right)], conv.dilation, conv.groups);
+            let y = depthwise_conv2d(x, conv.weight.val(), options);
+            match &conv.bias {
+                Some(bias) => y + bias.val().reshape([1, out, 1, 1]),
+                None => y,
+            }
+        }
+        _ => conv.forward(x),
     }
 }
 

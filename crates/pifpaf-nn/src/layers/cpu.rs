@@ -214,28 +214,28 @@ pub enum CpuConv {
 /// ([`Window::tap_start`]): the taps of a whole output plane, each output row followed by
 /// `width - output width` columns of no use, are runs of one flat buffer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Window {
-    kernel: [usize; 2],
-    stride: [usize; 2],
-    padding: [usize; 2],
+pub(super) struct Window {
+    pub(super) kernel: [usize; 2],
+    pub(super) stride: [usize; 2],
+    pub(super) padding: [usize; 2],
 }
 
 impl Window {
     /// The output size for an input of `(height, width)`.
-    fn output_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
+    pub(super) fn output_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
         let size = |i: usize, d: usize| output_length(d, self.kernel[i], self.stride[i], 2 * self.padding[i], 1);
         (size(0, h), size(1, w))
     }
 
     /// `(rows, width)` of each phase of the phased copy of an `(h, w)` plane.
-    fn phased_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
+    pub(super) fn phased_size(&self, (h, w): (usize, usize)) -> (usize, usize) {
         let [ph, pw] = self.padding;
         let [sy, sx] = self.stride;
         ((h + 2 * ph).div_ceil(sy), (w + 2 * pw).div_ceil(sx))
     }
 
     /// The values of the phased copy of an `(h, w)` plane.
-    fn phased_len(&self, size: (usize, usize)) -> usize {
+    pub(super) fn phased_len(&self, size: (usize, usize)) -> usize {
         let (rows, width) = self.phased_size(size);
         self.stride[0] * self.stride[1] * rows * width
     }
@@ -243,16 +243,15 @@ impl Window {
     /// Copies the `(h, w)` plane `input` into its phased copy `phased`, whose padding must
     /// hold zeros (it is not written: a buffer reused for planes of one size stays right).
     #[inline]
-    fn phase_plane(&self, input: &[f32], (h, w): (usize, usize), phased: &mut [f32]) {
+    pub(super) fn phase_plane(&self, input: &[f32], (h, w): (usize, usize), phased: &mut [f32]) {
         let [ph, pw] = self.padding;
-        let [sy, sx] = self.stride;
+        let sx = self.stride[1];
         let (rows, width) = self.phased_size((h, w));
         if w == 0 {
             return;
         }
         let phase = rows * width;
-        // where padded row `py`'s first phase (column phase 0) starts
-        let row_start = |py: usize| ((py % sy) * sx * rows + py / sy) * width;
+        let row_start = |py: usize| self.row_start(py, (rows, width));
         if sx == 1 {
             for (y, row) in input.chunks_exact(w).enumerate() {
                 let at = row_start(y + ph) + pw;
@@ -282,10 +281,34 @@ impl Window {
         }
     }
 
+    /// Where padded row `py`'s first phase (column phase 0) starts in the phased copy (of
+    /// phases of `(rows, width)`).
+    #[inline]
+    fn row_start(&self, py: usize, (rows, width): (usize, usize)) -> usize {
+        let [sy, sx] = self.stride;
+        ((py % sy) * sx * rows + py / sy) * width
+    }
+
+    /// The inverse of [`Window::phase_plane`]: the `(h, w)` plane `output` from its phased
+    /// copy `phased`.
+    #[inline]
+    pub(super) fn unphase_plane(&self, phased: &[f32], (h, w): (usize, usize), output: &mut [f32]) {
+        let [ph, pw] = self.padding;
+        let sx = self.stride[1];
+        let (rows, width) = self.phased_size((h, w));
+        for (y, row) in output.chunks_exact_mut(w.max(1)).take(h).enumerate() {
+            let at = self.row_start(y + ph, (rows, width));
+            for (x, value) in row.iter_mut().enumerate() {
+                let px = x + pw;
+                *value = phased[at + (px % sx) * rows * width + px / sx];
+            }
+        }
+    }
+
     /// Where in the phased copy (of phases of `phased_size` `(rows, width)`) the inputs of
     /// kernel tap `(ky, kx)` for output row 0 start; those of output column `x` of row `y` are
     /// `y * width + x` further.
-    fn tap_start(&self, (ky, kx): (usize, usize), (rows, width): (usize, usize)) -> usize {
+    pub(super) fn tap_start(&self, (ky, kx): (usize, usize), (rows, width): (usize, usize)) -> usize {
         let [sy, sx] = self.stride;
         (((ky % sy) * sx + kx % sx) * rows + ky / sy) * width + kx / sx
     }
