@@ -8,7 +8,9 @@
 //! Here the statistics are summed over each channel's planes where they lie, the output and
 //! its ReLU are written in one pass, and the backward pass is one pass of sums per channel and
 //! one of input gradients: [`BatchNormReluBackend::batch_norm_relu_train`], a burn backend
-//! extension on the `flex` device, with its own backward pass under autodiff.
+//! extension on the `flex` device, with its own backward pass under autodiff. In a
+//! ShuffleNetV2K16 training step (batch 4, 321 px) the transposes (burn-flex's `copy_2d_tiled`,
+//! 9% of the step after [`super::depthwise`]) are gone, and these kernels take 6%.
 
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;

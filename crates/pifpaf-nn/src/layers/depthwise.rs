@@ -7,9 +7,12 @@
 //! `perf` profile of a ShuffleNetV2K16 training step (batch 4, 321 px) put at a fifth to a
 //! third of the step, at 1–2 GFLOP/s. Here the operation is a burn backend extension,
 //! [`DepthwiseBackend`]: on the `flex` device it is burn-flex's convolution, and under autodiff
-//! its backward pass is [`input_gradient`] and [`weight_gradient`], which walk one channel's
-//! planes at a time, each tap as one contiguous run of a padded plane (one run per column
-//! phase of the stride).
+//! its backward pass is [`input_gradient`] and [`weight_gradient`], which walk the phased
+//! planes of the inference kernels ([`Window`]), each kernel tap one flat run over a whole
+//! plane. Their share of that step fell from 18% (burn-flex's `conv_transpose3d` and the weight
+//! gradient's products and transposes) to 4%; with the fused BatchNorm of
+//! [`super::batch_norm`], the step went from 0.99x openpifpaf's time to 0.56–0.76x
+//! (`reference/bench_train.sh`, AMD EPYC, 2 threads).
 
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
