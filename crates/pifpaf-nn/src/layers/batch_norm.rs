@@ -11,6 +11,9 @@
 //! extension on the `flex` device, with its own backward pass under autodiff. In a
 //! ShuffleNetV2K16 training step (batch 4, 321 px) the transposes (burn-flex's `copy_2d_tiled`,
 //! 9% of the step after [`super::depthwise`]) are gone, and these kernels take 6%.
+//!
+//! The running statistics of every training BatchNorm ([`batch_norm_train`], on every device)
+//! are updated as PyTorch's are, the variance unbiased; burn's `BatchNorm` keeps the biased one.
 
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -311,40 +314,55 @@ fn input_gradient_plane(x: &[f32], grad: &[f32], y: Option<&[f32]>, dx: &mut [f3
     }
 }
 
-/// Whether [`batch_norm_relu_train`] runs `bn` on `x`: in training (not frozen), on the CPU
-/// device with autodiff, in f32; elsewhere burn's BatchNorm does.
-pub(crate) fn fused_in_training(bn: &BatchNorm, x: &Tensor<4>) -> bool {
-    let device = x.device();
-    device.is_autodiff()
-        && device.without_autodiff() == burn::tensor::Device::flex()
-        && bn.training.is_enabled()
-        && x.dtype() == DType::F32
+/// Whether `bn` runs in training on `x`, with the batch's statistics (as burn's
+/// `BatchNorm::forward` decides: on an autodiff device, unless frozen).
+pub(crate) fn in_training(bn: &BatchNorm, x: &Tensor<4>) -> bool {
+    x.device().is_autodiff() && bn.training.is_enabled()
 }
 
-/// BatchNorm `bn` in training, then a ReLU where `relu`, where [`fused_in_training`]: the
-/// output, and the running statistics updated as burn's `BatchNorm::forward` updates them
-/// (momentum, biased variance).
+/// BatchNorm `bn` in training ([`in_training`]), then a ReLU where `relu`: on the CPU device
+/// in f32 as one operation ([`BatchNormReluBackend::batch_norm_relu_train`]), elsewhere burn's
+/// `batch_norm_train` and ReLU. The running statistics are updated as PyTorch's
+/// `BatchNorm2d` (openpifpaf's) updates them, `(1 - momentum) * running + momentum * batch`
+/// with the batch's unbiased variance (`n / (n - 1)` times the biased one it normalizes with;
+/// burn's `BatchNorm::forward` takes the biased one).
 ///
 /// # Shapes
 /// - `x`: `[batch, channels, height, width]`
 /// - output: `[batch, channels, height, width]`
-pub(crate) fn batch_norm_relu_train(bn: &BatchNorm, x: Tensor<4>, relu: bool) -> Tensor<4> {
+pub(crate) fn batch_norm_train(bn: &BatchNorm, x: Tensor<4>, relu: bool) -> Tensor<4> {
+    let fused = x.device().without_autodiff() == burn::tensor::Device::flex() && x.dtype() == DType::F32;
+    batch_norm_train_on(bn, x, relu, fused)
+}
+
+/// [`batch_norm_train`] as one operation where `fused`, else with burn's.
+fn batch_norm_train_on(bn: &BatchNorm, x: Tensor<4>, relu: bool, fused: bool) -> Tensor<4> {
     let device = x.device();
-    let (output, mean, variance) = <Dispatch as BatchNormReluBackend>::batch_norm_relu_train(
-        x.into_dispatch(),
-        bn.gamma.val().into_dispatch(),
-        bn.beta.val().into_dispatch(),
-        bn.epsilon,
-        relu,
-    );
-    let (mean, variance) = (Tensor::<1>::from_dispatch(mean), Tensor::<1>::from_dispatch(variance));
+    let [n, _, h, w] = x.dims();
+    let (gamma, beta) = (bn.gamma.val(), bn.beta.val());
+    let (output, mean, variance) = if fused {
+        let (output, mean, variance) = <Dispatch as BatchNormReluBackend>::batch_norm_relu_train(
+            x.into_dispatch(),
+            gamma.into_dispatch(),
+            beta.into_dispatch(),
+            bn.epsilon,
+            relu,
+        );
+        (Tensor::from_dispatch(output), Tensor::from_dispatch(mean), Tensor::from_dispatch(variance))
+    } else {
+        let result = burn::tensor::module::batch_norm_train(x, gamma, beta, bn.epsilon);
+        let output = if relu { burn::tensor::activation::relu(result.output) } else { result.output };
+        (output, result.mean, result.variance)
+    };
+    let count = (n * h * w) as f64;
+    let unbiased = variance.detach().mul_scalar(count / (count - 1.0).max(1.0));
     let running = |state: &burn::module::RunningState<Tensor<1>>, batch: Tensor<1>| {
         let updated = state.value_sync().to_device(&device).mul_scalar(1.0 - bn.momentum);
-        state.update(updated.add(batch.detach().mul_scalar(bn.momentum)).detach());
+        state.update(updated.add(batch.mul_scalar(bn.momentum)).detach());
     };
-    running(&bn.running_mean, mean);
-    running(&bn.running_var, variance);
-    Tensor::from_dispatch(output)
+    running(&bn.running_mean, mean.detach());
+    running(&bn.running_var, unbiased);
+    output
 }
 
 #[cfg(test)]
@@ -356,10 +374,12 @@ mod tests {
 
     use super::*;
 
-    /// The output, the running statistics and the gradients of input, gamma and beta equal
-    /// burn's BatchNorm's (then burn's ReLU), with and without the ReLU.
+    /// The output and the gradients of input, gamma and beta equal burn's BatchNorm's (then
+    /// burn's ReLU), with and without the ReLU, fused or with burn's operations (the path of
+    /// the other devices); the running mean is burn's, the running variance PyTorch's (the
+    /// unbiased batch variance).
     #[test]
-    fn batch_norm_relu_is_burns() {
+    fn batch_norm_train_is_burns_with_pytorchs_running_variance() {
         let device = Device::flex().autodiff();
         let gamma: Tensor<1> = Tensor::random([3], Distribution::Normal(1.0, 0.5), &device);
         let beta: Tensor<1> = Tensor::random([3], Distribution::Normal(0.0, 0.5), &device);
@@ -369,18 +389,18 @@ mod tests {
             bn.beta = Param::from_tensor(Tensor::from_data(beta.to_data(), &device));
             bn
         };
-        for fused_relu in [false, true] {
-            let x: Tensor<4> = (Tensor::random([2, 3, 5, 7], Distribution::Normal(0.5, 2.0), &device)).require_grad();
+        for (fused, fused_relu) in [(true, false), (true, true), (false, false), (false, true)] {
+            let x: Tensor<4> = Tensor::random([2, 3, 5, 7], Distribution::Normal(0.5, 2.0), &device).require_grad();
             let upstream: Tensor<4> = Tensor::random([2, 3, 5, 7], Distribution::Normal(0.0, 1.0), &device);
             let (ours, theirs) = (bn(), bn());
-            assert!(fused_in_training(&ours, &x));
-            let y_ours = batch_norm_relu_train(&ours, x.clone(), fused_relu);
+            assert!(in_training(&ours, &x));
+            let y_ours = batch_norm_train_on(&ours, x.clone(), fused_relu, fused);
             let y_theirs = theirs.forward(x.clone());
             let y_theirs = if fused_relu { relu(y_theirs) } else { y_theirs };
             y_ours.to_data().assert_approx_eq::<f32>(&y_theirs.to_data(), Tolerance::absolute(1e-5));
-            for (a, b) in [(&ours.running_mean, &theirs.running_mean), (&ours.running_var, &theirs.running_var)] {
-                a.value().to_data().assert_approx_eq::<f32>(&b.value().to_data(), Tolerance::absolute(1e-6));
-            }
+            let mean = ours.running_mean.value_sync().to_data();
+            mean.assert_approx_eq::<f32>(&theirs.running_mean.value_sync().to_data(), Tolerance::absolute(1e-6));
+            assert!(mean.iter::<f32>().all(|m| m != 0.0), "the running mean moved");
             let gradients = |y: Tensor<4>, bn: &BatchNorm| {
                 let grads = (y * upstream.clone()).sum().backward();
                 [x.grad(&grads).map(|g| g.into_data()), bn.gamma.grad(&grads).map(|g| g.into_data())]
@@ -394,18 +414,35 @@ mod tests {
                 a.assert_approx_eq::<f32>(b, Tolerance::absolute(1e-4));
                 assert!(a.iter::<f32>().any(|v| v != 0.0), "all-zero gradient");
             }
+            let var = ours.running_var.value_sync().to_data();
+            var.assert_approx_eq::<f32>(&running_var(&x, 0.3), Tolerance::absolute(1e-5));
         }
     }
 
-    /// A frozen BatchNorm, or one off the autodiff CPU device, is left to burn.
+    /// PyTorch's running variance after one step from 1: `0.7 + 0.3 * unbiased variance` of each
+    /// channel, in f64.
+    fn running_var(x: &Tensor<4>, momentum: f64) -> burn::tensor::TensorData {
+        let [n, c, h, w] = x.dims();
+        let values = x.to_data().try_into_vec::<f32>().expect("f32 values");
+        let per_channel = (0..c).map(|ch| {
+            let of = |i: usize| values[(i / (h * w) * c + ch) * h * w + i % (h * w)] as f64;
+            let count = n * h * w;
+            let mean = (0..count).map(of).sum::<f64>() / count as f64;
+            let unbiased = (0..count).map(|i| (of(i) - mean).powi(2)).sum::<f64>() / (count - 1) as f64;
+            ((1.0 - momentum) + momentum * unbiased) as f32
+        });
+        burn::tensor::TensorData::new(per_channel.collect::<Vec<_>>(), [c])
+    }
+
+    /// Off an autodiff device, or frozen, a BatchNorm uses its running statistics.
     #[test]
-    fn only_training_on_the_cpu() {
+    fn only_in_training() {
         let x = |device: &Device| Tensor::<4>::zeros([1, 2, 3, 3], device);
         let bn = BatchNormConfig::new(2).init(&Device::flex().autodiff());
-        assert!(!fused_in_training(&bn, &x(&Device::flex())));
-        assert!(fused_in_training(&bn, &x(&Device::flex().autodiff())));
+        assert!(!in_training(&bn, &x(&Device::flex())));
+        assert!(in_training(&bn, &x(&Device::flex().autodiff())));
         let mut frozen = bn.clone();
         frozen.training = Param::from_bool(false);
-        assert!(!fused_in_training(&frozen, &x(&Device::flex().autodiff())));
+        assert!(!in_training(&frozen, &x(&Device::flex().autodiff())));
     }
 }

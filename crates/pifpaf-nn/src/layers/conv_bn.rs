@@ -9,7 +9,7 @@ use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Device, Tensor};
 
 use super::CpuConv;
-use super::batch_norm::{batch_norm_relu_train, fused_in_training};
+use super::batch_norm::{batch_norm_train, in_training};
 use super::depthwise::depthwise_conv2d;
 use crate::loader::Loader;
 use crate::{Result, profile};
@@ -75,7 +75,7 @@ impl ConvBn {
         let kind = || profile::conv_kind(if groups == 1 { "burn " } else { "burn grouped " }, kernel, stride);
         let x = profile::layer(kind, flops, || convolve(conv, x));
         let x = match &self.bn {
-            Some(bn) if fused_in_training(bn, &x) => return batch_norm_relu_train(bn, x, self.relu),
+            Some(bn) if in_training(bn, &x) => return batch_norm_train(bn, x, self.relu),
             Some(bn) => bn.forward(x),
             None => x,
         };
