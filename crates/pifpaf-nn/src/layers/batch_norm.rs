@@ -15,6 +15,8 @@
 //! The running statistics of every training BatchNorm ([`batch_norm_train`], on every device)
 //! are updated as PyTorch's are, the variance unbiased; burn's `BatchNorm` keeps the biased one.
 
+use std::ops::Range;
+
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -104,8 +106,8 @@ impl Forward {
         let (mean, variance): (Vec<f32>, Vec<f32>) = (0..planes.channels)
             .into_par_iter()
             .map(|c| {
-                let mean = planes.channel(x, c).map(|plane| sum(plane) as f64).sum::<f64>() / planes.count() as f64;
-                let squares = planes.channel(x, c).map(|plane| centred_squares(plane, mean as f32) as f64);
+                let mean = planes.channel(c).map(|at| sum(&x[at]) as f64).sum::<f64>() / planes.count() as f64;
+                let squares = planes.channel(c).map(|at| centred_squares(&x[at], mean as f32) as f64);
                 (mean as f32, (squares.sum::<f64>() / planes.count() as f64) as f32)
             })
             .unzip();
@@ -158,12 +160,10 @@ impl Backward<Flex, 3> for BatchNormReluBackward {
         let (beta_grad, gamma_grad): (Vec<f32>, Vec<f32>) = (0..planes.channels)
             .into_par_iter()
             .map(|c| {
-                let planes_of = |values| planes.channel(values, c);
-                let outputs = output.map(planes_of);
                 let (mut dy, mut dy_x) = (0.0f64, 0.0f64);
-                for (p, (x, grad)) in planes_of(x).zip(planes_of(grad)).enumerate() {
-                    let y = outputs.clone().and_then(|mut o| o.nth(p));
-                    let (a, b) = gradient_sums(x, grad, y, mean[c]);
+                for at in planes.channel(c) {
+                    let y = output.map(|o| &o[at.clone()]);
+                    let (a, b) = gradient_sums(&x[at.clone()], &grad[at], y, mean[c]);
                     (dy, dy_x) = (dy + a as f64, dy_x + b as f64);
                 }
                 (dy as f32, (dy_x * inv_std[c] as f64) as f32)
@@ -216,10 +216,10 @@ impl Planes {
         self.batch * self.plane
     }
 
-    /// Channel `c`'s planes of `values`, one per image.
-    fn channel<'a>(&self, values: &'a [f32], c: usize) -> impl Iterator<Item = &'a [f32]> + Clone + use<'a> {
+    /// Where channel `c`'s planes lie, one per image.
+    fn channel(&self, c: usize) -> impl Iterator<Item = Range<usize>> + use<> {
         let (plane, channels) = (self.plane, self.channels);
-        (0..self.batch).map(move |image| &values[(image * channels + c) * plane..][..plane])
+        (0..self.batch).map(move |image| (image * channels + c) * plane..(image * channels + c + 1) * plane)
     }
 }
 
