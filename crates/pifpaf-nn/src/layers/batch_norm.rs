@@ -101,7 +101,7 @@ impl Forward {
     fn new(x: &FlexTensor, gamma: &FlexTensor, beta: &FlexTensor, epsilon: f64, relu: bool) -> Self {
         let x = x.to_contiguous();
         let (gamma, beta) = (gamma.to_contiguous(), beta.to_contiguous());
-        let planes = Planes::of(&x);
+        let planes = ChannelPlanes::of(&x);
         let (x, gamma, beta) = (f32s(&x), f32s(&gamma), f32s(&beta));
         let (mean, variance): (Vec<f32>, Vec<f32>) = (0..planes.channels)
             .into_par_iter()
@@ -153,7 +153,7 @@ impl Backward<Flex, 3> for BatchNormReluBackward {
         let x = checkpointer.retrieve_node_output::<FlexTensor>(x).to_contiguous();
         let gamma = checkpointer.retrieve_node_output::<FlexTensor>(gamma).to_contiguous();
         let output = output.map(|y| y.to_contiguous());
-        let planes = Planes::of(&x);
+        let planes = ChannelPlanes::of(&x);
         let (x, grad, gamma, mean) = (f32s(&x), f32s(&grad), f32s(&gamma), f32s(&mean));
         let output = output.as_ref().map(f32s);
         // per channel: the sums of the gradient past the ReLU, and of it times the normalized input
@@ -197,14 +197,14 @@ impl Backward<Flex, 3> for BatchNormReluBackward {
 }
 
 /// `[batch, channels, ...]` as `batch * channels` planes.
-struct Planes {
+struct ChannelPlanes {
     shape: Vec<usize>,
     channels: usize,
     plane: usize,
     batch: usize,
 }
 
-impl Planes {
+impl ChannelPlanes {
     fn of(x: &FlexTensor) -> Self {
         let shape = x.layout().shape().to_vec();
         let (batch, channels) = (shape[0], shape[1]);

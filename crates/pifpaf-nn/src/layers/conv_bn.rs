@@ -245,12 +245,12 @@ pub(crate) fn convolve(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     }
     let unpadded =
         matches!(conv.padding, PaddingConfig2d::Valid | PaddingConfig2d::Same | PaddingConfig2d::Explicit(0, 0, 0, 0));
+    if conv.kernel_size == [1, 1] && conv.stride == [1, 1] && conv.groups == 1 && unpadded {
+        return pointwise_product(conv, x);
+    }
     let [out, per_group, ..] = conv.weight.dims();
     let depthwise = conv.groups > 1 && out == conv.groups && per_group == 1;
     match conv.padding {
-        _ if conv.kernel_size == [1, 1] && conv.stride == [1, 1] && conv.groups == 1 && unpadded => {
-            pointwise_product(conv, x)
-        }
         PaddingConfig2d::Explicit(top, left, bottom, right) if depthwise => {
             let options =
                 ConvOptions::new_with_padding(conv.stride, [(top, bottom), (left, right)], conv.dilation, conv.groups);

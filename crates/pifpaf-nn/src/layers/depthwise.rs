@@ -50,11 +50,11 @@ impl<C: CheckpointStrategy> DepthwiseBackend for Autodiff<Flex, C> {
             OpsKind::Tracked(mut prep) => {
                 let x_state = prep.checkpoint(&x);
                 let weight_state = prep.checkpoint(&weight);
-                let y = Flex::conv2d(x.into_primitive(), weight.into_primitive(), None, options.clone());
+                let y = Flex::depthwise_conv2d(x.into_primitive(), weight.into_primitive(), options.clone());
                 prep.finish((x_state, weight_state, options), y)
             }
             OpsKind::UnTracked(prep) => {
-                prep.finish(Flex::conv2d(x.into_primitive(), weight.into_primitive(), None, options))
+                prep.finish(Flex::depthwise_conv2d(x.into_primitive(), weight.into_primitive(), options))
             }
         }
     }
@@ -73,7 +73,7 @@ impl Backward<Flex, 2> for DepthwiseBackward {
         let (x_state, weight_state, options) = ops.state;
         let x = checkpointer.retrieve_node_output::<FlexTensor>(x_state).to_contiguous();
         let weight = checkpointer.retrieve_node_output::<FlexTensor>(weight_state).to_contiguous();
-        let planes = Planes::new(&x.layout().shape().to_vec(), &weight.layout().shape().to_vec(), &options);
+        let planes = DepthwiseGeometry::new(&x.layout().shape().to_vec(), &weight.layout().shape().to_vec(), &options);
         let slices = (x.as_slice::<f32>(), weight.as_slice::<f32>(), grad.as_slice::<f32>());
         // ours for f32 (what training runs in), burn-flex's generic gradients otherwise
         let ours = match (planes, slices) {
@@ -116,7 +116,7 @@ pub(crate) fn depthwise_conv2d(x: Tensor<4>, weight: Tensor<4>, options: ConvOpt
 /// A depth-wise convolution's planes: `[batch, channels, height, width]` in, and the
 /// [`Window`] (symmetric padding, dilation 1) whose phased planes the backward pass walks.
 #[derive(Debug, Clone, Copy)]
-struct Planes {
+struct DepthwiseGeometry {
     batch: usize,
     channels: usize,
     input: (usize, usize),
@@ -124,7 +124,7 @@ struct Planes {
     window: Window,
 }
 
-impl Planes {
+impl DepthwiseGeometry {
     /// `None` where the shapes are not a depth-wise convolution's, or the padding is uneven,
     /// or the dilation is not 1 (which the backward pass leaves to burn).
     fn new(x: &[usize], weight: &[usize], options: &ConvOptions<2>) -> Option<Self> {
@@ -183,7 +183,7 @@ impl Planes {
 /// # Shapes
 /// - `weight`: `[channels, 1, kernel_h, kernel_w]`, `grad`: `[batch, channels, out_h, out_w]`
 /// - output: `[batch, channels, height, width]`
-fn input_gradient(planes: &Planes, weight: &[f32], grad: &[f32]) -> Vec<f32> {
+fn input_gradient(planes: &DepthwiseGeometry, weight: &[f32], grad: &[f32]) -> Vec<f32> {
     let ((h, w), (oh, ow), taps) = (planes.input, planes.output, planes.taps());
     let starts = planes.tap_starts();
     let mut dx = vec![0.0; planes.batch * planes.channels * h * w];
@@ -217,7 +217,7 @@ fn scatter_taps(phased: &mut [f32], wide: &[f32], weight: &[f32], starts: &[usiz
 /// # Shapes
 /// - `x`: `[batch, channels, height, width]`, `grad`: `[batch, channels, out_h, out_w]`
 /// - output: `[channels, 1, kernel_h, kernel_w]`
-fn weight_gradient(planes: &Planes, x: &[f32], grad: &[f32]) -> Vec<f32> {
+fn weight_gradient(planes: &DepthwiseGeometry, x: &[f32], grad: &[f32]) -> Vec<f32> {
     let ((h, w), (oh, ow), taps) = (planes.input, planes.output, planes.taps());
     let starts = planes.tap_starts();
     let mut dw = vec![0.0; planes.channels * taps];
@@ -286,7 +286,7 @@ mod tests {
         for (shape, kernel, stride, padding, dilation, ours) in cases {
             let channels = shape[1];
             let options = ConvOptions::new_with_padding(stride, padding, dilation, channels);
-            assert_eq!(Planes::new(&shape, &[channels, 1, kernel[0], kernel[1]], &options).is_some(), ours);
+            assert_eq!(DepthwiseGeometry::new(&shape, &[channels, 1, kernel[0], kernel[1]], &options).is_some(), ours);
             let x: Tensor<4> = Tensor::random(shape, Distribution::Normal(0.0, 1.0), &device).require_grad();
             let weight: Tensor<4> =
                 Tensor::random([channels, 1, kernel[0], kernel[1]], Distribution::Normal(0.0, 1.0), &device)
