@@ -866,7 +866,8 @@ mod tests {
 
     /// The `gemm` crate's product (CPUs without AVX2 + FMA) and the one this CPU runs give the
     /// sums of the products, written and added to a residual, with and without ReLU, for every
-    /// size around the register tile's and the blocks' edges.
+    /// size around the register tile's and the blocks' edges, and in groups of rows (the last
+    /// two).
     #[test]
     fn both_matrix_products_give_the_sums() {
         for (m, k, n) in [
@@ -879,6 +880,7 @@ mod tests {
             (12, 513, 33),
             (2, 257, 130),
             (131, 1000, 21),
+            (97, 40, 200),
         ] {
             let row_stride = n + 2;
             let weight: Vec<f32> = (0..m * k).map(|i| value(i * 31 + 5)).collect();

@@ -3,7 +3,8 @@
 //! result is stored.
 //!
 //! A product `weights (m x k) times rhs (k x n)` goes in blocks of up to [`NC`] columns over
-//! rayon's threads. Each block packs its columns of up to [`KC`] rows of `rhs` at a time into
+//! rayon's threads, each block's rows of weights in groups where the blocks are too few for
+//! the threads ([`Tasks`]). Each block packs its columns of up to [`KC`] rows of `rhs` at a time into
 //! panels of [`NR`] columns (a panel's rows are consecutive, in cache for the rows of
 //! weights), then, for each block of rows of weights small enough to stay in the L2 cache
 //! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
@@ -109,6 +110,20 @@ pub(super) fn product(
     row_stride: usize,
     epilogue: Epilogue,
 ) {
+    let tasks = Tasks::new(weights.m, n, rayon::current_num_threads());
+    product_in(tasks, weights, rhs, n, dst, row_stride, epilogue);
+}
+
+/// [`product`] cut into `tasks`, run over rayon's threads.
+fn product_in(
+    tasks: Tasks,
+    weights: &PackedWeights,
+    rhs: &[f32],
+    n: usize,
+    dst: &mut [f32],
+    row_stride: usize,
+    epilogue: Epilogue,
+) {
     let (m, k) = (weights.m, weights.k);
     assert!(available(), "the AVX2 + FMA matrix product on a CPU without them");
     assert_eq!(rhs.len(), k * n);
@@ -120,22 +135,67 @@ pub(super) fn product(
     #[cfg(target_arch = "x86_64")]
     {
         let dst = Destination { ptr: dst.as_mut_ptr(), row_stride };
-        // four tasks a thread at least, while they keep four panels each
-        let per_task = n.div_ceil(4 * rayon::current_num_threads()).next_multiple_of(NR).clamp(4 * NR, NC);
         let kc = k.div_ceil(k.div_ceil(KC).max(1));
-        (0..n.div_ceil(per_task)).into_par_iter().for_each(|block| {
-            let j0 = block * per_task;
-            let nc = per_task.min(n - j0);
+        (0..tasks.count()).into_par_iter().for_each(|task| {
+            let (columns, rows) = tasks.task(task, n);
             PACKED.with_borrow_mut(|packed| {
-                if packed.len() < kc * per_task {
-                    packed.resize(kc * per_task, 0.0);
+                if packed.len() < kc * tasks.columns {
+                    packed.resize(kc * tasks.columns, 0.0);
                 }
-                // SAFETY: AVX2 and FMA are available (asserted above); the block writes only its
-                // own columns `j0..j0 + nc` of the `m` rows of `dst`, which hold them (checked
-                // above).
-                unsafe { column_block(weights, rhs, n, (j0, nc), kc, packed, dst, epilogue) }
+                // SAFETY: AVX2 and FMA are available (asserted above); the task writes only its
+                // own columns of its own rows of `dst`, which holds them (checked above).
+                unsafe { column_block(weights, rhs, n, columns, rows, kc, packed, dst, epilogue) }
             });
         });
+    }
+}
+
+/// The fewest row panels of weights in one task: its packed columns serve 24 rows at least.
+const GROUP_PANELS: usize = 4;
+
+/// How a product is cut into tasks: blocks of columns of `rhs`, and where they are too few for
+/// the threads, each block's row panels of weights in groups of nearly equal size (a small
+/// plane: ShuffleNetV2K16's last stage has 336 columns at 481x641 and 25 at 129x129, but 696
+/// rows).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Tasks {
+    /// Columns in a block (the last block may have fewer).
+    columns: usize,
+    blocks: usize,
+    /// Row panels of weights.
+    panels: usize,
+    /// Groups of row panels in a block.
+    groups: usize,
+}
+
+impl Tasks {
+    /// Four tasks a thread at least, where blocks of four column panels or more give them;
+    /// else as many groups of rows as make four a thread, their number a multiple of the
+    /// threads, as far as [`GROUP_PANELS`] allows.
+    fn new(m: usize, n: usize, threads: usize) -> Self {
+        let wanted = 4 * threads;
+        let columns = n.div_ceil(wanted).next_multiple_of(NR).clamp(4 * NR, NC);
+        let blocks = n.div_ceil(columns);
+        let panels = m.div_ceil(MR);
+        let most = (panels / GROUP_PANELS).max(1);
+        let mut groups = wanted.div_ceil(blocks.max(1)).min(most);
+        while groups > 1 && groups < most && !(groups * blocks).is_multiple_of(threads) {
+            groups += 1;
+        }
+        Self { columns, blocks, panels, groups }
+    }
+
+    fn count(&self) -> usize {
+        self.blocks * self.groups
+    }
+
+    /// The columns `(first, count)` of `rhs`'s `n` and the row panels of task `task`.
+    fn task(&self, task: usize, n: usize) -> ((usize, usize), std::ops::Range<usize>) {
+        let (block, group) = (task / self.groups, task % self.groups);
+        let first = block * self.columns;
+        let (base, extra) = (self.panels / self.groups, self.panels % self.groups);
+        let start = group * base + group.min(extra);
+        ((first, self.columns.min(n - first)), start..start + base + usize::from(group < extra))
     }
 }
 
@@ -146,7 +206,8 @@ thread_local! {
     static PACKED: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// The rows of the destination, shared by the tasks, each writing its own columns.
+/// The rows of the destination, shared by the tasks, each writing its own columns of its own
+/// rows.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 struct Destination {
@@ -154,14 +215,15 @@ struct Destination {
     row_stride: usize,
 }
 
-// SAFETY: the tasks of one product write disjoint columns of the destination.
+// SAFETY: the tasks of one product write disjoint tiles of the destination.
 #[cfg(target_arch = "x86_64")]
 unsafe impl Send for Destination {}
 #[cfg(target_arch = "x86_64")]
 unsafe impl Sync for Destination {}
 
-/// One block of `nc` columns from `j0`: `rhs` packed `block_k` rows at a time into `packed`
-/// (`block_k x nc` values at least; what it holds is overwritten), every tile of it.
+/// One block of `nc` columns from `j0` in the rows of the weights' row panels `rows`: `rhs`
+/// packed `block_k` rows at a time into `packed` (`block_k x nc` values at least; what it holds
+/// is overwritten), every tile of it.
 ///
 /// # Safety
 /// AVX2 and FMA must be available; `dst` must hold `weights.m` rows of `j0 + nc` values.
@@ -173,6 +235,7 @@ unsafe fn column_block(
     rhs: &[f32],
     n: usize,
     (j0, nc): (usize, usize),
+    rows: std::ops::Range<usize>,
     block_k: usize,
     packed: &mut [f32],
     dst: Destination,
@@ -202,15 +265,14 @@ unsafe fn column_block(
             }
         }
         let (first, last) = (p0 == 0, p0 + kc == k);
-        let row_panels = m.div_ceil(MR);
         // the weights of `mc` row panels at a time, which stay in the L2 cache while every
         // panel of columns passes them
-        let mc = (MC_VALUES / (kc * MR).max(1)).clamp(1, row_panels);
-        for r0 in (0..row_panels).step_by(mc) {
+        let mc = (MC_VALUES / (kc * MR).max(1)).clamp(1, rows.len().max(1));
+        for r0 in rows.clone().step_by(mc) {
             for q in 0..panels {
                 let (c0, width) = (j0 + q * NR, NR.min(nc - q * NR));
                 let panel = &packed[q * block_k * NR..][..kc * NR];
-                for r in r0..(r0 + mc).min(row_panels) {
+                for r in r0..(r0 + mc).min(rows.end) {
                     let (i0, height) = (r * MR, MR.min(m - r * MR));
                     let tile = tile(weights.panel(r, p0, kc), panel);
                     // SAFETY: rows i0..i0 + height and columns c0..c0 + width are in `dst`
@@ -316,5 +378,89 @@ unsafe fn store(
             }
         }
         out.copy_from_slice(values);
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// Every task's tiles lie in the product, and every tile of it is in one task; tasks are
+    /// cut into groups of rows only where the columns give too few.
+    #[test]
+    fn tasks_cover_the_product_once() {
+        for (m, n, threads) in [(696, 25, 2), (696, 336, 2), (1392, 2795, 2), (97, 200, 2), (7, 5, 16), (131, 21, 3)] {
+            let tasks = Tasks::new(m, n, threads);
+            let mut covered = vec![0u8; m.div_ceil(MR) * n];
+            for task in 0..tasks.count() {
+                let ((first, columns), rows) = tasks.task(task, n);
+                assert!(rows.start < rows.end && first + columns <= n && columns > 0);
+                for r in rows {
+                    covered[r * n + first..][..columns].iter_mut().for_each(|c| *c += 1);
+                }
+            }
+            assert!(covered.iter().all(|&c| c == 1), "{m} x {n} on {threads} threads: {tasks:?}");
+            assert_eq!(tasks.groups > 1, tasks.blocks < 4 * threads && m.div_ceil(MR) >= 2 * GROUP_PANELS);
+        }
+    }
+
+    /// A benchmark, not a test (`cargo test -p pifpaf-nn --lib row_groups_speed -- --ignored
+    /// --nocapture`, in a release-like build): ShuffleNetV2K16's 1x1 products at the sizes of
+    /// 481x641, 513x337 and 129x129 inputs, cut into tasks as [`Tasks::new`] cuts them and
+    /// without groups of rows, alternated 25 times; prints both speeds and the paired ratio's
+    /// median and quartiles.
+    #[test]
+    #[ignore]
+    fn row_groups_speed() {
+        let threads = rayon::current_num_threads();
+        for (m, k, n) in [
+            (174, 174, 2795),
+            (348, 348, 726),
+            (696, 696, 187),
+            (1392, 1392, 187),
+            (174, 174, 289),
+            (348, 348, 81),
+            (696, 696, 25),
+            (1392, 1392, 25),
+            (348, 348, 1271),
+            (696, 696, 336),
+            (1392, 1392, 336),
+        ] {
+            let weights = PackedWeights::new(&(0..m * k).map(|i| (i % 7) as f32 * 0.1).collect::<Vec<_>>(), m, k);
+            let rhs: Vec<f32> = (0..k * n).map(|i| (i % 5) as f32 * 0.1).collect();
+            let bias = vec![0.0; m];
+            let mut dst = vec![0.0; m * n];
+            let epilogue = Epilogue { bias: &bias, residual: false, relu: true };
+            let grouped = Tasks::new(m, n, threads);
+            let plain = Tasks { groups: 1, ..grouped };
+            let repeat = (2e8 / (2.0 * (m * k * n) as f64)).ceil() as usize;
+            let mut seconds = [Vec::new(), Vec::new()];
+            for round in 0..27 {
+                for (side, tasks) in [plain, grouped].into_iter().enumerate() {
+                    let start = std::time::Instant::now();
+                    for _ in 0..repeat {
+                        product_in(tasks, &weights, &rhs, n, &mut dst, n, epilogue);
+                    }
+                    if round >= 2 {
+                        seconds[side].push(start.elapsed().as_secs_f64() / repeat as f64);
+                    }
+                }
+            }
+            let median = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                (v[v.len() / 4], v[v.len() / 2], v[3 * v.len() / 4])
+            };
+            let ratios = median(seconds[0].iter().zip(&seconds[1]).map(|(a, b)| a / b).collect());
+            let gflops = |s: f64| 2.0 * (m * k * n) as f64 / s / 1e9;
+            println!(
+                "{m} x {k} x {n}, {} groups: without {:.1}, with {:.1} GFLOP/s (medians); ratio {:.2} [{:.2}, {:.2}]",
+                grouped.groups,
+                gflops(median(seconds[0].clone()).1),
+                gflops(median(seconds[1].clone()).1),
+                ratios.1,
+                ratios.0,
+                ratios.2
+            );
+        }
     }
 }
