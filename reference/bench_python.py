@@ -17,15 +17,20 @@ import copy
 import glob
 import json
 import os
+import sys
 import time
 
 import numpy as np
 import PIL.Image
 import torch
 
-import openpifpaf
-from openpifpaf.plugins.coco import CocoKp
-import pifpaf_rs
+# openpifpaf's fast rescaling (`RescaleAbsolute(fast=True)`, its Predictor's) resizes with OpenCV
+# wherever `cv2` imports (reference/bench_video.sh installs it for openpifpaf.video) and with
+# Pillow otherwise, as the fixtures were made and as pifpaf does: keep openpifpaf on Pillow.
+sys.modules['cv2'] = None
+import openpifpaf  # noqa: E402
+from openpifpaf.plugins.coco import CocoKp  # noqa: E402
+import pifpaf_rs  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SHARED = os.path.join(HERE, '..', '..', 'shared')
