@@ -38,16 +38,23 @@ SHARED = os.path.join(HERE, '..', '..', 'shared')
 
 def program(module, checkpoint, arrays):
     """What an openpifpaf user writes: a predictor configured by its class attributes (at the
-    detector fixture's long edge, 321) and its annotations' JSON."""
+    detector fixture's long edge, 321), its annotations' JSON, and the images' meta."""
     module.Predictor.long_edge = 321
     predictor = module.Predictor(checkpoint=checkpoint)
     module.Predictor.long_edge = None
-    out = []
+    out, metas = [], []
     for array in arrays:
         predictions, _, meta = predictor.numpy_image(array)
         out.append([ann.json_data() for ann in predictions])
+        metas.append(meta)
         assert meta['width_height'][0] == array.shape[1]
-    return out
+    return out, metas
+
+
+def same_meta(a, b):
+    """The same keys, the same offset, scale and valid area (to 1e-4 px), rotation and flip."""
+    return (set(a) == set(b) and a['rotation'] == b['rotation'] and a['hflip'] == b['hflip']
+            and all(np.allclose(a[k], b[k], atol=1e-4) for k in ('offset', 'scale', 'valid_area', 'width_height')))
 
 
 def same(a, b, tolerance=1.0):
@@ -101,11 +108,13 @@ def main():
     arrays = [np.asarray(PIL.Image.open(p).convert('RGB')) for p in paths]
 
     # parity: one program, both imports
-    theirs = program(openpifpaf, args.checkpoint, arrays)
-    ours = program(pifpaf_rs, args.checkpoint, arrays)
+    theirs, their_metas = program(openpifpaf, args.checkpoint, arrays)
+    ours, our_metas = program(pifpaf_rs, args.checkpoint, arrays)
     agree = sum(same(a, b) for a, b in zip(ours, theirs))
     n_poses = sum(len(t) for t in theirs)
-    print(f'parity: {agree} of {len(paths)} images give the same poses ({n_poses} poses in all)')
+    metas_agree = sum(same_meta(a, b) for a, b in zip(our_metas, their_metas))
+    print(f'parity: {agree} of {len(paths)} images give the same poses ({n_poses} poses in all), '
+          f'{metas_agree} the same meta')
 
     # Predictor.numpy_image
     reference = openpifpaf.Predictor(checkpoint=args.checkpoint)

@@ -1,7 +1,9 @@
 """``Predictor`` against ``pifpaf predict`` (the same poses, to the digit of the JSON) and
 against openpifpaf's own predictions of the detector fixture."""
 
+import argparse
 import json
+import math
 
 import numpy as np
 import pytest
@@ -55,6 +57,100 @@ def test_class_attributes_configure_as_in_openpifpaf(images, monkeypatch):
     assert [a.json_data() for a in predictions] == cli_predictions(images[:1], '--long-edge', '257')[0]
 
 
+def test_cli_and_configure_set_the_class_attributes(images, monkeypatch):
+    for name in ('batch_size', 'device', 'fast_rescaling', 'loader_workers', 'long_edge'):
+        monkeypatch.setattr(pifpaf_rs.Predictor, name, getattr(pifpaf_rs.Predictor, name))
+    parser = argparse.ArgumentParser()
+    pifpaf_rs.Predictor.cli(parser)
+    parser.add_argument('--device', default='cpu')
+    pifpaf_rs.Predictor.configure(parser.parse_args(['--long-edge', '257', '--batch-size', '2']))
+    assert (pifpaf_rs.Predictor.long_edge, pifpaf_rs.Predictor.batch_size) == (257, 2)
+    predictions = [p for p, _, _ in pifpaf_rs.Predictor(checkpoint=DETECTOR).images(images[:2])]
+    expected = cli_predictions(images[:2], '--long-edge', '257', '--batch-size', '2')
+    assert [[a.json_data() for a in p] for p in predictions] == expected
+    skipped = argparse.ArgumentParser()
+    pifpaf_rs.Predictor.cli(skipped, skip_batch_size=True, skip_loader_workers=True)
+    assert not hasattr(skipped.parse_args([]), 'batch_size')
+
+
+def test_meta_has_openpifpafs_keys_and_values(images):
+    """openpifpaf 0.13.11's meta of the first detector image (640 x 422) at long edge 321."""
+    predictor = pifpaf_rs.Predictor(checkpoint=DETECTOR, long_edge=321)
+    _, _, meta = predictor.numpy_image(pifpaf_rs.read_image(images[0]))
+    assert set(meta) == {'dataset_index', 'offset', 'scale', 'rotation', 'valid_area', 'hflip', 'width_height'}
+    assert meta['offset'].tolist() == [0.0, -7.0]
+    assert meta['scale'] == pytest.approx([0.50078247, 0.49881235])
+    assert meta['valid_area'] == pytest.approx([0.0, 7.0, 320.0, 210.0])
+    assert meta['rotation'] == {'angle': 0.0, 'width': None, 'height': None}
+    assert meta['hflip'] is False and meta['width_height'].tolist() == [640, 422]
+    _, _, from_file = predictor.image(images[0])
+    assert set(from_file) == set(meta) | {'file_name'}
+    # the poses are in the image's pixels already: the input's poses come back to them
+    predictions, _, _ = predictor.numpy_image(pifpaf_rs.read_image(images[0]))
+    ann = predictions[0]
+    into_input = pifpaf_rs.Annotation(ann.keypoints, ann.skeleton).set(
+        np.column_stack([ann.data[:, :2] * meta['scale'] - meta['offset'], ann.data[:, 2]]).astype(np.float32),
+        ann.joint_scales * np.float32(meta['scale'][0]))
+    back = into_input.inverse_transform(meta)
+    assert np.allclose(back.data, ann.data, atol=1e-3) and np.allclose(back.joint_scales, ann.joint_scales, atol=1e-4)
+
+
+def test_annotation_methods_are_openpifpafs():
+    keypoints = ['a', 'b', 'c']
+    ann = pifpaf_rs.Annotation(keypoints, [(1, 2), (2, 3)], categories=['thing'])
+    assert ann.categories == ['thing']
+    data = np.array([[10.0, 20.0, 0.9], [30.0, 60.0, 0.3], [0.0, 0.0, 0.0]], dtype=np.float32)
+    ann.set(data, np.array([2.0, 4.0, 1.0], dtype=np.float32))
+    assert ann.scale() == 0.0  # one keypoint above 0.5: a box of no size
+    assert ann.scale(v_th=0.1) == 40.0
+    assert ann.fixed_score is None and ann.score == pytest.approx((0.9 + 0.3) / 3)
+    assert ann.add(-1, [5.0, 7.0, 0.6]) is ann and ann.data[2].tolist() == pytest.approx([5.0, 7.0, 0.6])
+    assert ann.score == pytest.approx((0.9 + 0.6 + 0.3) / 3)
+    assert ann.scale() == 13.0
+    with pytest.raises(ValueError, match='joint_i'):
+        ann.add(3, [0.0, 0.0, 0.0])
+    assert ann.bbox().tolist() == pifpaf_rs.Annotation.bbox_from_keypoints(ann.data, ann.joint_scales).tolist()
+    assert pifpaf_rs.Annotation.bbox_from_keypoints(ann.data.astype(np.float64), [2, 4, 1]).tolist() == [4.0, 6.0, 30.0, 58.0]
+    assert pifpaf_rs.Annotation.bbox_from_keypoints(np.zeros((2, 3)), np.zeros(2)).tolist() == [0.0] * 4
+    ann.rescale(2.0)
+    assert ann.data[:, :2].tolist() == [[20.0, 40.0], [60.0, 120.0], [10.0, 14.0]]
+    assert ann.joint_scales.tolist() == [4.0, 8.0, 2.0]
+    ann.rescale((0.5, 0.25))
+    assert ann.data[:, :2].tolist() == [[10.0, 10.0], [30.0, 30.0], [5.0, 3.5]]
+    assert ann.joint_scales.tolist() == pytest.approx([1.5, 3.0, 0.75])
+    # json_data's digits, as openpifpaf rounds them
+    ann.data = [[1.23456, 2.0, 0.5], [0.0, 0.0, 0.004], [1.0, 1.0, 0.0]]
+    assert ann.data.dtype == np.float32 and ann.json_data(coordinate_digits=3)['keypoints'][:6] == [
+        1.235, 2.0, 0.5, 0.0, 0.0, 0.01]
+    assert ann.json_data()['keypoints'][0] == 1.23
+    with pytest.raises(ValueError, match='data'):
+        ann.data = np.zeros((2, 3), dtype=np.float32)
+    with pytest.raises(ValueError, match='joint_scales'):
+        ann.joint_scales = np.zeros(4, dtype=np.float32)
+
+
+def test_inverse_transform_undoes_rotation_offset_scale_and_flip():
+    ann = pifpaf_rs.Annotation(['a', 'b'], [(1, 2)]).set(
+        np.array([[10.0, 4.0, 0.8], [2.0, 6.0, 0.4]], dtype=np.float32), np.array([2.0, 1.0], dtype=np.float32))
+    meta = {'offset': np.array([-2.0, 3.0]), 'scale': np.array([0.5, 0.25]), 'hflip': False,
+            'rotation': {'angle': 0.0, 'width': None, 'height': None}, 'width_height': np.array([100, 80])}
+    back = ann.inverse_transform(meta)
+    assert back is not ann and ann.data[0, 0] == 10.0
+    assert np.allclose(back.data, [[16.0, 28.0, 0.8], [0.0, 36.0, 0.4]])
+    assert back.joint_scales.tolist() == [4.0, 2.0] and back.score == ann.score
+    flipped = ann.inverse_transform({**meta, 'hflip': True, 'horizontal_swap': lambda d: d[::-1].copy()})
+    assert np.allclose(flipped.data, [[99.0, 36.0, 0.4], [83.0, 28.0, 0.8]])
+    # rotated by 90 degrees about the middle of a 5 x 9 input first
+    rotated = ann.inverse_transform({**meta, 'rotation': {'angle': 90.0, 'width': 5, 'height': 9}})
+    cx, cy, a = 2.0, 4.0, math.radians(-90.0)
+    expected = [[cx + math.cos(a) * (x - cx) + math.sin(a) * (y - cy), cy - math.sin(a) * (x - cx) + math.cos(a) * (y - cy)]
+                for x, y in [(10.0, 4.0), (2.0, 6.0)]]
+    expected = [[(x - 2.0) / 0.5, (y + 3.0) / 0.25] for x, y in expected]
+    assert np.allclose(rotated.data[:, :2], expected, atol=1e-4)
+    with pytest.raises(ValueError, match='offset'):
+        ann.inverse_transform({'scale': [1.0, 1.0]})
+
+
 def test_the_poses_are_openpifpafs(images):
     """The detector fixture's predictions were made by openpifpaf.Predictor at long edge 321."""
     predictor = pifpaf_rs.Predictor(checkpoint=DETECTOR, long_edge=321)
@@ -87,9 +183,12 @@ def test_an_annotation_has_openpifpafs_attributes(images):
     assert set(ann.json_data()) == {'keypoints', 'bbox', 'score', 'category_id'}
     assert ann.bbox().shape == (4,)
     assert ann.json_data()['bbox'] == [round(float(v), 2) for v in ann.bbox()]
+    # the decoder's score is the keypoints' score, which follows `data` as openpifpaf's does
+    assert ann.fixed_score is None and ann.score > 0.0
     # `data` is one array: changes to it show in json_data, as in openpifpaf
     ann.data[:, 2] = 0.0
     assert ann.json_data()['keypoints'][2::3] == [0.0] * 17
+    assert ann.score == 0.0
     assert 'Annotation(score=' in repr(ann)
 
 

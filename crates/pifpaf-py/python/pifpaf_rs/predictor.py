@@ -60,6 +60,33 @@ class Predictor:
         self.total_decoder_time = 0.0
         self.total_images = 0
 
+    @classmethod
+    def cli(cls, parser, *, skip_batch_size=False, skip_loader_workers=False):
+        """Add openpifpaf's Predictor command line arguments to an ``argparse`` parser:
+        ``--batch-size`` and ``--loader-workers`` (unless skipped), ``--long-edge`` and
+        ``--precise-rescaling``."""
+        group = parser.add_argument_group('Predictor')
+        if not skip_batch_size:
+            group.add_argument('--batch-size', default=cls.batch_size, type=int,
+                               help='processing batch size')
+        if not skip_loader_workers:
+            group.add_argument('--loader-workers', default=cls.loader_workers, type=int,
+                               help='accepted for openpifpaf; the reader is one thread')
+        group.add_argument('--long-edge', default=cls.long_edge, type=int,
+                           help='rescale the long side of the image (aspect ratio maintained)')
+        group.add_argument('--precise-rescaling', dest='fast_rescaling', default=True,
+                           action='store_false', help='accepted for openpifpaf; rescaling is its fast one')
+
+    @classmethod
+    def configure(cls, args):
+        """Set the class attributes from parsed arguments, as openpifpaf's
+        ``Predictor.configure`` (``device`` where the arguments have one)."""
+        cls.batch_size = getattr(args, 'batch_size', cls.batch_size)
+        cls.device = getattr(args, 'device', cls.device)
+        cls.fast_rescaling = getattr(args, 'fast_rescaling', cls.fast_rescaling)
+        cls.loader_workers = getattr(args, 'loader_workers', cls.loader_workers)
+        cls.long_edge = getattr(args, 'long_edge', cls.long_edge)
+
     def _result(self, annotations, meta, nn_time, decoder_time):
         self.last_nn_time, self.last_decoder_time = nn_time, decoder_time
         self.total_nn_time += nn_time
