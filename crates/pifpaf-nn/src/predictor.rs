@@ -19,6 +19,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+use std::ops::Deref;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::mpsc::SyncSender;
@@ -27,7 +28,7 @@ use std::time::{Duration, Instant};
 use ndarray::Array4;
 use pifpaf::annotation::Annotation;
 use pifpaf::decoder::{CifCaf, CifCafConfig};
-use pifpaf::image::RgbImage;
+use pifpaf::image::{ImageBuffer, Rgb, RgbImage};
 use pifpaf::preprocess::{InverseTransform, Prepared, Preprocess, read_image};
 
 use crate::inference::first_image;
@@ -184,8 +185,9 @@ impl Predictor {
         &self.inner.decoder
     }
 
-    /// The poses of one image.
-    pub fn predict(&self, image: &RgbImage) -> Result<Prediction> {
+    /// The poses of one image, whose pixels may lie in any buffer (an [`RgbImage`], or
+    /// borrowed: a numpy array's, say).
+    pub fn predict<C: Deref<Target = [u8]>>(&self, image: &ImageBuffer<Rgb<u8>, C>) -> Result<Prediction> {
         let prepared = self.inner.preprocess.apply(image)?;
         let started = Instant::now();
         let fields = first_image(self.inner.network.fields(&[&prepared])?)?;

@@ -8,12 +8,13 @@
 //! paper Table V, on any network). [`Tracker::track`] takes one frame; [`Tracker::track_frames`]
 //! a whole source through three overlapping stages (read, network, track) as `predict` runs its images.
 
+use std::ops::Deref;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ndarray::Array4;
 use pifpaf::decoder::CifCafConfig;
-use pifpaf::image::RgbImage;
+use pifpaf::image::{ImageBuffer, Rgb};
 use pifpaf::preprocess::{InverseTransform, Prepared, Preprocess};
 use pifpaf::tracking::{
     PoseDistance, PoseSimilarity, PoseSimilarityConfig, TrackConfig, TrackedPose, TrackingConfig, TrackingPose,
@@ -164,8 +165,9 @@ impl Tracker {
         *lock(&self.cache) = FeatureCache::new();
     }
 
-    /// The next frame of the sequence.
-    pub fn track(&mut self, image: &RgbImage) -> Result<Vec<TrackedPose>> {
+    /// The next frame of the sequence, whose pixels may lie in any buffer (an
+    /// [`RgbImage`](pifpaf::image::RgbImage), or borrowed).
+    pub fn track<C: Deref<Target = [u8]>>(&mut self, image: &ImageBuffer<Rgb<u8>, C>) -> Result<Vec<TrackedPose>> {
         let prepared = self.preprocess.apply(image)?;
         let fields = self.network.frame_fields(&prepared, &mut lock(&self.cache))?;
         let poses = self.decoder.next(&fields)?;

@@ -1,18 +1,41 @@
-//! Images in and out of numpy: an H x W x 3 uint8 array as an RGB image (checked, one copy),
-//! and images decoded by pifpaf's reader (libjpeg-turbo, pixel-equal to Pillow's).
+//! Images in and out of numpy: an H x W x 3 uint8 array as an RGB image (checked; read where
+//! it lies when it is C-contiguous, else copied once), and images decoded by pifpaf's reader
+//! (libjpeg-turbo, pixel-equal to Pillow's).
 
 use numpy::{PyArray3, PyReadonlyArray3, PyUntypedArrayMethods};
-use pifpaf::image::RgbImage;
+use pifpaf::image::{ImageBuffer, Rgb, RgbImage};
 use pifpaf::limits::MAX_IMAGE_SIDE;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::errors;
 
+/// An H x W x 3 uint8 array's pixels: read where they lie when the array is C-contiguous,
+/// else copied once.
+pub enum ImageArray<'py> {
+    Shared(PyReadonlyArray3<'py, u8>),
+    Copied(RgbImage),
+}
+
+impl ImageArray<'_> {
+    /// The pixels as an image, borrowed (the array's, or the copy's).
+    pub fn image(&self) -> PyResult<ImageBuffer<Rgb<u8>, &[u8]>> {
+        let (pixels, [height, width]) = match self {
+            Self::Shared(array) => {
+                let pixels = array.as_slice().map_err(|e| PyValueError::new_err(format!("image: {e}")))?;
+                (pixels, [array.shape()[0], array.shape()[1]])
+            }
+            Self::Copied(image) => (image.as_raw().as_slice(), [image.height() as usize, image.width() as usize]),
+        };
+        ImageBuffer::from_raw(width as u32, height as u32, pixels)
+            .ok_or_else(|| PyValueError::new_err("image: pixel buffer does not match its size"))
+    }
+}
+
 /// `array` as an image: an H x W x 3 uint8 array (any strides), each side 1 to
 /// [`MAX_IMAGE_SIDE`]. A wrong type or dtype is a `TypeError`, a wrong shape a `ValueError`.
-pub fn from_numpy(py: Python<'_>, array: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
-    let Ok(array) = array.extract::<PyReadonlyArray3<'_, u8>>() else {
+pub fn from_numpy<'py>(py: Python<'py>, array: &Bound<'py, PyAny>) -> PyResult<ImageArray<'py>> {
+    let Ok(array) = array.extract::<PyReadonlyArray3<'py, u8>>() else {
         let described = match (array.getattr("dtype"), array.getattr("shape")) {
             (Ok(dtype), Ok(shape)) => format!("an array of dtype {dtype} and shape {shape}"),
             _ => format!("a {}", array.get_type().name()?),
@@ -31,12 +54,13 @@ pub fn from_numpy(py: Python<'_>, array: &Bound<'_, PyAny>) -> PyResult<RgbImage
             "image: {width} x {height} pixels, each side must be 1 to {MAX_IMAGE_SIDE}"
         )));
     }
+    if array.is_c_contiguous() {
+        return Ok(ImageArray::Shared(array));
+    }
     let view = array.as_array();
-    let pixels = py.detach(|| match view.as_slice() {
-        Some(contiguous) => contiguous.to_vec(),
-        None => view.iter().copied().collect(),
-    });
+    let pixels = py.detach(|| view.iter().copied().collect());
     RgbImage::from_raw(width as u32, height as u32, pixels)
+        .map(ImageArray::Copied)
         .ok_or_else(|| PyValueError::new_err("image: pixel buffer does not match its size"))
 }
 

@@ -60,7 +60,8 @@ impl NativePredictor {
     /// The poses of one H x W x 3 uint8 image: `(annotations, meta, network seconds, decoder
     /// seconds)`.
     fn numpy_image<'py>(&self, py: Python<'py>, image: &Bound<'py, PyAny>) -> PyResult<Predicted<'py>> {
-        let image = image::from_numpy(py, image)?;
+        let array = image::from_numpy(py, image)?;
+        let image = array.image()?;
         let prediction = py.detach(|| self.predictor.predict(&image)).map_err(errors::nn)?;
         predicted(py, &prediction, &self.pose, image.dimensions())
     }

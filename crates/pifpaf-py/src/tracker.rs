@@ -52,7 +52,8 @@ impl NativeTracker {
         py: Python<'py>,
         frame: &Bound<'py, PyAny>,
     ) -> PyResult<(Vec<PyAnnotation>, Bound<'py, PyDict>)> {
-        let frame = image::from_numpy(py, frame)?;
+        let array = image::from_numpy(py, frame)?;
+        let frame = array.image()?;
         let poses = py
             .detach(|| self.tracker.lock().unwrap_or_else(PoisonError::into_inner).track(&frame))
             .map_err(errors::nn)?;

@@ -40,6 +40,18 @@ def test_numpy_image_gives_the_poses_of_pifpaf_predict(images):
     assert predictor.total_nn_time > 0.0
 
 
+def test_numpy_images_of_any_layout_give_the_same_poses(images):
+    """C-contiguous arrays are read where they lie, others copied: the same poses either way."""
+    predictor = pifpaf_rs.Predictor(checkpoint=DETECTOR, long_edge=321)
+    array = pifpaf_rs.read_image(images[0])
+    expected = [a.json_data() for a in predictor.numpy_image(array)[0]]
+    reversed_view = np.ascontiguousarray(array[:, ::-1])[:, ::-1]
+    read_only = array.copy()
+    read_only.setflags(write=False)
+    for layout in (np.asfortranarray(array), reversed_view, read_only, np.ascontiguousarray(array[::1, :, :])):
+        assert [a.json_data() for a in predictor.numpy_image(layout)[0]] == expected
+
+
 def test_images_stream_in_order_with_batches(images):
     predictor = pifpaf_rs.Predictor(checkpoint=DETECTOR, long_edge=321, batch_size=2, json_data=True)
     expected = cli_predictions(images, '--long-edge', '321', '--batch-size', '2')

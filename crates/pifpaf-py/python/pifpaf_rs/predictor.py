@@ -97,7 +97,8 @@ class Predictor:
         return annotations, [], meta
 
     def numpy_image(self, image):
-        """Predict from an H x W x 3 uint8 RGB numpy array."""
+        """Predict from an H x W x 3 uint8 RGB numpy array (read where it lies when it is
+        C-contiguous, with the GIL released: another thread must not change it meanwhile)."""
         return next(iter(self.numpy_images([image])))
 
     def numpy_images(self, numpy_images):

@@ -3,7 +3,9 @@
 //! coefficients in 22-bit fixed point, the horizontal pass first, each pass rounded to 8 bits.
 //! openpifpaf rescales with it, and its networks see the exact pixels.
 
-use image::RgbImage;
+use std::ops::Deref;
+
+use image::{ImageBuffer, Rgb, RgbImage};
 
 /// Fixed-point precision of the 8-bit coefficients (`PRECISION_BITS = 32 - 8 - 2`).
 const PRECISION_BITS: u32 = 22;
@@ -72,10 +74,10 @@ fn pass(src: &[u8], width: usize, height: usize, taps: &[Taps], horizontal: bool
 }
 
 /// Resizes `image` to `width x height` exactly as Pillow's bilinear `resize`.
-pub(super) fn resize(image: &RgbImage, width: u32, height: u32) -> RgbImage {
+pub(super) fn resize<C: Deref<Target = [u8]>>(image: &ImageBuffer<Rgb<u8>, C>, width: u32, height: u32) -> RgbImage {
     let (w, h) = (image.width() as usize, image.height() as usize);
     let (tw, th) = (width as usize, height as usize);
-    let mut buffer = image.as_raw().clone();
+    let mut buffer = image.as_raw().to_vec();
     if tw != w {
         buffer = pass(&buffer, w, h, &taps(w, tw), true);
     }

@@ -3,12 +3,13 @@
 //! batches, `ToTensor` and ImageNet normalization — and the [`InverseTransform`] that maps
 //! poses back to the original pixels.
 
+use std::ops::Deref;
 use std::path::Path;
 
 mod bilinear;
 mod inverse;
 
-use image::RgbImage;
+use image::{GenericImageView, ImageBuffer, Rgb, RgbImage};
 
 pub use inverse::InverseTransform;
 
@@ -171,36 +172,39 @@ impl Preprocess {
         Ok(Geometry { rescaled, padded, scale, shift: [(padded.0 - w) / 2, (padded.1 - h) / 2] })
     }
 
-    /// Rescales, pads and normalizes `image`.
-    pub fn apply(&self, image: &RgbImage) -> Result<Prepared> {
+    /// Rescales, pads and normalizes `image`, whose pixels may lie in any buffer (an
+    /// [`RgbImage`], or borrowed from elsewhere: a numpy array, say).
+    pub fn apply<C: Deref<Target = [u8]>>(&self, image: &ImageBuffer<Rgb<u8>, C>) -> Result<Prepared> {
         let geometry = self.geometry(image.dimensions())?;
-        let rescaled;
-        let image = if geometry.rescaled == image.dimensions() {
-            image
-        } else {
-            let (tw, th) = geometry.rescaled;
-            rescaled = match self.resample {
-                Resample::Pillow => bilinear::resize(image, tw, th),
-                Resample::Zoom => zoom(image, tw, th),
-            };
-            &rescaled
+        if geometry.rescaled == image.dimensions() {
+            return Ok(padded(&geometry, image));
+        }
+        let (tw, th) = geometry.rescaled;
+        let rescaled = match self.resample {
+            Resample::Pillow => bilinear::resize(image, tw, th),
+            Resample::Zoom => zoom(image, tw, th),
         };
-        let transform =
-            InverseTransform { offset: geometry.shift.map(|s| -(s as f32)), scale: geometry.scale.map(|s| s as f32) };
-        let (tw, th) = geometry.padded;
-        let mut padded = RgbImage::from_pixel(tw, th, image::Rgb(PAD_FILL));
-        image::imageops::replace(&mut padded, image, i64::from(geometry.shift[0]), i64::from(geometry.shift[1]));
-        let values = normalize(&padded);
-        let (tw, th) = (tw as usize, th as usize);
-        Ok(Prepared { values, height: th, width: tw, transform })
+        Ok(padded(&geometry, &rescaled))
     }
+}
+
+/// `image`, of the rescaled size of `geometry`, padded and normalized.
+fn padded<I: GenericImageView<Pixel = Rgb<u8>>>(geometry: &Geometry, image: &I) -> Prepared {
+    let transform =
+        InverseTransform { offset: geometry.shift.map(|s| -(s as f32)), scale: geometry.scale.map(|s| s as f32) };
+    let (tw, th) = geometry.padded;
+    let mut padded = RgbImage::from_pixel(tw, th, Rgb(PAD_FILL));
+    image::imageops::replace(&mut padded, image, i64::from(geometry.shift[0]), i64::from(geometry.shift[1]));
+    let values = normalize(&padded);
+    let (tw, th) = (tw as usize, th as usize);
+    Prepared { values, height: th, width: tw, transform }
 }
 
 /// `scipy.ndimage.zoom(order=1)`, which openpifpaf's training and evaluation transforms rescale with (`RescaleAbsolute` / `RescaleRelative` without `fast`): linear
 /// interpolation with the corner pixels' centres kept in place (output `x` samples input
 /// `x (w - 1) / (tw - 1)`), no antialiasing, rounded to 8 bits. The annotations' scaling by
 /// `(tw - 1) / (w - 1)` is the same map, so keypoints stay on their pixels.
-pub fn zoom(image: &RgbImage, tw: u32, th: u32) -> RgbImage {
+pub fn zoom<C: Deref<Target = [u8]>>(image: &ImageBuffer<Rgb<u8>, C>, tw: u32, th: u32) -> RgbImage {
     let (w, h) = image.dimensions();
     let taps = |out: u32, n_in: u32, n_out: u32| {
         let x = if n_out > 1 { f64::from(out) * f64::from(n_in - 1) / f64::from(n_out - 1) } else { 0.0 };
