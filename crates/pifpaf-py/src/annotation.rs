@@ -5,6 +5,7 @@
 
 use std::sync::Arc;
 
+use ndarray::{ArrayView1, ArrayView2};
 use numpy::{PyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pifpaf::annotation::{Annotation, InstanceScore, Keypoint, keypoint_box};
 use pifpaf::decoder::CifCaf;
@@ -88,20 +89,7 @@ impl PyAnnotation {
     fn annotation(&self, py: Python<'_>) -> PyResult<Annotation> {
         let data: PyReadonlyArray2<'_, f32> = self.data.bind(py).readonly();
         let scales: PyReadonlyArray1<'_, f32> = self.joint_scales.bind(py).readonly();
-        let (data, scales) = (data.as_array(), scales.as_array());
-        if data.ncols() != 3 || scales.len() != data.nrows() {
-            return Err(PyValueError::new_err(format!(
-                "annotation: data of shape {:?} and joint_scales of shape {:?}, expected (K, 3) and (K,)",
-                data.shape(),
-                scales.shape()
-            )));
-        }
-        let keypoints: Vec<Keypoint> = data
-            .rows()
-            .into_iter()
-            .zip(scales)
-            .map(|(row, &scale)| Keypoint { x: row[0], y: row[1], confidence: row[2], scale })
-            .collect();
+        let keypoints = keypoints("annotation", data.as_array(), scales.as_array())?;
         let score = match self.fixed_score {
             Some(score) => score as f32,
             None => self.pose.instance_score().score(&keypoints),
@@ -118,6 +106,20 @@ fn float32<'py, D: ndarray::Dimension>(value: &Bound<'py, PyAny>, what: &str) ->
     array.extract().map_err(|_| {
         PyValueError::new_err(format!("{what}: expected an array of {} dimensions, got {ndim}", D::NDIM.unwrap_or(0)))
     })
+}
+
+/// The keypoints of `data` (K x 3: x, y, confidence) and their `scales` (K), for `what`.
+fn keypoints(what: &str, data: ArrayView2<'_, f32>, scales: ArrayView1<'_, f32>) -> PyResult<Vec<Keypoint>> {
+    if data.ncols() != 3 || scales.len() != data.nrows() {
+        return Err(PyValueError::new_err(format!(
+            "{what}: data of shape {:?} and joint_scales of shape {:?}, expected (K, 3) and (K,)",
+            data.shape(),
+            scales.shape()
+        )));
+    }
+    let keypoint =
+        |(row, &scale): (ArrayView1<'_, f32>, &f32)| Keypoint { x: row[0], y: row[1], confidence: row[2], scale };
+    Ok(data.rows().into_iter().zip(scales).map(keypoint).collect())
 }
 
 /// `meta[key]` as two numbers (openpifpaf's `offset`, `scale`, `width_height`).
@@ -355,21 +357,7 @@ impl PyAnnotation {
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let kps = float32::<ndarray::Ix2>(kps, "kps")?;
         let scales = float32::<ndarray::Ix1>(joint_scales, "joint_scales")?;
-        let (kps, scales) = (kps.readonly(), scales.readonly());
-        let (kps, scales) = (kps.as_array(), scales.as_array());
-        if kps.ncols() != 3 || scales.len() != kps.nrows() {
-            return Err(PyValueError::new_err(format!(
-                "bbox_from_keypoints: kps of shape {:?} and joint_scales of shape {:?}, expected (K, 3) and (K,)",
-                kps.shape(),
-                scales.shape()
-            )));
-        }
-        let keypoints: Vec<Keypoint> = kps
-            .rows()
-            .into_iter()
-            .zip(scales)
-            .map(|(row, &scale)| Keypoint { x: row[0], y: row[1], confidence: row[2], scale })
-            .collect();
+        let keypoints = keypoints("bbox_from_keypoints", kps.readonly().as_array(), scales.readonly().as_array())?;
         Ok(PyArray1::from_vec(py, keypoint_box(&keypoints).to_vec()))
     }
 
