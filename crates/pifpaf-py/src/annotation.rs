@@ -314,13 +314,9 @@ impl PyAnnotation {
     /// `Annotation.inverse_transform`.
     fn inverse_transform(&self, py: Python<'_>, meta: &Bound<'_, PyDict>) -> PyResult<Self> {
         let mut pose = self.annotation(py)?;
-        let rotation = meta.get_item("rotation")?;
-        let angle: f32 = match &rotation {
-            Some(r) if !r.is_none() => r.get_item("angle")?.extract()?,
-            _ => 0.0,
-        };
-        if angle != 0.0 {
-            let rotation = rotation.expect("a rotation with an angle");
+        let rotation = meta.get_item("rotation")?.filter(|r| !r.is_none());
+        let angle = rotation.as_ref().map(|r| r.get_item("angle")?.extract::<f32>()).transpose()?;
+        if let (Some(rotation), Some(angle)) = (rotation, angle.filter(|&a| a != 0.0)) {
             let side = |key: &str| -> PyResult<f32> { Ok((rotation.get_item(key)?.extract::<f32>()? - 1.0) / 2.0) };
             let (cx, cy) = (side("width")?, side("height")?);
             let (sin, cos) = (-angle).to_radians().sin_cos();

@@ -4,9 +4,9 @@
 //!
 //! A product `weights (m x k) times rhs (k x n)` goes in blocks of up to [`NC`] columns over
 //! rayon's threads, each block's rows of weights in groups where the blocks are too few for
-//! the threads ([`Tasks`]). Each block packs its columns of up to [`KC`] rows of `rhs` at a time into
-//! panels of [`NR`] columns (a panel's rows are consecutive, in cache for the rows of
-//! weights), then, for each block of rows of weights small enough to stay in the L2 cache
+//! the threads ([`Tasks`]). Each block packs its columns of up to [`KC`] rows of `rhs` at a
+//! time into panels of [`NR`] columns (a panel's rows are consecutive, in cache for the rows
+//! of weights), then, for each block of rows of weights small enough to stay in the L2 cache
 //! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
 //! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
 //! steps (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly
