@@ -13,7 +13,11 @@ here=$(cd "$(dirname "$0")" && pwd)
 root=$(dirname "$here")
 ref_env=${REF_ENV:-$HOME/.cache/pifpaf-reference}
 [ -x "$ref_env/bin/python" ] || { echo "no reference environment at $ref_env (see ../shared/reference/setup.sh)" >&2; exit 1; }
-"$ref_env/bin/python" -c "import cv2" 2>/dev/null || "$ref_env/bin/pip" install -q "opencv-python-headless<4.9" "numpy<2"  # openpifpaf.video reads videos with OpenCV
+# openpifpaf.video reads videos with OpenCV: installed beside the reference environment, not in
+# it, and on the path of this run only. (In it, openpifpaf's Predictor would rescale with OpenCV
+# instead of Pillow in every other script, and the detector fixture's poses would be lost.)
+opencv=${OPENCV_DIR:-$ref_env-opencv}
+[ -d "$opencv/cv2" ] || "$ref_env/bin/pip" install -q --no-deps --target "$opencv" "opencv-python-headless<4.9"
 checkpoint=${1:-$root/../shared/reference/fixtures/network/tshufflenetv2k16/tshufflenetv2k16.pkl}
 frames=${2:-30}
 . "$here/pifpaf_binary.sh"
@@ -30,7 +34,7 @@ start=$(date +%s.%N)
 RAYON_NUM_THREADS=2 "$pifpaf" video --quiet --source "$out/pan.mp4" --checkpoint "$checkpoint" \
     --decoder trackingpose --json-output "$out/pifpaf.jsonl"
 mid=$(date +%s.%N)
-OMP_NUM_THREADS=2 "$ref_env/bin/python" -m openpifpaf.video --disable-cuda --source "$out/pan.mp4" \
+OMP_NUM_THREADS=2 PYTHONPATH="$opencv" "$ref_env/bin/python" -m openpifpaf.video --disable-cuda --source "$out/pan.mp4" \
     --checkpoint "$checkpoint" --decoder trackingpose:0 --json-output "$out/openpifpaf.jsonl" >/dev/null 2>&1
 end=$(date +%s.%N)
 python3 -c "
