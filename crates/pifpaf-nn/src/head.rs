@@ -1,16 +1,21 @@
 //! openpifpaf's `CompositeField4` head: dropout, one 1x1 convolution, sub-pixel convolution
 //! (pixel shuffle) by the head's upsample stride with the reference's border crop, and in eval
 //! mode the activations that turn raw outputs into the decoder's fields.
+//!
+//! Folded for inference on the CPU, the convolution is the backbone's packed matrix product
+//! ([`CpuConv`]), and pixel shuffle, crop and activations are one pass from its output planes
+//! to the fields ([`eval_fields`]), where burn would copy the output for each of them.
 
 use burn::module::Module;
-use burn::nn::conv::Conv2d;
 use burn::nn::{Dropout, DropoutConfig, PixelShuffle};
 use burn::tensor::activation::{sigmoid, softplus};
 use burn::tensor::{Tensor, TensorData};
 use pifpaf::headmeta::{FieldLayout, HeadMeta};
+use rayon::prelude::*;
 
 use crate::Result;
-use crate::layers::{ConvBn, convolve};
+use crate::layers::cpu::{Channels, Placement, Planes};
+use crate::layers::{ConvBn, CpuConv};
 use crate::loader::Loader;
 
 /// A composite-field head.
@@ -20,8 +25,9 @@ pub struct CompositeField4 {
     /// inference). burn's is element-wise where openpifpaf's `Dropout2d` drops whole channels:
     /// training must mind the difference.
     pub dropout: Dropout,
-    /// The 1x1 convolution to `fields x components x upsample²` channels.
-    pub conv: Conv2d,
+    /// The 1x1 convolution to `fields x components x upsample²` channels (burn's, or folded
+    /// for inference on the CPU, a [`CpuConv`]).
+    pub conv: ConvBn,
     /// The sub-pixel upsampling, when the upsample stride is above 1.
     pub upsample: Option<PixelShuffle>,
     /// Fields per head.
@@ -53,11 +59,15 @@ impl CompositeField4 {
     /// - output: `[batch, fields, components, height', width']` with
     ///   `height' = height * upsample - (upsample - 1)`
     pub fn forward_raw(&self, x: Tensor<4>) -> Tensor<5> {
-        let [n, _, h, w] = x.dims();
-        let [out, features, kh, kw] = self.conv.weight.dims();
-        let flops = 2.0 * (n * out * h * w * features * kh * kw) as f64;
-        let kind = || format!("head {}", crate::profile::conv_kind("burn ", [kh, kw], self.conv.stride));
-        let mut x = crate::profile::layer(kind, flops, || convolve(&self.conv, self.dropout.forward(x)));
+        self.shuffle(self.conv.forward(self.dropout.forward(x)))
+    }
+
+    /// The convolution's output pixel-shuffled, cropped and viewed as fields x components.
+    ///
+    /// # Shapes
+    /// - `x`: `[batch, fields x components x upsample², height, width]`
+    /// - output: `[batch, fields, components, height', width']` ([`CompositeField4::forward_raw`])
+    fn shuffle(&self, mut x: Tensor<4>) -> Tensor<5> {
         if let Some(upsample) = &self.upsample {
             x = crate::profile::layer(|| "head pixel shuffle".into(), 0.0, || upsample.forward(x));
             let factor = upsample.upscale_factor;
@@ -76,8 +86,39 @@ impl CompositeField4 {
     /// - `x`: `[batch, features, height, width]`
     /// - output: `[batch, fields, components, height', width']`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<5> {
+        if let Some(conv) = &self.conv.cpu {
+            let device = x.device();
+            return self.fields_of_planes(conv, &Planes::from_tensor(x), &device);
+        }
         let x = self.forward_raw(x);
         crate::profile::layer(|| "head fields (sigmoid, offsets, softplus)".into(), 0.0, || self.eval_layout(x))
+    }
+
+    /// Whether the convolution is folded for the CPU, so that [`CompositeField4::forward_planes`]
+    /// runs.
+    pub fn runs_on_planes(&self) -> bool {
+        self.conv.cpu.is_some()
+    }
+
+    /// [`CompositeField4::forward`] of features held in [`Planes`] (several heads read them
+    /// without a copy), to a tensor on `device`; `None` unless the head
+    /// [runs on planes](CompositeField4::runs_on_planes).
+    pub fn forward_planes(&self, x: &Planes, device: &burn::tensor::Device) -> Option<Tensor<5>> {
+        Some(self.fields_of_planes(self.conv.cpu.as_ref()?, x, device))
+    }
+
+    /// The convolution's output planes, then the fields in one pass ([`eval_fields`]).
+    fn fields_of_planes(&self, conv: &CpuConv, x: &Planes, device: &burn::tensor::Device) -> Tensor<5> {
+        let [n, c, h, w] = x.shape;
+        let mut raw = Planes::for_output([n, conv.channels_out(), h, w]);
+        conv.apply(x, Channels { first: 0, channels: c }, &mut raw, Placement::DENSE);
+        let upsample = self.upsample.as_ref().map_or(1, |u| u.upscale_factor);
+        let (fields, shape) = crate::profile::layer(
+            || "head fields (pixel shuffle, crop, sigmoid, offsets, softplus)".into(),
+            0.0,
+            || eval_fields(&raw, self.layout(), upsample),
+        );
+        Tensor::from_data(TensorData::new(fields, shape), device)
     }
 
     /// The raw output in openpifpaf's eval layout ([`CompositeField4::forward`]).
@@ -104,18 +145,16 @@ impl CompositeField4 {
         let layout = meta.layout();
         let upsample = meta.strides().upsample();
         let conv_path = format!("{path}.conv");
-        // burn's convolution: the head's output is reshaped, not run by the CPU kernels
-        let unit = ConvBn::load(loader, &conv_path, None, false, false)?;
+        let conv = ConvBn::load(loader, &conv_path, None, false, true)?;
         let expected = layout.n_fields * layout.n_components() * upsample * upsample;
-        let (out, kernel) = (unit.geometry.out_channels, unit.geometry.kernel);
-        let Some(conv) = unit.conv.filter(|_| out == expected && kernel == [1, 1] && unit.geometry.stride == [1, 1])
-        else {
+        let (out, kernel) = (conv.geometry.out_channels, conv.geometry.kernel);
+        if out != expected || kernel != [1, 1] || conv.geometry.stride != [1, 1] || conv.geometry.padding != [0, 0] {
             return Err(loader.fail(
                 &conv_path,
                 format!("a {}x{} conv to {out} channels does not make {} fields of {} components upsampled {upsample}x ({expected} channels)",
                     kernel[0], kernel[1], layout.n_fields, layout.n_components()),
             ));
-        };
+        }
         let p = match loader.exists(&format!("{path}.dropout")) {
             true => loader.float(&format!("{path}.dropout"), "p")?,
             false => 0.0,
@@ -135,6 +174,87 @@ impl CompositeField4 {
     }
 }
 
+/// The fields in openpifpaf's eval layout from the raw convolution output `raw` (`[batch,
+/// fields x components x upsample², h, w]`) in one pass: each value of output plane (field,
+/// component) read where the pixel shuffle by `upsample` and the crop of `(upsample - 1) / 2`
+/// leading and `upsample / 2` trailing rows and columns put it, then the activation of its
+/// component, as [`CompositeField4::forward`] applies them. The values and their shape
+/// `[batch, fields, components, height', width']`.
+fn eval_fields(raw: &Planes, layout: FieldLayout, upsample: usize) -> (Vec<f32>, [usize; 5]) {
+    let [n, channels, h, w] = raw.shape;
+    let components = layout.n_components();
+    assert_eq!(channels, layout.n_fields * components * upsample * upsample, "{channels} raw head channels");
+    let (low, high) = ((upsample - 1) / 2, upsample / 2);
+    let (oh, ow) = ((h * upsample).saturating_sub(low + high), (w * upsample).saturating_sub(low + high));
+    let shape = [n, layout.n_fields, components, oh, ow];
+    let mut fields = vec![0.0f32; shape.iter().product()];
+    if oh == 0 || ow == 0 {
+        return (fields, shape);
+    }
+    let plane = h * w;
+    fields.par_chunks_exact_mut(oh * ow).enumerate().for_each(|(index, out)| {
+        // output plane `index` is field x component `index % (fields x components)` of image
+        // `index / (fields x components)`: the first of its `upsample²` raw planes
+        let first = index * upsample * upsample;
+        let activation = Activation::of(layout, index % components);
+        for (yo, row) in out.chunks_exact_mut(ow).enumerate() {
+            let (y, dy) = ((yo + low) / upsample, (yo + low) % upsample);
+            let row_start = (first + dy * upsample) * plane + y * w;
+            // output column `xo` is column `x` of raw plane `dx` after the row's first
+            let (mut x, mut dx) = (low / upsample, low % upsample);
+            for (xo, value) in row.iter_mut().enumerate() {
+                *value = activation.apply(raw.data[row_start + dx * plane + x], xo, yo);
+                dx += 1;
+                if dx == upsample {
+                    (x, dx) = (x + 1, 0);
+                }
+            }
+        }
+    });
+    (fields, shape)
+}
+
+/// What [`CompositeField4::forward`] does to each component of the raw output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Activation {
+    /// The spread `b`: left raw.
+    Raw,
+    /// A confidence: sigmoid (burn-flex's, of two branches that never overflow).
+    Sigmoid,
+    /// A vector's x or y: plus the cell's column or row.
+    Offset { y: bool },
+    /// A scale: softplus (burn's, `x` itself above 20).
+    Softplus,
+}
+
+impl Activation {
+    fn of(layout: FieldLayout, component: usize) -> Self {
+        let vectors = layout.vectors();
+        match component {
+            c if c == layout.spread() => Self::Raw,
+            c if c < vectors.start => Self::Sigmoid,
+            c if vectors.contains(&c) => Self::Offset { y: (c - vectors.start) % 2 == 1 },
+            _ => Self::Softplus,
+        }
+    }
+
+    #[inline]
+    fn apply(self, v: f32, x: usize, y: usize) -> f32 {
+        match self {
+            Self::Raw => v,
+            Self::Sigmoid if v >= 0.0 => 1.0 / (1.0 + (-v).exp()),
+            Self::Sigmoid => {
+                let e = v.exp();
+                e / (1.0 + e)
+            }
+            Self::Offset { y: false } => v + x as f32,
+            Self::Offset { y: true } => v + y as f32,
+            Self::Softplus if v > 20.0 => v,
+            Self::Softplus => v.exp().ln_1p(),
+        }
+    }
+}
+
 /// The cell index `(x, y)` of every field cell (openpifpaf `index_field_torch`).
 ///
 /// # Shapes
@@ -144,4 +264,73 @@ fn index_field(height: usize, width: usize, device: &burn::tensor::Device) -> Te
     let ys = (0..height).flat_map(|y| std::iter::repeat_n(y as f32, width));
     let values: Vec<f32> = xs.chain(ys).collect();
     Tensor::from_data(TensorData::new(values, [1, 1, 2, height, width]), device)
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::nn::conv::Conv2dConfig;
+    use burn::tensor::Device;
+
+    use super::*;
+    use crate::layers::ConvGeometry;
+
+    /// A head of `layout` upsampled by `upsample` with burn's convolution (its weights are not
+    /// read: the tests give it the convolution's output).
+    fn head(layout: FieldLayout, upsample: usize, features: usize) -> CompositeField4 {
+        let out_channels = layout.n_fields * layout.n_components() * upsample * upsample;
+        let geometry = ConvGeometry {
+            in_channels: features,
+            out_channels,
+            groups: 1,
+            kernel: [1, 1],
+            stride: [1, 1],
+            padding: [0, 0],
+            dilation: [1, 1],
+        };
+        let conv = Conv2dConfig::new([features, out_channels], [1, 1]).init(&Device::flex());
+        CompositeField4 {
+            dropout: DropoutConfig::new(0.0).init(),
+            conv: ConvBn { conv: Some(conv), bn: None, relu: false, cpu: None, geometry },
+            upsample: (upsample > 1).then_some(PixelShuffle { upscale_factor: upsample }),
+            n_fields: layout.n_fields,
+            n_confidences: layout.n_confidences,
+            n_vectors: layout.n_vectors,
+            n_scales: layout.n_scales,
+        }
+    }
+
+    /// The one pass from the raw planes gives burn's pixel shuffle, crop and activations, for
+    /// CIF and CAF layouts, upsampled 1, 2 and 3 times, over values that reach softplus's
+    /// threshold and both of sigmoid's branches, and NaN.
+    #[test]
+    fn eval_fields_equal_burns_shuffle_and_activations() {
+        for (layout, upsample, (h, w)) in [
+            (FieldLayout::cif(3), 2, (5, 7)),
+            (FieldLayout::caf(2), 2, (4, 3)),
+            (FieldLayout::cif(2), 1, (3, 6)),
+            (FieldLayout::caf(1), 3, (2, 5)),
+        ] {
+            let head = head(layout, upsample, 4);
+            let n = 2;
+            let channels = layout.n_fields * layout.n_components() * upsample * upsample;
+            let mut values: Vec<f32> =
+                (0..n * channels * h * w).map(|i| ((i * 7919 % 1001) as f32 - 500.0) / 20.0).collect();
+            // (in the middle raw plane of the first field's spread, which no crop removes)
+            values[(upsample * upsample / 2) * h * w + w + 1] = f32::NAN;
+            let raw = Planes { data: values, shape: [n, channels, h, w] };
+            let (ours, shape) = eval_fields(&raw, layout, upsample);
+            let theirs = head.eval_layout(head.shuffle(raw.clone().into_tensor(&Device::flex())));
+            assert_eq!(theirs.dims(), shape);
+            let theirs = theirs.into_data().try_into_vec::<f32>().unwrap();
+            assert_eq!(ours.len(), theirs.len());
+            let nan = ours.iter().filter(|v| v.is_nan()).count();
+            assert_eq!(nan, 1, "{layout:?} x{upsample}: the NaN raw value is one field value");
+            for (i, (a, b)) in ours.iter().zip(&theirs).enumerate() {
+                assert!(
+                    a == b || (a.is_nan() && b.is_nan()) || (a - b).abs() <= 1e-6 * b.abs().max(1.0),
+                    "{layout:?} x{upsample} at {i}: {a} vs {b}"
+                );
+            }
+        }
+    }
 }

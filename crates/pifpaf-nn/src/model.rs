@@ -11,6 +11,7 @@ use pifpaf::headmeta::HeadMeta;
 use serde_json::Value as Json;
 
 use crate::head::CompositeField4;
+use crate::layers::cpu::Planes;
 use crate::loader::{Loader, ParamNames};
 use crate::resnet::Resnet;
 use crate::shufflenetv2k::ShuffleNetV2K;
@@ -116,6 +117,13 @@ impl Shell {
     /// (openpifpaf `TrackingBase` in evaluation).
     pub fn forward_frame(&self, x: Tensor<4>, cache: &mut FeatureCache) -> Vec<Tensor<5>> {
         let features = self.base_net.forward(x);
+        if self.tcaf.is_none() && self.head_nets.iter().all(|head| head.field().runs_on_planes()) {
+            // the features' values read in place by every head
+            let device = features.device();
+            let features = Planes::from_tensor(features);
+            let fields = self.head_nets.iter().filter_map(|head| head.field().forward_planes(&features, &device));
+            return fields.collect();
+        }
         let temporal = self.tcaf.as_ref().map(|tcaf| {
             let previous = cache.exchange(&features);
             tcaf.forward(features.clone(), previous)

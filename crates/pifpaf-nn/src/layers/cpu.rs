@@ -63,7 +63,7 @@ impl Planes {
     }
 
     /// Planes of `shape` whose values are all about to be written.
-    fn for_output(shape: [usize; 4]) -> Self {
+    pub(crate) fn for_output(shape: [usize; 4]) -> Self {
         Self { data: vec![0.0; shape.iter().product()], shape }
     }
 

@@ -6,7 +6,7 @@ pub mod cpu;
 mod depthwise;
 
 pub use conv_bn::{ConvBn, ConvGeometry, forward_chain};
-pub(crate) use conv_bn::{chain_channels, chain_size, convolve, cpu_chain, leaves};
+pub(crate) use conv_bn::{chain_channels, chain_size, cpu_chain, leaves};
 pub use cpu::CpuConv;
 
 /// Values as a burn-flex tensor of `shape`.

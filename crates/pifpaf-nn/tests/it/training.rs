@@ -175,7 +175,7 @@ fn trainers_refuse_networks_without_autodiff() {
 
 /// The first bias of the CIF head's convolution.
 fn head_bias(network: &pifpaf_nn::Shell) -> f32 {
-    let bias = network.head_nets()[0].field().conv.bias.as_ref().unwrap().val();
+    let bias = network.head_nets()[0].field().conv.conv.as_ref().unwrap().bias.as_ref().unwrap().val();
     bias.narrow(0, 0, 1).into_scalar()
 }
 
@@ -199,7 +199,7 @@ fn the_average_moves_by_its_decay() {
 
 /// The CIF head's first bias and the sum of its convolution's weights, of head `i`.
 fn head_params(network: &pifpaf_nn::Shell, i: usize) -> (f32, f32) {
-    let conv = &network.head_nets()[i].field().conv;
+    let conv = network.head_nets()[i].field().conv.conv.as_ref().unwrap();
     let bias = conv.bias.as_ref().unwrap().val().narrow(0, 0, 1).into_scalar();
     // (as a reduction along one axis: burn's whole-tensor sum crashes lavapipe's compiler)
     (bias, conv.weight.val().flatten::<1>(0, 3).sum_dim(0).into_scalar())
