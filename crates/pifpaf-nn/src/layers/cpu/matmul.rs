@@ -9,9 +9,10 @@
 //! of weights), then, for each block of rows of weights small enough to stay in the L2 cache
 //! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
 //! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
-//! steps (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly
-//! Instantiating BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA
-//! use the `gemm` crate ([`super::Product`]).
+//! steps, the tile's rows of the result fetched into the cache meanwhile ([`prefetch`], as
+//! BLIS's kernels fetch theirs; BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework
+//! for Rapidly Instantiating BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2
+//! and FMA use the `gemm` crate ([`super::Product`]).
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -111,11 +112,12 @@ pub(super) fn product(
     epilogue: Epilogue,
 ) {
     let tasks = Tasks::new(weights.m, n, rayon::current_num_threads());
-    product_in(tasks, weights, rhs, n, dst, row_stride, epilogue);
+    product_in::<true>(tasks, weights, rhs, n, dst, row_stride, epilogue);
 }
 
-/// [`product`] cut into `tasks`, run over rayon's threads.
-fn product_in(
+/// [`product`] cut into `tasks`, run over rayon's threads; each tile's rows of `dst` fetched
+/// ahead if `PREFETCH` (always but in a benchmark of [`prefetch`]).
+fn product_in<const PREFETCH: bool>(
     tasks: Tasks,
     weights: &PackedWeights,
     rhs: &[f32],
@@ -144,7 +146,7 @@ fn product_in(
                 }
                 // SAFETY: AVX2 and FMA are available (asserted above); the task writes only its
                 // own columns of its own rows of `dst`, which holds them (checked above).
-                unsafe { column_block(weights, rhs, n, columns, rows, kc, packed, dst, epilogue) }
+                unsafe { column_block::<PREFETCH>(weights, rhs, n, columns, rows, kc, packed, dst, epilogue) }
             });
         });
     }
@@ -230,7 +232,7 @@ unsafe impl Sync for Destination {}
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn column_block(
+unsafe fn column_block<const PREFETCH: bool>(
     weights: &PackedWeights,
     rhs: &[f32],
     n: usize,
@@ -274,6 +276,10 @@ unsafe fn column_block(
                 let panel = &packed[q * block_k * NR..][..kc * NR];
                 for r in r0..(r0 + mc).min(rows.end) {
                     let (i0, height) = (r * MR, MR.min(m - r * MR));
+                    if PREFETCH {
+                        // SAFETY: as below
+                        unsafe { prefetch(dst, i0, c0, height, width) };
+                    }
                     let tile = tile(weights.panel(r, p0, kc), panel);
                     // SAFETY: rows i0..i0 + height and columns c0..c0 + width are in `dst`
                     unsafe { store(&tile, dst, i0, c0, height, width, first, last, epilogue) };
@@ -304,6 +310,28 @@ fn tile(a: &[f32], b: &[f32]) -> [[__m256; 2]; MR] {
         }
     }
     c
+}
+
+/// Fetches the `height` rows of `width` values at row `i0`, column `c0` of `dst` into the L1
+/// cache while the tile for them is summed: rows of the destination lie a plane apart, where
+/// the hardware's prefetchers do not follow, and [`store`] would wait for each of them (the
+/// lines are needed even where it only writes). About 5% of a ShuffleNetV2K16 pass's products
+/// (the ignored benchmark `dst_prefetch_speed`).
+///
+/// # Safety
+/// `dst` must hold rows `i0..i0 + height` of `c0 + width` values, `width` > 0.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn prefetch(dst: Destination, i0: usize, c0: usize, height: usize, width: usize) {
+    for i in i0..i0 + height {
+        // SAFETY: the row's first and last values are in `dst` (the caller's promise)
+        let (first, last) = unsafe {
+            let first = dst.ptr.add(i * dst.row_stride + c0);
+            (first.cast::<i8>(), first.add(width - 1).cast::<i8>())
+        };
+        _mm_prefetch::<_MM_HINT_T0>(first);
+        _mm_prefetch::<_MM_HINT_T0>(last);
+    }
 }
 
 /// Stores `height x width` values of a tile at row `i0`, column `c0` of `dst`: added to what
@@ -439,7 +467,7 @@ mod tests {
                 for (side, tasks) in [plain, grouped].into_iter().enumerate() {
                     let start = std::time::Instant::now();
                     for _ in 0..repeat {
-                        product_in(tasks, &weights, &rhs, n, &mut dst, n, epilogue);
+                        product_in::<true>(tasks, &weights, &rhs, n, &mut dst, n, epilogue);
                     }
                     if round >= 2 {
                         seconds[side].push(start.elapsed().as_secs_f64() / repeat as f64);
@@ -462,5 +490,78 @@ mod tests {
                 ratios.2
             );
         }
+    }
+
+    /// A benchmark, not a test (`cargo test -p pifpaf-nn --lib dst_prefetch_speed -- --ignored
+    /// --nocapture`, in a release-like build): the 1x1 products of a ShuffleNetV2K16 pass at
+    /// 481x641 in the network's order, each reading and writing buffers the previous ones have
+    /// pushed out of the caches, with and without [`prefetch`], alternated 22 times; prints
+    /// both medians and the paired ratio's median and quartiles.
+    #[test]
+    #[ignore]
+    fn dst_prefetch_speed() {
+        // (m, k, n, planes from one output row to the next, products)
+        let layers = [
+            (174, 24, 77361, 1, 1),
+            (174, 24, 19481, 2, 1),
+            (174, 174, 19481, 1, 3),
+            (174, 174, 19481, 2, 4),
+            (348, 348, 19481, 1, 1),
+            (348, 348, 4941, 2, 9),
+            (348, 348, 4941, 1, 7),
+            (696, 696, 4941, 1, 1),
+            (696, 696, 1271, 2, 5),
+            (696, 696, 1271, 1, 3),
+            (1392, 1392, 1271, 1, 1),
+        ];
+        let weights: Vec<PackedWeights> = layers
+            .iter()
+            .map(|&(m, k, ..)| PackedWeights::new(&(0..m * k).map(|i| (i % 7) as f32 * 0.1).collect::<Vec<_>>(), m, k))
+            .collect();
+        let bias = vec![0.0; 1392];
+        let length = layers.iter().map(|&(m, k, n, stride, _)| (k * n).max(stride * m * n)).max().unwrap_or(0);
+        let mut ring: Vec<Vec<f32>> =
+            (0..6).map(|b| (0..length).map(|i| ((b + i) % 7) as f32 * 0.01).collect()).collect();
+        let mut pass = |prefetch: bool| {
+            let start = std::time::Instant::now();
+            let mut slot = 0;
+            for (weights, &(m, k, n, stride, count)) in weights.iter().zip(&layers) {
+                for _ in 0..count {
+                    // the rhs from one buffer of the ring, the result into the next
+                    let (head, tail) = ring.split_at_mut(slot % 5 + 1);
+                    let (rhs, dst) = (&head[slot % 5][..k * n], &mut tail[0][..stride * m * n]);
+                    slot += 1;
+                    let epilogue = Epilogue { bias: &bias[..m], residual: false, relu: true };
+                    let tasks = Tasks::new(m, n, rayon::current_num_threads());
+                    match prefetch {
+                        true => product_in::<true>(tasks, weights, rhs, n, dst, stride * n, epilogue),
+                        false => product_in::<false>(tasks, weights, rhs, n, dst, stride * n, epilogue),
+                    }
+                }
+            }
+            start.elapsed().as_secs_f64() * 1e3
+        };
+        let mut ms = [Vec::new(), Vec::new()];
+        for round in 0..24 {
+            for prefetch in [round % 2 == 0, round % 2 == 1] {
+                let t = pass(prefetch);
+                if round >= 2 {
+                    ms[usize::from(prefetch)].push(t);
+                }
+            }
+        }
+        let quartiles = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            (v[v.len() / 4], v[v.len() / 2], v[3 * v.len() / 4])
+        };
+        let ratios = quartiles(ms[0].iter().zip(&ms[1]).map(|(a, b)| a / b).collect());
+        println!(
+            "1x1 products of a pass: without prefetch {:.1} ms, with {:.1} ms (medians); ratio {:.3} [{:.3}, {:.3}]",
+            quartiles(ms[0].clone()).1,
+            quartiles(ms[1].clone()).1,
+            ratios.1,
+            ratios.0,
+            ratios.2
+        );
     }
 }
