@@ -10,7 +10,7 @@
 //! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
 //! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
 //! steps, the tile's rows of the result fetched into the cache meanwhile ([`prefetch`], as
-//! BLIS's kernels fetch theirs; BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework
+//! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`fetch`]) (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework
 //! for Rapidly Instantiating BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2
 //! and FMA use the `gemm` crate ([`super::Product`]).
 
@@ -115,8 +115,8 @@ pub(super) fn product(
     product_in::<true>(tasks, weights, rhs, n, dst, row_stride, epilogue);
 }
 
-/// [`product`] cut into `tasks`, run over rayon's threads; each tile's rows of `dst` fetched
-/// ahead if `PREFETCH` (always but in a benchmark of [`prefetch`]).
+/// [`product`] cut into `tasks`, run over rayon's threads; the rows of `rhs` and of `dst`
+/// fetched ahead ([`fetch`], [`prefetch`]) if `PREFETCH` (always but in a benchmark of them).
 fn product_in<const PREFETCH: bool>(
     tasks: Tasks,
     weights: &PackedWeights,
@@ -249,21 +249,25 @@ unsafe fn column_block<const PREFETCH: bool>(
     // k = 0: one pass over no rows, for the epilogue
     loop {
         let kc = block_k.min(k - p0);
-        // pack: panel q holds columns j0 + q * NR.. of rows p0..p0 + kc, zeros past the end
-        for q in 0..panels {
-            let (c0, width) = (j0 + q * NR, NR.min(nc - q * NR));
-            let panel = &mut packed[q * block_k * NR..][..kc * NR];
-            let rows = panel.chunks_exact_mut(NR).zip(rhs[p0 * n + c0..].chunks(n));
-            if width == NR {
+        // pack: panel q holds columns j0 + q * NR.. of rows p0..p0 + kc, zeros past the end;
+        // row by row, each row's columns read as one run while a row [`PACK_AHEAD`] rows on
+        // is fetched (rows lie a plane apart, where the hardware's prefetchers do not follow)
+        let full = nc / NR;
+        for (p, row) in rhs.chunks_exact(n).skip(p0).take(kc).enumerate() {
+            if PREFETCH && p + PACK_AHEAD < kc {
+                fetch(&rhs[(p0 + p + PACK_AHEAD) * n + j0..][..nc]);
+            }
+            let source = &row[j0..j0 + nc];
+            for (q, values) in source.chunks_exact(NR).enumerate() {
                 // (copies of a known length: two vector moves, not a call to memcpy)
-                rows.for_each(|(row, source)| {
-                    *row.first_chunk_mut::<NR>().expect("NR") = source[..NR].try_into().expect("NR")
-                });
-            } else {
-                for (row, source) in rows {
-                    row[..width].copy_from_slice(&source[..width]);
-                    row[width..].fill(0.0);
-                }
+                let row: &mut [f32; NR] = (&mut packed[(q * block_k + p) * NR..][..NR]).try_into().expect("NR");
+                *row = values.try_into().expect("NR");
+            }
+            let rest = &source[full * NR..];
+            if !rest.is_empty() {
+                let row = &mut packed[(full * block_k + p) * NR..][..NR];
+                row[..rest.len()].copy_from_slice(rest);
+                row[rest.len()..].fill(0.0);
             }
         }
         let (first, last) = (p0 == 0, p0 + kc == k);
@@ -312,11 +316,22 @@ fn tile(a: &[f32], b: &[f32]) -> [[__m256; 2]; MR] {
     c
 }
 
+/// Rows of `rhs` between the one being packed and the one fetched meanwhile.
+const PACK_AHEAD: usize = 4;
+
+/// Fetches `values` into the L1 cache, a cache line (16 values) at a time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn fetch(values: &[f32]) {
+    for line in values.chunks(16) {
+        _mm_prefetch::<_MM_HINT_T0>(line.as_ptr().cast::<i8>());
+    }
+}
+
 /// Fetches the `height` rows of `width` values at row `i0`, column `c0` of `dst` into the L1
 /// cache while the tile for them is summed: rows of the destination lie a plane apart, where
 /// the hardware's prefetchers do not follow, and [`store`] would wait for each of them (the
-/// lines are needed even where it only writes). About 5% of a ShuffleNetV2K16 pass's products
-/// (the ignored benchmark `dst_prefetch_speed`).
+/// lines are needed even where it only writes).
 ///
 /// # Safety
 /// `dst` must hold rows `i0..i0 + height` of `c0 + width` values, `width` > 0.
@@ -492,14 +507,15 @@ mod tests {
         }
     }
 
-    /// A benchmark, not a test (`cargo test -p pifpaf-nn --lib dst_prefetch_speed -- --ignored
+    /// A benchmark, not a test (`cargo test -p pifpaf-nn --lib prefetch_speed -- --ignored
     /// --nocapture`, in a release-like build): the 1x1 products of a ShuffleNetV2K16 pass at
     /// 481x641 in the network's order, each reading and writing buffers the previous ones have
-    /// pushed out of the caches, with and without [`prefetch`], alternated 22 times; prints
+    /// pushed out of the caches, with and without [`fetch`] and [`prefetch`], alternated 22
+    /// times; prints
     /// both medians and the paired ratio's median and quartiles.
     #[test]
     #[ignore]
-    fn dst_prefetch_speed() {
+    fn prefetch_speed() {
         // (m, k, n, planes from one output row to the next, products)
         let layers = [
             (174, 24, 77361, 1, 1),
