@@ -4,7 +4,7 @@
 //!
 //! Folded for inference on the CPU, the convolution is the backbone's packed matrix product
 //! ([`CpuConv`]), and pixel shuffle, crop and activations are one pass from its output planes
-//! to the fields ([`eval_fields`]), where burn would copy the output for each of them.
+//! to the fields, where burn would copy the output for each of them.
 
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, PixelShuffle};

@@ -10,9 +10,10 @@
 //! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
 //! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
 //! steps, the tile's rows of the result fetched into the cache meanwhile ([`prefetch`], as
-//! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`fetch`]) (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework
-//! for Rapidly Instantiating BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2
-//! and FMA use the `gemm` crate ([`super::Product`]).
+//! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`fetch`])
+//! (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly Instantiating
+//! BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA use the `gemm`
+//! crate ([`super::Product`]).
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -253,11 +254,11 @@ unsafe fn column_block<const PREFETCH: bool>(
         // row by row, each row's columns read as one run while a row [`PACK_AHEAD`] rows on
         // is fetched (rows lie a plane apart, where the hardware's prefetchers do not follow)
         let full = nc / NR;
-        for (p, row) in rhs.chunks_exact(n).skip(p0).take(kc).enumerate() {
+        for (p, rhs_row) in rhs.chunks_exact(n).skip(p0).take(kc).enumerate() {
             if PREFETCH && p + PACK_AHEAD < kc {
                 fetch(&rhs[(p0 + p + PACK_AHEAD) * n + j0..][..nc]);
             }
-            let source = &row[j0..j0 + nc];
+            let source = &rhs_row[j0..j0 + nc];
             for (q, values) in source.chunks_exact(NR).enumerate() {
                 // (copies of a known length: two vector moves, not a call to memcpy)
                 let row: &mut [f32; NR] = (&mut packed[(q * block_k + p) * NR..][..NR]).try_into().expect("NR");
