@@ -2,7 +2,7 @@
 and fields: the speed of ``Predictor.numpy_image`` and of ``decode``, and the parity of a
 program written for ``openpifpaf.Predictor`` run with ``import pifpaf_rs as openpifpaf``.
 
-  REF/bin/python reference/bench_python.py [--checkpoint C] [--images N] [--rounds 3]
+  REF/bin/python reference/bench_python.py [--checkpoint C] [--images N] [--rounds 5]
 
 The checkpoint defaults to the detector fixture (a ShuffleNetV2K16 whose heads were fitted to
 six coco-mini images, so that there are poses to compare), the images to those six and the
@@ -10,7 +10,8 @@ first coco-mini val images; the parity at long edge 321, the timing at the image
 (``long_edge`` None, openpifpaf's default).
 
 Both sides get 2 threads (torch's, rayon's). Each measurement runs the sides alternately
-``--rounds`` times and keeps each side's fastest; the ratio is openpifpaf's time over ours.
+``--rounds`` times (5: on the noisy 2-core VM three rounds gave ratios from 1.19x to 1.56x for
+one build) and keeps each side's fastest; the ratio is openpifpaf's time over ours.
 """
 import argparse
 import copy
@@ -95,7 +96,7 @@ def main():
                         default=os.path.join(SHARED, 'reference/fixtures/detector/shufflenetv2k16-detector.pkl'))
     parser.add_argument('--images', type=int, default=10,
                         help="images: the detector fixture's six, then coco-mini val images")
-    parser.add_argument('--rounds', type=int, default=3)
+    parser.add_argument('--rounds', type=int, default=5)
     args = parser.parse_args()
     torch.set_num_threads(2)
     os.environ.setdefault('RAYON_NUM_THREADS', '2')
