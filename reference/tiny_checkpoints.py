@@ -11,6 +11,8 @@ Written to OUT/:
   nan-weight.pkl        a NaN in a conv weight
   process-input.pkl     an input module (openpifpaf CrossTalk) the network does not support
   extra-tensor.pkl      a parameter no module of the network reads
+  head-channels.pkl     a CAF head whose convolution reads one channel more than the base
+                        network gives
 
   python tiny_checkpoints.py --out reference/fixtures/tiny
 """
@@ -91,6 +93,16 @@ def main():
     broken = tiny()
     broken.base_net.extra = torch.nn.Parameter(torch.zeros(3))
     save(broken, out('extra-tensor.pkl'))
+
+    save(head_channels(), out('head-channels.pkl'))
+
+
+def head_channels():
+    """The tiny network with a CAF head over one channel more than the base network gives."""
+    broken = tiny()
+    caf = broken.head_nets[1]
+    broken.head_nets[1] = heads.CompositeField4(caf.meta, broken.base_net.out_features + 1)
+    return broken.eval()
 
 
 if __name__ == '__main__':

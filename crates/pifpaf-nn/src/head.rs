@@ -137,7 +137,9 @@ impl CompositeField4 {
         Tensor::cat(parts, 2)
     }
 
-    pub(crate) fn load(loader: &mut Loader, path: &str, meta: &HeadMeta) -> Result<Self> {
+    /// The head at `path` for `meta`, reading `in_channels` channels (its base network's
+    /// features, or a TCAF head's).
+    pub(crate) fn load(loader: &mut Loader, path: &str, meta: &HeadMeta, in_channels: usize) -> Result<Self> {
         let class = loader.class(path)?;
         if class != "CompositeField4" {
             return Err(loader.fail(path, format!("head class {class} is not supported")));
@@ -146,6 +148,13 @@ impl CompositeField4 {
         let upsample = meta.strides().upsample();
         let conv_path = format!("{path}.conv");
         let conv = ConvBn::load(loader, &conv_path, None, false, true)?;
+        let (input, groups) = (conv.geometry.in_channels, conv.geometry.groups);
+        if input != in_channels || groups != 1 {
+            return Err(loader.fail(
+                &conv_path,
+                format!("reads {input} channels in {groups} group(s) where the head's input has {in_channels}"),
+            ));
+        }
         let expected = layout.n_fields * layout.n_components() * upsample * upsample;
         let (out, kernel) = (conv.geometry.out_channels, conv.geometry.kernel);
         if out != expected || kernel != [1, 1] || conv.geometry.stride != [1, 1] || conv.geometry.padding != [0, 0] {

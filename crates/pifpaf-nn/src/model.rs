@@ -28,6 +28,14 @@ pub enum BaseNetwork {
 }
 
 impl BaseNetwork {
+    /// The channels of the features, if its modules fit together (checked when it was loaded).
+    pub(crate) fn features(&self) -> Option<usize> {
+        match self {
+            Self::ShuffleNetV2K(net) => net.check_channels(),
+            Self::Resnet(net) => net.check_channels(),
+        }
+    }
+
     /// # Shapes
     /// - `x`: `[batch, 3, height, width]`
     /// - output: `[batch, features, height / stride, width / stride]`
@@ -238,6 +246,9 @@ impl Network {
             "Resnet" => BaseNetwork::Resnet(Resnet::load(&mut loader, backbone)?),
             other => return Err(loader.fail(backbone, format!("base network {other} is not supported"))),
         };
+        let features = base_net
+            .features()
+            .ok_or_else(|| loader.fail(backbone, "the channels of its modules do not fit together"))?;
         let head_paths = loader.children("head_nets")?;
         if head_paths.len() != heads.len() {
             return Err(loader.fail("head_nets", format!("{} heads for {} head metas", head_paths.len(), heads.len())));
@@ -250,7 +261,7 @@ impl Network {
                 ("Tcaf", HeadMeta::Tcaf(_)) if tracking => {
                     match &first_tcaf {
                         None => {
-                            tcaf = Some(TcafFeatures::load(&mut loader, path)?);
+                            tcaf = Some(TcafFeatures::load(&mut loader, path, features)?);
                             first_tcaf = Some(path.clone());
                         }
                         Some(first) => {
@@ -259,16 +270,19 @@ impl Network {
                             }
                         }
                     }
-                    head_nets.push(Head::Tcaf(CompositeField4::load(&mut loader, &format!("{path}.head"), meta)?));
+                    let tcaf_features = tcaf.as_ref().map_or(0, |tcaf| tcaf.feature_compute.channels().1);
+                    let head = CompositeField4::load(&mut loader, &format!("{path}.head"), meta, tcaf_features)?;
+                    head_nets.push(Head::Tcaf(head));
                 }
                 ("Tcaf", _) | (_, HeadMeta::Tcaf(_)) => {
                     return Err(loader.fail(path, "a TCAF head needs a TCAF head meta and a tracking network"));
                 }
                 // The single-image heads of a tracking network wrap a CompositeField4.
                 ("TBaseSingleImage", _) => {
-                    head_nets.push(Head::Field(CompositeField4::load(&mut loader, &format!("{path}.head"), meta)?))
+                    let head = CompositeField4::load(&mut loader, &format!("{path}.head"), meta, features)?;
+                    head_nets.push(Head::Field(head));
                 }
-                _ => head_nets.push(Head::Field(CompositeField4::load(&mut loader, path, meta)?)),
+                _ => head_nets.push(Head::Field(CompositeField4::load(&mut loader, path, meta, features)?)),
             }
         }
         let names = loader.finish()?;

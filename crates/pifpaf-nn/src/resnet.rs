@@ -181,7 +181,7 @@ impl Resnet {
     }
 
     /// Checks that the channels of consecutive modules fit, from the 3 image channels on.
-    fn check_channels(&self) -> Option<usize> {
+    pub(crate) fn check_channels(&self) -> Option<usize> {
         let c = chain_channels(&self.input_block, 3)?;
         self.blocks().try_fold(c, |c, block| block.output_channels(c))
     }

@@ -182,7 +182,7 @@ impl ShuffleNetV2K {
     }
 
     /// Checks that the channels of consecutive modules fit, from the 3 image channels on.
-    fn check_channels(&self) -> Option<usize> {
+    pub(crate) fn check_channels(&self) -> Option<usize> {
         let c = chain_channels(&self.input_block, 3)?;
         let c = [&self.stage2, &self.stage3, &self.stage4]
             .into_iter()

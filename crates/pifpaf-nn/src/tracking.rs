@@ -41,28 +41,28 @@ impl TcafFeatures {
         self.feature_compute.forward(reduced)
     }
 
-    /// The features of the TCAF head at `path`.
-    pub(crate) fn load(loader: &mut Loader, path: &str) -> Result<Self> {
-        let mut single = |part: &str, in_channels: Option<usize>| -> Result<ConvBn> {
+    /// The features of the TCAF head at `path`, over base-network features of `channels`.
+    pub(crate) fn load(loader: &mut Loader, path: &str, channels: usize) -> Result<Self> {
+        let mut single = |part: &str, in_channels: usize| -> Result<ConvBn> {
             let part_path = format!("{path}.{part}");
             let mut units = ConvBn::load_sequential(loader, &part_path)?;
             match (units.pop(), units.is_empty()) {
                 (Some(unit), true) if unit.relu && unit.geometry.kernel == [1, 1] => {
                     let (input, out) = unit.channels();
-                    match in_channels {
-                        Some(expected) if expected != input => Err(loader.fail(
+                    match in_channels == input {
+                        true => Ok(unit),
+                        false => Err(loader.fail(
                             &part_path,
-                            format!("takes {input} channels where {expected} are computed ({out} out)"),
+                            format!("takes {input} channels where {in_channels} are computed ({out} out)"),
                         )),
-                        _ => Ok(unit),
                     }
                 }
                 _ => Err(loader.fail(&part_path, "expected one 1x1 convolution and a ReLU")),
             }
         };
-        let feature_reduction = single("feature_reduction", None)?;
+        let feature_reduction = single("feature_reduction", channels)?;
         let reduced = feature_reduction.channels().1;
-        let feature_compute = single("feature_compute", Some(2 * reduced))?;
+        let feature_compute = single("feature_compute", 2 * reduced)?;
         Ok(Self { feature_reduction, feature_compute })
     }
 

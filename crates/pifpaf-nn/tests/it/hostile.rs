@@ -1,7 +1,7 @@
 //! The network loader on tiny checkpoints made by `reference/tiny_checkpoints.py`: the valid one
 //! at parity with openpifpaf, and broken ones (wrong shapes, missing tensors, NaN weights,
-//! unsupported modules, truncated or foreign files) refused with an error naming the file and
-//! the module, never a panic.
+//! unsupported modules, a head over the wrong number of channels, truncated or foreign files)
+//! refused with an error naming the file and the module, never a panic.
 
 use std::path::{Path, PathBuf};
 
@@ -47,6 +47,7 @@ fn broken_checkpoints_are_refused_with_the_module_named() {
         ("nan-weight.pkl", "base_net.input_block.0.0.weight: non-finite value NaN"),
         ("process-input.pkl", "process_input: input and head post-processing modules are not supported"),
         ("extra-tensor.pkl", "model: tensors the network does not use: base_net.extra"),
+        ("head-channels.pkl", "head_nets.1.conv: reads 17 channels in 1 group(s) where the head's input has 16"),
     ] {
         let error = load(&tiny().join(file)).unwrap_err().to_string();
         assert!(error.contains(file) && error.contains(needle), "{file}: {error}");
