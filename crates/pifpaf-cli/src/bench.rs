@@ -144,6 +144,7 @@ fn forward(bench: &ForwardBench) -> Result<()> {
                 "fma_peak_gflops_per_s": peak.gflops_per_second,
                 "fma_peak_threads": peak.threads,
                 "fma_instructions": peak.instructions,
+                "matrix_kernel": pifpaf_nn::layers::MatrixKernel::chosen().to_string(),
             });
         }
         println!("{json}");
@@ -197,8 +198,11 @@ fn profile_rows(profile: &profile::Profile, runs: usize, peak: profile::FmaPeak)
 
 fn print_profile(rows: &[ProfileRow], peak: profile::FmaPeak) {
     println!(
-        "FMA peak {:.1} GFLOP/s ({} threads, {}); per forward pass:",
-        peak.gflops_per_second, peak.threads, peak.instructions
+        "FMA peak {:.1} GFLOP/s ({} threads, {}); matrix products: {}; per forward pass:",
+        peak.gflops_per_second,
+        peak.threads,
+        peak.instructions,
+        pifpaf_nn::layers::MatrixKernel::chosen()
     );
     println!(
         "{:<46} {:>6} {:>9} {:>6} {:>7} {:>8} {:>7}",

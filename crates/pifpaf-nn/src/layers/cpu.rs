@@ -5,8 +5,9 @@
 //! shuffles copy every feature map once more. Here a 1x1 convolution is one matrix product
 //! written straight to where its channels belong — every other plane of a shuffled block
 //! output, say — its bias, ReLU and any residual applied as each tile of it is stored (on
-//! AVX2 + FMA, with the weights packed at load, `matmul`; elsewhere the `gemm` crate, which
-//! burn-flex also uses, then one pass for the bias and ReLU); a depth-wise convolution copies
+//! AVX2 + FMA, with the weights packed at load, `matmul`; elsewhere, and on AVX-512 where it
+//! is faster, the `gemm` crate, which burn-flex also uses, then one pass for the bias and ReLU:
+//! [`MatrixKernel`]); a depth-wise convolution copies
 //! each plane with its padding (split into row and column phases for a stride), then sums the
 //! kernel taps of chunks of the flattened output plane in registers, starting at the bias, and
 //! applies ReLU on the way out; any other convolution (groups 1: ResNet's 3x3 and strided
@@ -516,9 +517,127 @@ impl Pointwise {
     }
 }
 
+/// The matrix product that the 1x1 and banded convolutions run, chosen once per process, when
+/// the first weights are packed ([`MatrixKernel::chosen`]).
+///
+/// Without AVX2 and FMA only the `gemm` crate runs. With them and without AVX-512, the tile:
+/// in ShuffleNetV2K16's forward pass it is about 10% faster than the `gemm` crate, whose
+/// sums are as fast but which adds the bias and ReLU in a second pass over the result and
+/// does not fetch the rows ahead. With AVX-512 the `gemm` crate runs 16 lanes wide and the
+/// tile 8, and what that is worth depends on the CPU: twice the throughput with two 512-bit FMA
+/// units (most Xeons since Skylake), about none with one, or where a 512-bit instruction runs
+/// as two 256-bit halves (AMD's Zen 4). So there the two race on one product of
+/// ShuffleNetV2K16's size ([`MatrixKernel::race`]), and the `gemm` crate runs where it wins
+/// by [`RACE_MARGIN`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MatrixKernel {
+    /// The AVX2 + FMA register tile of [`matmul`]: bias, ReLU and residual stored with each
+    /// tile.
+    Tile,
+    /// The `gemm` crate (its AVX-512, AVX2 or SSE kernels, whichever the CPU has), then one
+    /// pass for the bias and ReLU.
+    Gemm,
+}
+
+/// How much faster than the tile the `gemm` crate must be in [`MatrixKernel::race`] to run
+/// instead (its time at most this share of the tile's), so that two kernels about as fast
+/// do not swap from one process to the next.
+const RACE_MARGIN: f64 = 0.85;
+
+impl MatrixKernel {
+    /// The kernel of this process (decided at the first call: see [`MatrixKernel`]).
+    pub fn chosen() -> Self {
+        static CHOSEN: std::sync::OnceLock<MatrixKernel> = std::sync::OnceLock::new();
+        *CHOSEN.get_or_init(|| Self::choose(CpuSimd::detect(), Self::race))
+    }
+
+    /// The kernel for a CPU with `simd`, where `race` gives the seconds of the tile and of the
+    /// `gemm` crate on one product (called only with AVX-512).
+    fn choose(simd: CpuSimd, race: impl FnOnce() -> (f64, f64)) -> Self {
+        match simd {
+            CpuSimd::Other => Self::Gemm,
+            CpuSimd::Avx2Fma => Self::Tile,
+            CpuSimd::Avx512 => {
+                let (tile, gemm) = race();
+                if gemm <= tile * RACE_MARGIN { Self::Gemm } else { Self::Tile }
+            }
+        }
+    }
+
+    /// The fastest of three alternated runs of each kernel, in seconds, on one core: a
+    /// product of the shape of ShuffleNetV2K16's stage 3 (348 channels in and out) over 2048
+    /// pixels (0.5 GFLOP), with bias and ReLU. It runs on a thread of its own in a pool of
+    /// one thread, so that the caller (a rayon task, say) takes on no other task meanwhile,
+    /// none that might ask for the kernel while it is being chosen. Only on a CPU with AVX2
+    /// and FMA.
+    fn race() -> (f64, f64) {
+        let body = || {
+            let (m, k, n) = (348, 348, 2048);
+            let weight: Vec<f32> = (0..m * k).map(|i| (i % 97) as f32 / 97.0 - 0.5).collect();
+            let rhs: Vec<f32> = (0..k * n).map(|i| (i % 89) as f32 / 89.0 - 0.5).collect();
+            let bias = vec![0.25; m];
+            let kernels = [
+                Weights::Packed(matmul::PackedWeights::new(&weight, m, k)),
+                Weights::RowMajor { values: weight, m, k },
+            ];
+            let mut dst = vec![0.0; m * n];
+            let mut fastest = [f64::INFINITY; 2];
+            for _ in 0..3 {
+                for (weights, fastest) in kernels.iter().zip(&mut fastest) {
+                    let start = std::time::Instant::now();
+                    Product { weight: weights, bias: &bias, relu: true }.write(&rhs, n, &mut dst, n, false);
+                    *fastest = fastest.min(start.elapsed().as_secs_f64());
+                }
+            }
+            (fastest[0], fastest[1])
+        };
+        let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().ok();
+        let raced = std::thread::scope(|scope| {
+            let racer = std::thread::Builder::new().name("pifpaf-kernel-race".into());
+            let racer = racer.spawn_scoped(scope, || one_thread.map(|pool| pool.install(body))).ok()?;
+            racer.join().ok().flatten()
+        });
+        // where no thread could be had for it, the tile
+        raced.unwrap_or((0.0, f64::INFINITY))
+    }
+}
+
+impl std::fmt::Display for MatrixKernel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Tile => "the AVX2 + FMA tile",
+            Self::Gemm => "the gemm crate",
+        })
+    }
+}
+
+/// What the CPU offers the matrix products.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CpuSimd {
+    /// AVX-512 (F), with AVX2 and FMA.
+    Avx512,
+    /// AVX2 and FMA, no AVX-512.
+    Avx2Fma,
+    /// Neither AVX2 nor FMA (or not x86-64).
+    Other,
+}
+
+impl CpuSimd {
+    fn detect() -> Self {
+        if !matmul::available() {
+            return Self::Other;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return Self::Avx512;
+        }
+        Self::Avx2Fma
+    }
+}
+
 /// A convolution's `m x k` weights as the matrix product takes them: packed once for the
-/// register tile where the CPU has AVX2 and FMA ([`matmul`]), else row-major for the `gemm`
-/// crate.
+/// register tile ([`matmul`]), or row-major for the `gemm` crate, whichever
+/// [`MatrixKernel::chosen`] runs.
 #[derive(Debug, Clone, PartialEq)]
 enum Weights {
     Packed(matmul::PackedWeights),
@@ -528,9 +647,9 @@ enum Weights {
 impl Weights {
     fn new(weight: &[f32], m: usize, k: usize) -> Self {
         assert_eq!(weight.len(), m * k, "{m} x {k} weights");
-        match matmul::available() {
-            true => Self::Packed(matmul::PackedWeights::new(weight, m, k)),
-            false => Self::RowMajor { values: weight.to_vec(), m, k },
+        match MatrixKernel::chosen() {
+            MatrixKernel::Tile => Self::Packed(matmul::PackedWeights::new(weight, m, k)),
+            MatrixKernel::Gemm => Self::RowMajor { values: weight.to_vec(), m, k },
         }
     }
 
@@ -688,16 +807,20 @@ impl Depthwise {
             return;
         }
         let placed = &mut output.data[placement.first * out_plane..];
-        let scratch = DepthwiseScratch::lengths(self.window, size, oh);
-        placed.par_chunks_mut(placement.stride * out_plane).take(n * c).enumerate().for_each_init(
-            || DepthwiseScratch::new(scratch),
-            |scratch, (index, out)| {
-                let (image, channel) = (index / c, index % c);
-                let input = &input.data[(image * c_in + channels.first + channel) * plane..][..plane];
-                let plane = PlaneIo { input, size, output: &mut out[..out_plane], ow };
-                depthwise_plane(self, channel, plane, scratch);
-            },
-        );
+        let planes = n * c;
+        let input_plane = |index: usize| {
+            let (image, channel) = (index / c, index % c);
+            &input.data[(image * c_in + channels.first + channel) * plane..][..plane]
+        };
+        placed.par_chunks_mut(placement.stride * out_plane).take(planes).enumerate().for_each(|(index, out)| {
+            DEPTHWISE_SCRATCH.with_borrow_mut(|scratch| {
+                let (phased, sums) = scratch.prepare(self.window, size, oh);
+                let plane = PlaneIo { input: input_plane(index), size, output: &mut out[..out_plane], ow };
+                // a thread's planes mostly follow one another (rayon splits the range)
+                let next = (index + 1 < planes).then(|| input_plane(index + 1));
+                depthwise_plane(self, index % c, plane, next, phased, sums);
+            })
+        });
     }
 }
 
@@ -709,25 +832,41 @@ struct PlaneIo<'a> {
     ow: usize,
 }
 
-/// A depth-wise task's buffers, allocated (and zeroed) once for all its planes of one size.
+thread_local! {
+    /// Each thread's depth-wise buffers, kept from plane to plane and layer to layer.
+    static DEPTHWISE_SCRATCH: std::cell::RefCell<DepthwiseScratch> =
+        std::cell::RefCell::new(DepthwiseScratch::default());
+}
+
+/// A thread's depth-wise buffers, zeroed only where the planes' window or size changes.
+#[derive(Debug, Default)]
 struct DepthwiseScratch {
+    /// The window and input size that `phased` is laid out for.
+    layout: Option<(Window, (usize, usize))>,
     /// The phased copy of the input plane ([`Window`]): its padding stays zero from plane to
-    /// plane. A phase row and a [`CHUNK`] more values: the last chunk of the output reads
-    /// that far.
+    /// plane of one layout. A phase row and a [`CHUNK`] more values: the last chunk of the
+    /// output reads that far.
     phased: Vec<f32>,
     /// The sums of every phase-wide output row, a whole number of chunks.
     sums: Vec<f32>,
 }
 
 impl DepthwiseScratch {
-    /// The lengths of the buffers for `(h, w)` input planes and `oh` output rows.
-    fn lengths(window: Window, size: (usize, usize), oh: usize) -> (usize, usize) {
+    /// The phased copy and the sums for `(h, w)` input planes through `window` and `oh` output
+    /// rows: the phased copy zeroed where the layout changes.
+    fn prepare(&mut self, window: Window, size: (usize, usize), oh: usize) -> (&mut [f32], &mut [f32]) {
         let width = window.phased_size(size).1;
-        (window.phased_len(size) + width + CHUNK, (oh * width).next_multiple_of(CHUNK))
-    }
-
-    fn new((phased, sums): (usize, usize)) -> Self {
-        Self { phased: vec![0.0; phased], sums: vec![0.0; sums] }
+        let phased = window.phased_len(size) + width + CHUNK;
+        let sums = (oh * width).next_multiple_of(CHUNK);
+        if self.layout != Some((window, size)) {
+            self.phased.clear();
+            self.phased.resize(phased, 0.0);
+            self.layout = Some((window, size));
+        }
+        if self.sums.len() < sums {
+            self.sums.resize(sums, 0.0);
+        }
+        (&mut self.phased[..phased], &mut self.sums[..sums])
     }
 }
 
@@ -741,13 +880,23 @@ const CHUNK: usize = 64;
 /// [`CHUNK`] values, however narrow the plane, starts at the bias and sums the taps (kernel
 /// row, then column) in registers, with fused multiply-adds where the CPU has them; then the
 /// output rows are copied out. (Row by row, a plane 21 wide would have summed 32 columns,
-/// the last 16 with too few registers to hide the latency of the additions.)
+/// the last 16 with too few registers to hide the latency of the additions.) Meanwhile the
+/// `next` plane's input is fetched into the cache, a part with each chunk: its first reads
+/// would wait on the memory otherwise (with this and the buffers kept by each thread, the
+/// stride-2 layers of ShuffleNetV2K16 ran 1.2–1.4x as fast, the stride-1 ones 1.0–1.1x).
 #[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma"))]
-fn depthwise_plane(conv: &Depthwise, channel: usize, plane: PlaneIo, scratch: &mut DepthwiseScratch) {
+fn depthwise_plane(
+    conv: &Depthwise,
+    channel: usize,
+    plane: PlaneIo,
+    next: Option<&[f32]>,
+    phased: &mut [f32],
+    sums: &mut [f32],
+) {
     let window = conv.window;
     let [kh, kw] = window.kernel;
     let phased_size = window.phased_size(plane.size);
-    window.phase_plane(plane.input, plane.size, &mut scratch.phased);
+    window.phase_plane(plane.input, plane.size, phased);
     let fused = multiversion::target::target_cfg_f!(target_feature = "fma");
     let weights = &conv.weight[channel * kh * kw..][..kh * kw];
     let bias = conv.bias[channel];
@@ -756,13 +905,33 @@ fn depthwise_plane(conv: &Depthwise, channel: usize, plane: PlaneIo, scratch: &m
         .flat_map(|ky| (0..kw).map(move |kx| (ky, kx)))
         .map(|(ky, kx)| (weights[ky * kw + kx], window.tap_start((ky, kx), phased_size)))
         .collect();
-    for (i, chunk) in scratch.sums.chunks_exact_mut(CHUNK).enumerate() {
-        let sums = sum_taps(&scratch.phased, taps.iter().copied(), i * CHUNK, bias, conv.relu, fused);
+    // the next plane's input fetched into the cache a part with each chunk, while the
+    // chunks are summed (its copy would wait on the memory otherwise)
+    let chunks = sums.len() / CHUNK;
+    let ahead = next.map_or(0, |next| next.len().div_ceil(chunks.max(1)));
+    for (i, chunk) in sums.chunks_exact_mut(CHUNK).enumerate() {
+        if let Some(next) = next {
+            fetch(next.get(i * ahead..((i + 1) * ahead).min(next.len())).unwrap_or_default());
+        }
+        let sums = sum_taps(phased, taps.iter().copied(), i * CHUNK, bias, conv.relu, fused);
         chunk.copy_from_slice(&sums);
     }
-    for (row, sums) in plane.output.chunks_exact_mut(plane.ow).zip(scratch.sums.chunks(phased_size.1)) {
+    for (row, sums) in plane.output.chunks_exact_mut(plane.ow).zip(sums.chunks(phased_size.1)) {
         row.copy_from_slice(&sums[..plane.ow]);
     }
+}
+
+/// Fetches `values` into the L1 cache, a cache line (16 values) at a time, where the CPU has
+/// the instruction (x86-64); the loads that follow need not wait on the memory.
+#[inline]
+fn fetch(values: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    for line in values.chunks(16) {
+        // SAFETY: every x86-64 CPU has SSE, and a prefetch reads nothing
+        unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(line.as_ptr().cast::<i8>()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = values;
 }
 
 /// `bias + sum of weight * run[x0..x0 + CHUNK]` over the taps' `(weight, run start)`, then ReLU
@@ -864,8 +1033,8 @@ mod tests {
         assert!(pool.0.iter().all(|buffer| buffer.capacity() > POOL_BUFFERS), "the largest are kept");
     }
 
-    /// The `gemm` crate's product (CPUs without AVX2 + FMA) and the one this CPU runs give the
-    /// sums of the products, written and added to a residual, with and without ReLU, for every
+    /// The `gemm` crate's product and, where the CPU has AVX2 + FMA, the tile's give the sums
+    /// of the products, written and added to a residual, with and without ReLU, for every
     /// size around the register tile's and the blocks' edges, and in groups of rows (the last
     /// two).
     #[test]
@@ -888,7 +1057,8 @@ mod tests {
             let bias: Vec<f32> = (0..m).map(|i| value(i * 7 + 3)).collect();
             let initial: Vec<f32> = (0..m * row_stride).map(|i| value(i * 17 + 11)).collect();
             let row_major = Weights::RowMajor { values: weight.clone(), m, k };
-            for weights in [&row_major, &Weights::new(&weight, m, k)] {
+            let packed = matmul::available().then(|| Weights::Packed(matmul::PackedWeights::new(&weight, m, k)));
+            for weights in [Some(&row_major), packed.as_ref()].into_iter().flatten() {
                 for (residual, relu) in [(false, false), (false, true), (true, true)] {
                     let mut dst = initial.clone();
                     Product { weight: weights, bias: &bias, relu }.write(&rhs, n, &mut dst, row_stride, residual);
@@ -911,6 +1081,31 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// Without AVX2 + FMA the `gemm` crate runs and with them the tile, neither racing; with
+    /// AVX-512 the race decides, the `gemm` crate only where it wins by the margin.
+    #[test]
+    fn the_matrix_kernel_is_chosen_by_the_cpu_and_the_race() {
+        let no_race = || -> (f64, f64) { panic!("raced without AVX-512") };
+        assert_eq!(MatrixKernel::choose(CpuSimd::Other, no_race), MatrixKernel::Gemm);
+        assert_eq!(MatrixKernel::choose(CpuSimd::Avx2Fma, no_race), MatrixKernel::Tile);
+        assert_eq!(MatrixKernel::choose(CpuSimd::Avx512, || (1.0, 0.5)), MatrixKernel::Gemm);
+        assert_eq!(MatrixKernel::choose(CpuSimd::Avx512, || (1.0, 0.9)), MatrixKernel::Tile);
+        assert_eq!(MatrixKernel::choose(CpuSimd::Avx512, || (1.0, 1.2)), MatrixKernel::Tile);
+        let expected = match CpuSimd::detect() {
+            CpuSimd::Other => Some(MatrixKernel::Gemm),
+            CpuSimd::Avx2Fma => Some(MatrixKernel::Tile),
+            CpuSimd::Avx512 => None,
+        };
+        if let Some(expected) = expected {
+            assert_eq!(MatrixKernel::chosen(), expected);
+        }
+        if matmul::available() {
+            let (tile, gemm) = MatrixKernel::race();
+            assert!(tile > 0.0 && gemm > 0.0 && tile.is_finite() && gemm.is_finite(), "{tile} {gemm}");
+            println!("race on one core: the tile {:.2} ms, the gemm crate {:.2} ms", tile * 1e3, gemm * 1e3);
         }
     }
 

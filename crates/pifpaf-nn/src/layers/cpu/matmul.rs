@@ -10,16 +10,19 @@
 //! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
 //! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
 //! steps, the tile's rows of the result fetched into the cache meanwhile ([`prefetch`], as
-//! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`fetch`])
+//! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`super::fetch`])
 //! (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly Instantiating
-//! BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA use the `gemm`
-//! crate ([`super::Product`]).
+//! BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA, and those with
+//! AVX-512 where it is faster there, use the `gemm` crate ([`super::MatrixKernel`]).
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
 #[cfg(target_arch = "x86_64")]
 use rayon::prelude::*;
+
+#[cfg(target_arch = "x86_64")]
+use super::fetch;
 
 /// Rows of weights in a register tile.
 const MR: usize = 6;
@@ -117,7 +120,7 @@ pub(super) fn product(
 }
 
 /// [`product`] cut into `tasks`, run over rayon's threads; the rows of `rhs` and of `dst`
-/// fetched ahead ([`fetch`], [`prefetch`]) if `PREFETCH` (always but in a benchmark of them).
+/// fetched ahead ([`super::fetch`], [`prefetch`]) if `PREFETCH` (always but in a benchmark of them).
 fn product_in<const PREFETCH: bool>(
     tasks: Tasks,
     weights: &PackedWeights,
@@ -320,15 +323,6 @@ fn tile(a: &[f32], b: &[f32]) -> [[__m256; 2]; MR] {
 /// Rows of `rhs` between the one being packed and the one fetched meanwhile.
 const PACK_AHEAD: usize = 4;
 
-/// Fetches `values` into the L1 cache, a cache line (16 values) at a time.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn fetch(values: &[f32]) {
-    for line in values.chunks(16) {
-        _mm_prefetch::<_MM_HINT_T0>(line.as_ptr().cast::<i8>());
-    }
-}
-
 /// Fetches the `height` rows of `width` values at row `i0`, column `c0` of `dst` into the L1
 /// cache while the tile for them is summed: rows of the destination lie a plane apart, where
 /// the hardware's prefetchers do not follow, and [`store`] would wait for each of them (the
@@ -511,7 +505,7 @@ mod tests {
     /// A benchmark, not a test (`cargo test -p pifpaf-nn --lib prefetch_speed -- --ignored
     /// --nocapture`, in a release-like build): the 1x1 products of a ShuffleNetV2K16 pass at
     /// 481x641 in the network's order, each reading and writing buffers the previous ones have
-    /// pushed out of the caches, with and without [`fetch`] and [`prefetch`], alternated 22
+    /// pushed out of the caches, with and without [`super::fetch`] and [`prefetch`], alternated 22
     /// times; prints
     /// both medians and the paired ratio's median and quartiles.
     #[test]
