@@ -526,13 +526,13 @@ impl Pointwise {
 /// does not fetch the rows ahead. With AVX-512 the `gemm` crate runs 16 lanes wide and the
 /// tile 8, and what that is worth depends on the CPU: twice the throughput with two 512-bit FMA
 /// units (most Xeons since Skylake), about none with one, or where a 512-bit instruction runs
-/// as two 256-bit halves (AMD's Zen 4). So there the two race on one product of
-/// ShuffleNetV2K16's size ([`MatrixKernel::race`]), and the `gemm` crate runs where it wins
-/// by [`RACE_MARGIN`].
+/// as two 256-bit halves (AMD's Zen 4). So there the two race on one core, on one product of
+/// the shape of ShuffleNetV2K16's stage 3, and the `gemm` crate runs where it takes at most
+/// 85% of the tile's time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MatrixKernel {
-    /// The AVX2 + FMA register tile of [`matmul`]: bias, ReLU and residual stored with each
-    /// tile.
+    /// pifpaf's AVX2 + FMA register tile (the `matmul` module): bias, ReLU and residual
+    /// stored with each tile.
     Tile,
     /// The `gemm` crate (its AVX-512, AVX2 or SSE kernels, whichever the CPU has), then one
     /// pass for the bias and ReLU.
