@@ -7,18 +7,17 @@
 //! output, say — its bias, ReLU and any residual applied as each tile of it is stored (on
 //! AVX2 + FMA, with the weights packed at load, `matmul`; elsewhere, and on AVX-512 where it
 //! is faster, the `gemm` crate, which burn-flex also uses, then one pass for the bias and ReLU:
-//! [`MatrixKernel`]); a depth-wise convolution copies
-//! each plane with its padding (split into row and column phases for a stride), then sums the
-//! kernel taps of chunks of the flattened output plane in registers, starting at the bias, and
-//! applies ReLU on the way out; any other convolution (groups 1: ResNet's 3x3 and strided
-//! ones, the input blocks' 7x7 and 3x3) copies its planes the same way, gathers the taps of a
-//! band of output rows as contiguous runs (an im2col without index arithmetic) and makes the
-//! band one matrix product written straight to the output planes, where burn-flex's
-//! convolution builds the whole im2col matrix and copies the result out of it. A residual
-//! block's last convolution adds onto its identity in the same product
-//! ([`CpuConv::apply_residual`]). Buffers are reused from layer to layer and, kept by the
-//! network, from one forward pass to the next ([`Pool`], [`KeptPool`]). SIMD paths are chosen
-//! at run time.
+//! [`MatrixKernel`]); a depth-wise convolution copies each plane with its padding (split into
+//! row and column phases for a stride), then sums the kernel taps of chunks of the flattened
+//! output plane in registers, starting at the bias, and applies ReLU on the way out; any other
+//! convolution (groups 1: ResNet's 3x3 and strided ones, the input blocks' 7x7 and 3x3) copies
+//! its planes the same way, gathers the taps of a band of output rows as contiguous runs (an
+//! im2col without index arithmetic) and makes the band one matrix product written straight to
+//! the output planes, where burn-flex's convolution builds the whole im2col matrix and copies
+//! the result out of it. A residual block's last convolution adds onto its identity in the
+//! same product ([`CpuConv::apply_residual`]). Buffers are reused from layer to layer and, kept
+//! by the network, from one forward pass to the next ([`Pool`], [`KeptPool`]). SIMD paths are
+//! chosen at run time.
 
 use std::sync::{Mutex, TryLockError};
 
