@@ -80,6 +80,42 @@ impl InvertedResidualK {
         Some(out)
     }
 
+    /// [`InvertedResidualK::forward_planes`] in place for a block without `branch1` (not the
+    /// first of its stage), its channels in `order` (logical channel `i` of each image is its
+    /// plane `order[i]`; `None`: in order): the first 1x1 convolution reads the second half's
+    /// planes, the last writes its result over them, the pass-through half stays where it is,
+    /// and the channel shuffle is only the new order, returned: `new[2i] = order[i]`,
+    /// `new[2i + 1] = order[c / 2 + i]`. `None`, and `x` untouched, where the block is not of
+    /// that form or its 1x1 convolutions do not run between planes
+    /// ([`CpuConv::applies_between_planes`](crate::layers::CpuConv::applies_between_planes)).
+    pub fn forward_in_place(&self, x: &mut Planes, order: Option<&[usize]>, pool: &mut Pool) -> Option<Vec<usize>> {
+        let units = cpu_chain(&self.branch2)?;
+        let [n, c, h, w] = x.shape;
+        let half = c / 2;
+        let (first, last) = (units.first()?, units.last()?);
+        let in_place = self.branch1.is_empty()
+            && c == 2 * half
+            && units.len() >= 2
+            && first.applies_between_planes()
+            && last.applies_between_planes()
+            && last.channels_out() == half
+            && chain_size(&self.branch2, (h, w)) == (h, w);
+        if !in_place {
+            return None;
+        }
+        let order: Vec<usize> = order.map_or_else(|| (0..c).collect(), <[usize]>::to_vec);
+        let mut current = pool.planes([n, first.channels_out(), h, w]);
+        first.apply_planes(x, &order[half..], &mut current, &dense(first.channels_out()));
+        for unit in &units[1..units.len() - 1] {
+            let mut next = pool.planes([n, unit.channels_out(), h, w]);
+            unit.apply(&current, Channels { first: 0, channels: current.shape[1] }, &mut next, Placement::DENSE);
+            pool.recycle(std::mem::replace(&mut current, next));
+        }
+        last.apply_planes(&current, &dense(current.shape[1]), x, &order[half..]);
+        pool.recycle(current);
+        Some((0..c).map(|i| if i % 2 == 0 { order[i / 2] } else { order[half + i / 2] }).collect())
+    }
+
     /// The output channels for `channels` in, if the branches fit together (their outputs
     /// have equal channels, and equal sizes for every input size up to 256).
     fn output_channels(&self, channels: usize) -> Option<usize> {
@@ -110,6 +146,31 @@ impl InvertedResidualK {
         }
         Ok(Self { branch1, branch2 })
     }
+}
+
+/// The planes `0..count`, in order: a channel order that is no order.
+fn dense(count: usize) -> Vec<usize> {
+    (0..count).collect()
+}
+
+/// Each image's planes of `x` in `order` (its plane `i` becomes its plane `order[i]`), `x`'s
+/// buffer handed back to `pool`.
+fn gathered(x: Planes, order: &[usize], pool: &mut Pool) -> Planes {
+    let [n, c, h, w] = x.shape;
+    let plane = h * w;
+    let mut out = pool.planes([n, c, h, w]);
+    crate::profile::layer(
+        || "channel order (gathering copy)".into(),
+        0.0,
+        || {
+            out.data.par_chunks_mut(plane.max(1)).enumerate().for_each(|(index, to)| {
+                let (image, channel) = (index / c, index % c);
+                to.copy_from_slice(&x.data[(image * c + order[channel]) * plane..][..plane]);
+            })
+        },
+    );
+    pool.recycle(x);
+    out
 }
 
 /// The ShuffleNetV2K base network.
@@ -148,13 +209,38 @@ impl ShuffleNetV2K {
     }
 
     /// The blocks and `conv5` on [`Planes`] (see [`ShuffleNetV2K::runs_on_planes`]), their
-    /// buffers from `pool`.
+    /// buffers from `pool`. The blocks after the first of a stage run in place, the channel
+    /// shuffle kept as an order of planes ([`InvertedResidualK::forward_in_place`]); the first
+    /// block of the next stage gets its input gathered into that order, and `conv5` reads
+    /// through it. For ShuffleNetV2K16 that is two copies a pass where the pass-through halves
+    /// were thirteen (at 481x641, 3–4 ms of copies instead of 7–9).
     fn forward_blocks(&self, x: Planes, pool: &mut Pool) -> Planes {
-        let planes = self.blocks().fold(x, |x, block| {
-            let out = block.forward_planes(&x, pool).expect("runs_on_planes: every block has CPU kernels");
-            pool.recycle(x);
-            out
-        });
+        let mut planes = x;
+        let mut order: Option<Vec<usize>> = None;
+        for block in self.blocks() {
+            if let Some(next) = block.forward_in_place(&mut planes, order.as_deref(), pool) {
+                order = Some(next);
+                continue;
+            }
+            if let Some(order) = order.take() {
+                planes = gathered(planes, &order, pool);
+            }
+            let out = block.forward_planes(&planes, pool).expect("runs_on_planes: every block has CPU kernels");
+            pool.recycle(std::mem::replace(&mut planes, out));
+        }
+        // `conv5` reads through the last stage's order
+        if let (Some(order), Some([conv5])) = (&order, cpu_chain(&self.conv5).as_deref())
+            && conv5.applies_between_planes()
+        {
+            let [n, _, h, w] = planes.shape;
+            let mut out = pool.planes([n, conv5.channels_out(), h, w]);
+            conv5.apply_planes(&planes, order, &mut out, &dense(conv5.channels_out()));
+            pool.recycle(planes);
+            return out;
+        }
+        if let Some(order) = order.take() {
+            planes = gathered(planes, &order, pool);
+        }
         match cpu_chain(&self.conv5) {
             Some(conv5) if !conv5.is_empty() => {
                 let [n, c, h, w] = planes.shape;

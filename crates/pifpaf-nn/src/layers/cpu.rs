@@ -1,23 +1,22 @@
 //! Convolutions with folded BatchNorm for inference on the CPU, on plain buffers of planes.
 //!
-//! burn-flex runs a 1x1 convolution as a matrix product into a zeroed buffer, then adds the
-//! bias, then applies ReLU into a new tensor, and ShuffleNetV2K's concatenations and channel
-//! shuffles copy every feature map once more. Here a 1x1 convolution is one matrix product
-//! written straight to where its channels belong — every other plane of a shuffled block
-//! output, say — its bias, ReLU and any residual applied as each tile of it is stored (on
-//! AVX2 + FMA, with the weights packed at load, `matmul`; elsewhere, and on AVX-512 where it
-//! is faster, the `gemm` crate, which burn-flex also uses, then one pass for the bias and ReLU:
-//! [`MatrixKernel`]); a depth-wise convolution copies each plane with its padding (split into
-//! row and column phases for a stride), then sums the kernel taps of chunks of the flattened
-//! output plane in registers, starting at the bias, and applies ReLU on the way out; any other
-//! convolution (groups 1: ResNet's 3x3 and strided ones, the input blocks' 7x7 and 3x3) copies
-//! its planes the same way, gathers the taps of a band of output rows as contiguous runs (an
-//! im2col without index arithmetic) and makes the band one matrix product written straight to
-//! the output planes, where burn-flex's convolution builds the whole im2col matrix and copies
-//! the result out of it. A residual block's last convolution adds onto its identity in the
-//! same product ([`CpuConv::apply_residual`]). Buffers are reused from layer to layer and, kept
-//! by the network, from one forward pass to the next ([`Pool`], [`KeptPool`]). SIMD paths are
-//! chosen at run time.
+//! burn-flex runs a 1x1 convolution as a matrix product into a zeroed buffer, then adds the bias,
+//! then applies ReLU into a new tensor, and ShuffleNetV2K's concatenations and channel shuffles
+//! copy every feature map once more. Here a 1x1 convolution is one matrix product written straight
+//! to where its channels belong — every other plane of a shuffled block output, or, on the tile,
+//! planes in any order ([`CpuConv::apply_planes`]) — its bias, ReLU and any residual applied as
+//! each tile of it is stored (on AVX2 + FMA, with the weights packed at load, `matmul`; elsewhere,
+//! and on AVX-512 where it is faster, the `gemm` crate, which burn-flex also uses, then one pass
+//! for the bias and ReLU: [`MatrixKernel`]); a depth-wise convolution copies each plane with its
+//! padding (split into row and column phases for a stride), then sums the kernel taps of chunks of
+//! the flattened output plane in registers, starting at the bias, and applies ReLU on the way out;
+//! any other convolution (groups 1: ResNet's 3x3 and strided ones, the input blocks' 7x7 and 3x3)
+//! copies its planes the same way, gathers the taps of a band of output rows as contiguous runs (an
+//! im2col without index arithmetic) and makes the band one matrix product written straight to the
+//! output planes, where burn-flex's convolution builds the whole im2col matrix and copies the
+//! result out of it. A residual block's last convolution adds onto its identity in the same product
+//! ([`CpuConv::apply_residual`]). Buffers are reused from layer to layer and, kept by the network,
+//! from one forward pass to the next ([`Pool`], [`KeptPool`]). SIMD paths are chosen at run time.
 
 use std::sync::{Mutex, TryLockError};
 
@@ -401,6 +400,47 @@ impl CpuConv {
     /// Whether [`CpuConv::apply_residual`] runs this convolution (1x1 and dense ones).
     pub fn adds_residuals(&self) -> bool {
         !matches!(self, Self::Depthwise(_))
+    }
+
+    /// Whether [`CpuConv::apply_planes`] runs this convolution: a 1x1 one on the AVX2 + FMA
+    /// tile, whose product reads and writes its rows wherever they lie (the `gemm` crate's
+    /// needs them a stride apart).
+    pub fn applies_between_planes(&self) -> bool {
+        matches!(self, Self::Pointwise(Pointwise { weight: Weights::Packed(_), .. }))
+    }
+
+    /// A 1x1 convolution of each image's planes `from` of `input`, in that order, written over
+    /// its planes `to` of `output`, the other planes left as they are: a channel order kept as a
+    /// table of planes instead of copies (ShuffleNetV2K's channel shuffle).
+    ///
+    /// # Panics
+    /// Where [`CpuConv::applies_between_planes`] is false, `from` and `to` do not have the
+    /// weights' counts, a plane is out of range, or `to` names one twice.
+    pub fn apply_planes(&self, input: &Planes, from: &[usize], output: &mut Planes, to: &[usize]) {
+        let Self::Pointwise(Pointwise { weight: Weights::Packed(packed), bias, relu }) = self else {
+            panic!("apply_planes on a convolution that is not a 1x1 one on the tile");
+        };
+        let ([n, c_in, h, w], [_, c_out, ..]) = (input.shape, output.shape);
+        let (m, k) = packed.shape();
+        assert!(from.len() == k && to.len() == m, "1x1 weights for {k} -> {m} channels");
+        assert!(output.shape == [n, c_out, h, w], "1x1 planes of one size");
+        assert!(from.iter().all(|&c| c < c_in) && to.iter().all(|&c| c < c_out), "planes in range");
+        let plane = h * w;
+        let flops = 2.0 * (n * m * k * plane) as f64;
+        profile::layer(
+            || self.kind(),
+            flops,
+            || {
+                let epilogue = matmul::Epilogue { bias, residual: false, relu: *relu };
+                for image in 0..n {
+                    let from: Vec<usize> = from.iter().map(|c| image * c_in + c).collect();
+                    let to: Vec<usize> = to.iter().map(|c| image * c_out + c).collect();
+                    let rhs = (&input.data[..], matmul::Rows { stride: plane, table: Some(&from) });
+                    let dst = (&mut output.data[..], matmul::Rows { stride: plane, table: Some(&to) });
+                    matmul::product_rows(packed, rhs, plane, dst, epilogue);
+                }
+            },
+        );
     }
 
     /// A residual block's end, `relu(output + conv(input))` (torchvision's `relu(out +
@@ -1105,6 +1145,66 @@ mod tests {
             let (tile, gemm) = MatrixKernel::race();
             assert!(tile > 0.0 && gemm > 0.0 && tile.is_finite() && gemm.is_finite(), "{tile} {gemm}");
             println!("race on one core: the tile {:.2} ms, the gemm crate {:.2} ms", tile * 1e3, gemm * 1e3);
+        }
+    }
+
+    /// A 1x1 convolution between planes in any order (`CpuConv::apply_planes`) gives the sums
+    /// of the planes it names, image by image, and leaves the other planes alone; only the
+    /// tile runs it.
+    #[test]
+    fn pointwise_between_planes_in_any_order_gives_the_sums() {
+        let (n, m, k, h, w) = (2, 13, 70, 5, 9);
+        let plane = h * w;
+        let weight: Vec<f32> = (0..m * k).map(|i| value(i * 31 + 5)).collect();
+        let bias: Vec<f32> = (0..m).map(|i| value(i * 7 + 3)).collect();
+        let row_major = CpuConv::Pointwise(Pointwise {
+            weight: Weights::RowMajor { values: weight.clone(), m, k },
+            bias: bias.clone(),
+            relu: true,
+        });
+        assert!(!row_major.applies_between_planes());
+        if !matmul::available() {
+            return;
+        }
+        let conv = CpuConv::Pointwise(Pointwise {
+            weight: Weights::Packed(matmul::PackedWeights::new(&weight, m, k)),
+            bias: bias.clone(),
+            relu: true,
+        });
+        assert!(conv.applies_between_planes());
+        // k planes read from each image's 2k in a shuffled order, m written into its 3m
+        let from: Vec<usize> = (0..k).map(|i| (i * 37 + 11) % (2 * k)).collect();
+        let to: Vec<usize> = (0..m).map(|i| (i * 7 + 5) % (3 * m)).collect();
+        assert!(from.iter().collect::<std::collections::HashSet<_>>().len() == k);
+        assert!(to.iter().collect::<std::collections::HashSet<_>>().len() == m);
+        let input =
+            Planes { data: (0..n * 2 * k * plane).map(|i| value(i * 13 + 1)).collect(), shape: [n, 2 * k, h, w] };
+        let initial: Vec<f32> = (0..n * 3 * m * plane).map(|i| value(i * 17 + 11)).collect();
+        let mut output = Planes { data: initial.clone(), shape: [n, 3 * m, h, w] };
+        conv.apply_planes(&input, &from, &mut output, &to);
+        for image in 0..n {
+            for o in 0..3 * m {
+                let at = (image * 3 * m + o) * plane;
+                let got = &output.data[at..][..plane];
+                match to.iter().position(|&t| t == o) {
+                    None => assert_eq!(got, &initial[at..][..plane], "image {image}, plane {o} untouched"),
+                    Some(i) => {
+                        for (j, &g) in got.iter().enumerate() {
+                            let sum: f64 = (0..k)
+                                .map(|p| {
+                                    let x = input.data[(image * 2 * k + from[p]) * plane + j];
+                                    f64::from(weight[i * k + p]) * f64::from(x)
+                                })
+                                .sum();
+                            let expected = (sum + f64::from(bias[i])).max(0.0);
+                            assert!(
+                                (f64::from(g) - expected).abs() < 1e-4,
+                                "image {image}, row {i} -> plane {o} [{j}]: {g} vs {expected}"
+                            );
+                        }
+                    }
+                }
+            }
         }
     }
 

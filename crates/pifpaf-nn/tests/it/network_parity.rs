@@ -208,3 +208,32 @@ fn a_network_folded_for_the_cpu_keeps_its_weights_once() {
     // the heads' 1x1 convolutions to 340 and 684 channels from 1392: 1.43 million
     assert!(all > 9_000_000 && burn < 1_500_000, "burn holds {burn} of {all} parameters");
 }
+
+/// On the CPU, a batch of two images gives each image's fields as it alone does: the blocks
+/// that run in place between planes (ShuffleNetV2K's channel shuffle kept as an order) keep
+/// each image's planes apart.
+#[test]
+fn a_batch_on_the_cpu_gives_each_images_fields() {
+    let dir = fixtures().join("shufflenetv2k16");
+    let device = DeviceName::Cpu.device().unwrap();
+    let network = Network::from_checkpoint(&dir.join("shufflenetv2k16.pkl"), &device, LoadOptions::default()).unwrap();
+    let input = read(&dir.join("input.npy"));
+    let shape: [usize; 4] = input.shape().try_into().unwrap();
+    let first = Tensor::<4>::from_data(TensorData::new(input.iter().copied().collect(), shape), &device);
+    let second = first.clone().flip([3]).mul_scalar(0.5);
+    let alone: Vec<Vec<Vec<f32>>> = [first.clone(), second.clone()]
+        .into_iter()
+        .map(|x| {
+            network.shell.forward(x).into_iter().map(|out| out.into_data().try_into_vec::<f32>().unwrap()).collect()
+        })
+        .collect();
+    let batch = network.shell.forward(Tensor::cat(vec![first, second], 0));
+    for (head, out) in batch.into_iter().enumerate() {
+        let values = out.into_data().try_into_vec::<f32>().unwrap();
+        let (a, b) = values.split_at(values.len() / 2);
+        for (image, (ours, alone)) in [a, b].into_iter().zip([&alone[0][head], &alone[1][head]]).enumerate() {
+            let diff = max_diff(ours.iter().map(|&v| f64::from(v)), alone.iter().map(|&v| f64::from(v)));
+            assert!(ours.len() == alone.len() && diff <= 1e-5, "head {head}, image {image}: max |diff| {diff}");
+        }
+    }
+}

@@ -102,6 +102,47 @@ pub(super) struct Epilogue<'a> {
     pub relu: bool,
 }
 
+/// Where the rows of a matrix lie in a buffer: row `i` at `i * stride`, or, with a `table`, at
+/// `table[i] * stride` (the planes of a channel order).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Rows<'a> {
+    pub stride: usize,
+    pub table: Option<&'a [usize]>,
+}
+
+impl Rows<'_> {
+    /// Rows `stride` apart.
+    pub(super) fn strided(stride: usize) -> Self {
+        Self { stride, table: None }
+    }
+
+    /// Where row `i` starts.
+    #[inline]
+    pub(super) fn start(&self, i: usize) -> usize {
+        self.table.map_or(i, |table| table[i]) * self.stride
+    }
+
+    /// The end of the furthest of `count` rows of `len` values, checking that a table names no
+    /// row twice: the tasks of a product write disjoint rows of `dst`, and a table of rows of
+    /// `rhs` is a channel order, which names each plane once.
+    fn extent(&self, count: usize, len: usize) -> usize {
+        if count == 0 {
+            return 0;
+        }
+        match self.table {
+            None => (count - 1) * self.stride + len,
+            Some(table) => {
+                let table = &table[..count];
+                let mut seen = vec![false; table.iter().max().map_or(0, |&r| r + 1)];
+                for &row in table {
+                    assert!(!std::mem::replace(&mut seen[row], true), "row {row} twice in a row table");
+                }
+                seen.len().saturating_sub(1) * self.stride + len
+            }
+        }
+    }
+}
+
 /// `dst[i][j] (+)= sum_p weights[i][p] * rhs[p][j] + bias[i]`, then ReLU, for the `m` rows of
 /// `dst` (`row_stride` apart, `n` values each) and `rhs`'s `k` rows of `n` values.
 ///
@@ -115,8 +156,19 @@ pub(super) fn product(
     row_stride: usize,
     epilogue: Epilogue,
 ) {
+    product_rows(weights, (rhs, Rows::strided(n)), n, (dst, Rows::strided(row_stride)), epilogue);
+}
+
+/// [`product`] with the rows of `rhs` and of `dst` where [`Rows`] put them.
+pub(super) fn product_rows(
+    weights: &PackedWeights,
+    rhs: (&[f32], Rows),
+    n: usize,
+    dst: (&mut [f32], Rows),
+    epilogue: Epilogue,
+) {
     let tasks = Tasks::new(weights.m, n, rayon::current_num_threads());
-    product_in::<true>(tasks, weights, rhs, n, dst, row_stride, epilogue);
+    product_in::<true>(tasks, weights, rhs, n, dst, epilogue);
 }
 
 /// [`product`] cut into `tasks`, run over rayon's threads; the rows of `rhs` and of `dst`
@@ -124,23 +176,22 @@ pub(super) fn product(
 fn product_in<const PREFETCH: bool>(
     tasks: Tasks,
     weights: &PackedWeights,
-    rhs: &[f32],
+    (rhs, rhs_rows): (&[f32], Rows),
     n: usize,
-    dst: &mut [f32],
-    row_stride: usize,
+    (dst, dst_rows): (&mut [f32], Rows),
     epilogue: Epilogue,
 ) {
     let (m, k) = (weights.m, weights.k);
     assert!(available(), "the AVX2 + FMA matrix product on a CPU without them");
-    assert_eq!(rhs.len(), k * n);
     assert_eq!(epilogue.bias.len(), m);
     if m == 0 || n == 0 {
         return;
     }
-    assert!(row_stride >= n && dst.len() >= row_stride * (m - 1) + n);
+    assert!(rhs_rows.stride >= n && rhs.len() >= rhs_rows.extent(k, n));
+    assert!(dst_rows.stride >= n && dst.len() >= dst_rows.extent(m, n));
     #[cfg(target_arch = "x86_64")]
     {
-        let dst = Destination { ptr: dst.as_mut_ptr(), row_stride };
+        let dst = Destination { ptr: dst.as_mut_ptr(), rows: dst_rows };
         let kc = k.div_ceil(k.div_ceil(KC).max(1));
         (0..tasks.count()).into_par_iter().for_each(|task| {
             let (columns, rows) = tasks.task(task, n);
@@ -150,7 +201,7 @@ fn product_in<const PREFETCH: bool>(
                 }
                 // SAFETY: AVX2 and FMA are available (asserted above); the task writes only its
                 // own columns of its own rows of `dst`, which holds them (checked above).
-                unsafe { column_block::<PREFETCH>(weights, rhs, n, columns, rows, kc, packed, dst, epilogue) }
+                unsafe { column_block::<PREFETCH>(weights, (rhs, rhs_rows), columns, rows, kc, packed, dst, epilogue) }
             });
         });
     }
@@ -216,16 +267,16 @@ thread_local! {
 /// rows.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
-struct Destination {
+struct Destination<'a> {
     ptr: *mut f32,
-    row_stride: usize,
+    rows: Rows<'a>,
 }
 
 // SAFETY: the tasks of one product write disjoint tiles of the destination.
 #[cfg(target_arch = "x86_64")]
-unsafe impl Send for Destination {}
+unsafe impl Send for Destination<'_> {}
 #[cfg(target_arch = "x86_64")]
-unsafe impl Sync for Destination {}
+unsafe impl Sync for Destination<'_> {}
 
 /// One block of `nc` columns from `j0` in the rows of the weights' row panels `rows`: `rhs`
 /// packed `block_k` rows at a time into `packed` (`block_k x nc` values at least; what it holds
@@ -238,8 +289,7 @@ unsafe impl Sync for Destination {}
 #[target_feature(enable = "avx2,fma")]
 unsafe fn column_block<const PREFETCH: bool>(
     weights: &PackedWeights,
-    rhs: &[f32],
-    n: usize,
+    (rhs, rhs_rows): (&[f32], Rows),
     (j0, nc): (usize, usize),
     rows: std::ops::Range<usize>,
     block_k: usize,
@@ -257,11 +307,11 @@ unsafe fn column_block<const PREFETCH: bool>(
         // row by row, each row's columns read as one run while a row [`PACK_AHEAD`] rows on
         // is fetched (rows lie a plane apart, where the hardware's prefetchers do not follow)
         let full = nc / NR;
-        for (p, rhs_row) in rhs.chunks_exact(n).skip(p0).take(kc).enumerate() {
+        for p in 0..kc {
             if PREFETCH && p + PACK_AHEAD < kc {
-                fetch(&rhs[(p0 + p + PACK_AHEAD) * n + j0..][..nc]);
+                fetch(&rhs[rhs_rows.start(p0 + p + PACK_AHEAD) + j0..][..nc]);
             }
-            let source = &rhs_row[j0..j0 + nc];
+            let source = &rhs[rhs_rows.start(p0 + p) + j0..][..nc];
             for (q, values) in source.chunks_exact(NR).enumerate() {
                 // (copies of a known length: two vector moves, not a call to memcpy)
                 let row: &mut [f32; NR] = (&mut packed[(q * block_k + p) * NR..][..NR]).try_into().expect("NR");
@@ -336,7 +386,7 @@ unsafe fn prefetch(dst: Destination, i0: usize, c0: usize, height: usize, width:
     for i in i0..i0 + height {
         // SAFETY: the row's first and last values are in `dst` (the caller's promise)
         let (first, last) = unsafe {
-            let first = dst.ptr.add(i * dst.row_stride + c0);
+            let first = dst.ptr.add(dst.rows.start(i) + c0);
             (first.cast::<i8>(), first.add(width - 1).cast::<i8>())
         };
         _mm_prefetch::<_MM_HINT_T0>(first);
@@ -370,7 +420,7 @@ unsafe fn store(
         for (r, &[mut v0, mut v1]) in tile.iter().enumerate().take(height) {
             let i = i0 + r;
             // SAFETY: row i's columns c0..c0 + 16 are in `dst` (the caller's promise)
-            let out = unsafe { dst.ptr.add(i * dst.row_stride + c0) };
+            let out = unsafe { dst.ptr.add(dst.rows.start(i) + c0) };
             if accumulate {
                 // SAFETY: as above
                 unsafe {
@@ -397,7 +447,7 @@ unsafe fn store(
     for (r, row) in tile.iter().enumerate().take(height) {
         let i = i0 + r;
         // SAFETY: row i's columns c0..c0 + width are in `dst` (the caller's promise)
-        let out = unsafe { std::slice::from_raw_parts_mut(dst.ptr.add(i * dst.row_stride + c0), width) };
+        let out = unsafe { std::slice::from_raw_parts_mut(dst.ptr.add(dst.rows.start(i) + c0), width) };
         let mut values = [0.0f32; NR];
         // SAFETY: `values` holds 16 values
         unsafe {
@@ -477,7 +527,14 @@ mod tests {
                 for (side, tasks) in [plain, grouped].into_iter().enumerate() {
                     let start = std::time::Instant::now();
                     for _ in 0..repeat {
-                        product_in::<true>(tasks, &weights, &rhs, n, &mut dst, n, epilogue);
+                        product_in::<true>(
+                            tasks,
+                            &weights,
+                            (&rhs, Rows::strided(n)),
+                            n,
+                            (&mut dst, Rows::strided(n)),
+                            epilogue,
+                        );
                     }
                     if round >= 2 {
                         seconds[side].push(start.elapsed().as_secs_f64() / repeat as f64);
@@ -545,8 +602,22 @@ mod tests {
                     let epilogue = Epilogue { bias: &bias[..m], residual: false, relu: true };
                     let tasks = Tasks::new(m, n, rayon::current_num_threads());
                     match prefetch {
-                        true => product_in::<true>(tasks, weights, rhs, n, dst, stride * n, epilogue),
-                        false => product_in::<false>(tasks, weights, rhs, n, dst, stride * n, epilogue),
+                        true => product_in::<true>(
+                            tasks,
+                            weights,
+                            (rhs, Rows::strided(n)),
+                            n,
+                            (dst, Rows::strided(stride * n)),
+                            epilogue,
+                        ),
+                        false => product_in::<false>(
+                            tasks,
+                            weights,
+                            (rhs, Rows::strided(n)),
+                            n,
+                            (dst, Rows::strided(stride * n)),
+                            epilogue,
+                        ),
                     }
                 }
             }
