@@ -326,7 +326,7 @@ mod tests {
                 (0..n * channels * h * w).map(|i| ((i * 7919 % 1001) as f32 - 500.0) / 20.0).collect();
             // (in the middle raw plane of the first field's spread, which no crop removes)
             values[(upsample * upsample / 2) * h * w + w + 1] = f32::NAN;
-            let raw = Planes { data: values, shape: [n, channels, h, w] };
+            let raw = Planes { data: values.into(), shape: [n, channels, h, w] };
             let (ours, shape) = eval_fields(&raw, layout, upsample);
             let theirs = head.eval_layout(head.shuffle(raw.clone().into_tensor(&Device::flex())));
             assert_eq!(theirs.dims(), shape);

@@ -214,8 +214,16 @@ impl ShuffleNetV2K {
     /// block of the next stage gets its input gathered into that order, and `conv5` reads
     /// through it. For ShuffleNetV2K16 that is two copies a pass where the pass-through halves
     /// were thirteen (at 481x641, 3–4 ms of copies instead of 7–9).
+    ///
+    /// The output leaves the pool (in a tensor) and `x` enters it: the output gets a buffer of
+    /// its own size and `x`'s is not kept, so that the pool holds the same buffers from pass
+    /// to pass and a stream of one image size zeroes none of them (a pool buffer leaving with
+    /// the output had one buffer grown and zeroed again each pass, 5 million values at
+    /// 481x641).
     fn forward_blocks(&self, x: Planes, pool: &mut Pool) -> Planes {
         let mut planes = x;
+        // whether `planes` is a pool buffer (not `x`'s)
+        let mut pooled = false;
         let mut order: Option<Vec<usize>> = None;
         for block in self.blocks() {
             if let Some(next) = block.forward_in_place(&mut planes, order.as_deref(), pool) {
@@ -226,14 +234,17 @@ impl ShuffleNetV2K {
                 planes = gathered(planes, &order, pool);
             }
             let out = block.forward_planes(&planes, pool).expect("runs_on_planes: every block has CPU kernels");
-            pool.recycle(std::mem::replace(&mut planes, out));
+            let done = std::mem::replace(&mut planes, out);
+            if std::mem::replace(&mut pooled, true) {
+                pool.recycle(done);
+            }
         }
         // `conv5` reads through the last stage's order
         if let (Some(order), Some([conv5])) = (&order, cpu_chain(&self.conv5).as_deref())
             && conv5.applies_between_planes()
         {
             let [n, _, h, w] = planes.shape;
-            let mut out = pool.planes([n, conv5.channels_out(), h, w]);
+            let mut out = Planes::for_output([n, conv5.channels_out(), h, w]);
             conv5.apply_planes(&planes, order, &mut out, &dense(conv5.channels_out()));
             pool.recycle(planes);
             return out;
@@ -245,7 +256,7 @@ impl ShuffleNetV2K {
             Some(conv5) if !conv5.is_empty() => {
                 let [n, c, h, w] = planes.shape;
                 let out_channels = conv5.last().map_or(c, |unit| unit.channels_out());
-                let mut out = pool.planes([n, out_channels, h, w]);
+                let mut out = Planes::for_output([n, out_channels, h, w]);
                 apply_chain(&conv5, &planes, Channels { first: 0, channels: c }, &mut out, Placement::DENSE, pool);
                 pool.recycle(planes);
                 out

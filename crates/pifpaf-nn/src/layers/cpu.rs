@@ -33,7 +33,7 @@ mod matmul;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Planes {
     /// `batch * channels * height * width` values.
-    pub data: Vec<f32>,
+    pub data: Values,
     /// `[batch, channels, height, width]`.
     pub shape: [usize; 4],
 }
@@ -47,7 +47,7 @@ impl Planes {
             || {
                 let shape = x.dims();
                 let data = x.into_data().try_into_vec::<f32>().expect("the network's tensors are f32");
-                Self { data, shape }
+                Self { data: data.into(), shape }
             },
         )
     }
@@ -57,13 +57,13 @@ impl Planes {
         profile::layer(
             || "tensors to planes and back".into(),
             0.0,
-            || Tensor::from_data(TensorData::new(self.data, self.shape), device),
+            || Tensor::from_data(TensorData::new(self.data.into_vec(), self.shape), device),
         )
     }
 
     /// Planes of `shape` whose values are all about to be written.
     pub(crate) fn for_output(shape: [usize; 4]) -> Self {
-        Self { data: vec![0.0; shape.iter().product()], shape }
+        Self { data: vec![0.0; shape.iter().product()].into(), shape }
     }
 
     fn plane(&self) -> usize {
@@ -71,10 +71,81 @@ impl Planes {
     }
 }
 
+/// The values of a [`Planes`] buffer: the first `len` of a run of written values that may be
+/// longer, the rest kept for a later, longer use. A `Vec` cut to a shorter length forgets what
+/// its memory held past it and would be zeroed again to grow back; a [`Pool`] that hands one
+/// buffer to layers of several sizes (ShuffleNetV2K16 at 481x641: 27 million values a pass,
+/// 6–8 ms on one thread) then zeroes only memory that was never written.
+#[derive(Debug, Clone, Default)]
+pub struct Values {
+    /// Every value written so far (its length is how far the buffer was ever used).
+    written: Vec<f32>,
+    len: usize,
+}
+
+impl Values {
+    /// The `len` values, as a `Vec`.
+    pub fn into_vec(self) -> Vec<f32> {
+        let mut values = self.written;
+        values.truncate(self.len);
+        values
+    }
+
+    /// The buffer as `len` values: those past what it held before zeroed.
+    fn resized(mut self, len: usize) -> Self {
+        if self.written.len() < len {
+            self.written.resize(len, 0.0);
+        }
+        self.len = len;
+        self
+    }
+
+    /// How many values the buffer holds without zeroing any.
+    fn written(&self) -> usize {
+        self.written.len()
+    }
+
+    fn capacity(&self) -> usize {
+        self.written.capacity()
+    }
+}
+
+impl From<Vec<f32>> for Values {
+    fn from(values: Vec<f32>) -> Self {
+        Self { len: values.len(), written: values }
+    }
+}
+
+impl FromIterator<f32> for Values {
+    fn from_iter<I: IntoIterator<Item = f32>>(values: I) -> Self {
+        Vec::from_iter(values).into()
+    }
+}
+
+impl std::ops::Deref for Values {
+    type Target = [f32];
+
+    fn deref(&self) -> &[f32] {
+        &self.written[..self.len]
+    }
+}
+
+impl std::ops::DerefMut for Values {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        &mut self.written[..self.len]
+    }
+}
+
+impl PartialEq for Values {
+    fn eq(&self, other: &Self) -> bool {
+        **self == **other
+    }
+}
+
 /// Buffers of finished layers, reused without clearing for the next ones: every value of a
 /// layer's output is written before anything reads it, so zeroing fresh memory would be wasted.
 #[derive(Debug, Default)]
-pub struct Pool(Vec<Vec<f32>>);
+pub struct Pool(Vec<Values>);
 
 /// The most buffers a [`Pool`] keeps: more than a forward pass has finished at once (the
 /// smallest go first).
@@ -84,19 +155,20 @@ impl Pool {
     /// Planes of `shape` (of arbitrary values) for a layer to write.
     pub fn planes(&mut self, shape: [usize; 4]) -> Planes {
         let len = shape.iter().product();
-        // a buffer of that length (nothing to fill), else the smallest that is large enough,
-        // else the largest
+        // the smallest buffer that holds that many values already (nothing to zero), else the
+        // smallest that is large enough, else the largest
         let best = (0..self.0.len()).min_by_key(|&i| {
             let buffer = &self.0[i];
-            match (buffer.len() == len, buffer.capacity() >= len) {
-                (true, _) => (0, 0),
-                (false, true) => (1, buffer.capacity()),
-                (false, false) => (2, usize::MAX - buffer.capacity()),
+            if buffer.written() >= len {
+                (0, buffer.written())
+            } else if buffer.capacity() >= len {
+                (1, buffer.capacity())
+            } else {
+                (2, usize::MAX - buffer.capacity())
             }
         });
-        let mut data = best.map(|i| self.0.swap_remove(i)).unwrap_or_default();
-        data.resize(len, 0.0);
-        Planes { data, shape }
+        let data = best.map(|i| self.0.swap_remove(i)).unwrap_or_default();
+        Planes { data: data.resized(len), shape }
     }
 
     /// Hands `planes`' buffer back for reuse.
@@ -1072,6 +1144,27 @@ mod tests {
         assert!(pool.0.iter().all(|buffer| buffer.capacity() > POOL_BUFFERS), "the largest are kept");
     }
 
+    /// A buffer handed to a shorter use and then a longer one again keeps what the first use
+    /// wrote (it is not zeroed again), and only memory never written comes zeroed.
+    #[test]
+    fn pools_zero_only_memory_never_written() {
+        let mut pool = Pool::default();
+        let mut long = pool.planes([1, 1, 10, 10]);
+        long.data.fill(7.0);
+        let at = long.data.as_ptr();
+        pool.recycle(long);
+        let short = pool.planes([1, 1, 2, 5]);
+        assert_eq!((short.data.as_ptr(), short.data.len(), short.data.written()), (at, 10, 100));
+        pool.recycle(short);
+        let again = pool.planes([1, 1, 10, 10]);
+        assert_eq!((again.data.as_ptr(), again.data.len()), (at, 100));
+        assert!(again.data.iter().all(|&v| v == 7.0), "not zeroed again");
+        pool.recycle(again);
+        let longer = pool.planes([1, 1, 10, 12]);
+        assert!(longer.data[..100].iter().all(|&v| v == 7.0) && longer.data[100..].iter().all(|&v| v == 0.0));
+        assert_eq!(longer.data.clone().into_vec().len(), 120);
+    }
+
     /// The `gemm` crate's product and, where the CPU has AVX2 + FMA, the tile's give the sums
     /// of the products, written and added to a residual, with and without ReLU, for every
     /// size around the register tile's and the blocks' edges, and in groups of rows (the last
@@ -1180,7 +1273,7 @@ mod tests {
         let input =
             Planes { data: (0..n * 2 * k * plane).map(|i| value(i * 13 + 1)).collect(), shape: [n, 2 * k, h, w] };
         let initial: Vec<f32> = (0..n * 3 * m * plane).map(|i| value(i * 17 + 11)).collect();
-        let mut output = Planes { data: initial.clone(), shape: [n, 3 * m, h, w] };
+        let mut output = Planes { data: initial.clone().into(), shape: [n, 3 * m, h, w] };
         conv.apply_planes(&input, &from, &mut output, &to);
         for image in 0..n {
             for o in 0..3 * m {
@@ -1256,7 +1349,7 @@ mod tests {
         };
         let expected = burn_conv(&weight, &bias, &half, 1, 1, 1, 0);
         let conv = CpuConv::new(&weight, &bias, [m, 3, 1], [[1, 1], [1, 1], [0, 0], [1, 1]], true).unwrap();
-        let mut output = Planes { data: vec![f32::NAN; n * 2 * m * h * w], shape: [n, 2 * m, h, w] };
+        let mut output = Planes { data: vec![f32::NAN; n * 2 * m * h * w].into(), shape: [n, 2 * m, h, w] };
         conv.apply(&x, Channels { first: 3, channels: 3 }, &mut output, Placement { first: 1, stride: 2 });
         let planes: Vec<&[f32]> = output.data.chunks_exact(h * w).collect();
         let odd: Vec<f32> = planes.iter().skip(1).step_by(2).flat_map(|p| p.to_vec()).collect();
@@ -1294,7 +1387,7 @@ mod tests {
                 assert_eq!(conv.output_size((h, w)), (oh, ow), "{case}");
                 // the odd planes of twice the channels, the even ones left alone
                 let mut output =
-                    Planes { data: vec![f32::NAN; n * 2 * c_out * oh * ow], shape: [n, 2 * c_out, oh, ow] };
+                    Planes { data: vec![f32::NAN; n * 2 * c_out * oh * ow].into(), shape: [n, 2 * c_out, oh, ow] };
                 conv.apply(&x, Channels { first: 0, channels: c_in }, &mut output, Placement { first: 1, stride: 2 });
                 let planes: Vec<&[f32]> = output.data.chunks_exact(oh * ow).collect();
                 let odd: Vec<f32> = planes.iter().skip(1).step_by(2).flat_map(|p| p.to_vec()).collect();
@@ -1333,7 +1426,8 @@ mod tests {
             let weight: Vec<f32> = (0..c_out * c_in * k * k).map(|i| value(i * 31 + 5)).collect();
             let bias: Vec<f32> = (0..c_out).map(|i| value(i * 13 + 1)).collect();
             let conv = burn_conv_relu(&weight, &bias, &x, 1, [k, k], [1, 1], [k / 2, k / 2], false);
-            let expected: Vec<f32> = conv.data.iter().zip(&identity.data).map(|(a, b)| (a + b).max(0.0)).collect();
+            let expected: Vec<f32> =
+                conv.data.iter().zip(identity.data.iter()).map(|(a, b)| (a + b).max(0.0)).collect();
             let ours = CpuConv::new(&weight, &bias, [c_out, c_in, 1], [[k, k], [1, 1], [k / 2, k / 2], [1, 1]], false)
                 .unwrap();
             assert!(ours.adds_residuals());
