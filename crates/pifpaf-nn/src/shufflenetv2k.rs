@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use crate::Result;
 use crate::layers::cpu::{Channels, KeptPool, Placement, Planes, Pool, apply_chain};
-use crate::layers::{ConvBn, chain_channels, chain_size, cpu_chain, forward_chain};
+use crate::layers::{ConvBn, CpuConv, chain_channels, chain_size, cpu_chain, forward_chain};
 use crate::loader::Loader;
 
 /// An inverted-residual block with a `k x k` depth-wise convolution (`InvertedResidualK`).
@@ -48,7 +48,7 @@ impl InvertedResidualK {
     }
 
     /// [`InvertedResidualK::forward`] on [`Planes`] where every convolution has a
-    /// [`CpuConv`](crate::layers::CpuConv) (else `None`): each branch's last convolution writes its
+    /// [`CpuConv`] (else `None`): each branch's last convolution writes its
     /// channels straight to their places after the shuffle, and the pass-through half is copied
     /// to the even planes, so nothing is concatenated or shuffled. Buffers come from `pool`.
     pub fn forward_planes(&self, x: &Planes, pool: &mut Pool) -> Option<Planes> {
@@ -80,6 +80,33 @@ impl InvertedResidualK {
         Some(out)
     }
 
+    /// [`InvertedResidualK::forward_planes`] of a stage's first block (with `branch1`) on
+    /// planes in `order` (logical channel `i` of each image is its plane `order[i]`): the first
+    /// convolution of each branch reads through the order, so that the previous blocks' order
+    /// is never gathered. `None` where the block is not of that form or those convolutions do
+    /// not run between planes.
+    pub fn forward_planes_in_order(&self, x: &Planes, order: &[usize], pool: &mut Pool) -> Option<Planes> {
+        let (branch1, branch2) = (cpu_chain(&self.branch1)?, cpu_chain(&self.branch2)?);
+        let [n, c, h, w] = x.shape;
+        let reads_in_order = |units: &[&CpuConv]| units.first().is_some_and(|unit| unit.applies_between_planes());
+        if order.len() != c || !reads_in_order(&branch1) || !reads_in_order(&branch2) {
+            return None;
+        }
+        let (oh, ow) = chain_size(&self.branch2, (h, w));
+        let half = branch2.last()?.channels_out();
+        let mut out = pool.planes([n, 2 * half, oh, ow]);
+        for (units, first) in [(&branch1, 0), (&branch2, 1)] {
+            let (head, rest) = units.split_first()?;
+            let (uh, uw) = head.output_size((h, w));
+            let mut current = pool.planes([n, head.channels_out(), uh, uw]);
+            head.apply_planes(x, order, &mut current, &dense(head.channels_out()));
+            let all = Channels { first: 0, channels: current.shape[1] };
+            apply_chain(rest, &current, all, &mut out, Placement { first, stride: 2 }, pool);
+            pool.recycle(current);
+        }
+        Some(out)
+    }
+
     /// [`InvertedResidualK::forward_planes`] in place for a block without `branch1` (not the
     /// first of its stage), its channels in `order` (logical channel `i` of each image is its
     /// plane `order[i]`; `None`: in order): the first 1x1 convolution reads the second half's
@@ -87,7 +114,7 @@ impl InvertedResidualK {
     /// and the channel shuffle is only the new order, returned: `new[2i] = order[i]`,
     /// `new[2i + 1] = order[c / 2 + i]`. `None`, and `x` untouched, where the block is not of
     /// that form or its 1x1 convolutions do not run between planes
-    /// ([`CpuConv::applies_between_planes`](crate::layers::CpuConv::applies_between_planes)).
+    /// ([`CpuConv::applies_between_planes`]).
     pub fn forward_in_place(&self, x: &mut Planes, order: Option<&[usize]>, pool: &mut Pool) -> Option<Vec<usize>> {
         let units = cpu_chain(&self.branch2)?;
         let [n, c, h, w] = x.shape;
@@ -211,9 +238,10 @@ impl ShuffleNetV2K {
     /// The blocks and `conv5` on [`Planes`] (see [`ShuffleNetV2K::runs_on_planes`]), their
     /// buffers from `pool`. The blocks after the first of a stage run in place, the channel
     /// shuffle kept as an order of planes ([`InvertedResidualK::forward_in_place`]); the first
-    /// block of the next stage gets its input gathered into that order, and `conv5` reads
-    /// through it. For ShuffleNetV2K16 that is two copies a pass where the pass-through halves
-    /// were thirteen (at 481x641, 3–4 ms of copies instead of 7–9).
+    /// block of the next stage and `conv5` read through that order
+    /// ([`InvertedResidualK::forward_planes_in_order`]), which is gathered only where they
+    /// cannot. For ShuffleNetV2K16 the channel shuffle copies nothing, where the pass-through
+    /// halves were thirteen copies a pass (7–9 ms at 481x641).
     ///
     /// The output leaves the pool (in a tensor) and `x` enters it: the output gets a buffer of
     /// its own size and `x`'s is not kept, so that the pool holds the same buffers from pass
@@ -230,10 +258,16 @@ impl ShuffleNetV2K {
                 order = Some(next);
                 continue;
             }
-            if let Some(order) = order.take() {
-                planes = gathered(planes, &order, pool);
-            }
-            let out = block.forward_planes(&planes, pool).expect("runs_on_planes: every block has CPU kernels");
+            // a stage's first block reads through the order, or gets its input gathered
+            let out = match order.take().map(|order| (block.forward_planes_in_order(&planes, &order, pool), order)) {
+                Some((Some(out), _)) => out,
+                gather => {
+                    if let Some((None, order)) = gather {
+                        planes = gathered(planes, &order, pool);
+                    }
+                    block.forward_planes(&planes, pool).expect("runs_on_planes: every block has CPU kernels")
+                }
+            };
             let done = std::mem::replace(&mut planes, out);
             if std::mem::replace(&mut pooled, true) {
                 pool.recycle(done);

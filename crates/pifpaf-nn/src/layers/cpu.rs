@@ -474,43 +474,61 @@ impl CpuConv {
         !matches!(self, Self::Depthwise(_))
     }
 
-    /// Whether [`CpuConv::apply_planes`] runs this convolution: a 1x1 one on the AVX2 + FMA
-    /// tile, whose product reads and writes its rows wherever they lie (the `gemm` crate's
-    /// needs them a stride apart).
+    /// Whether [`CpuConv::apply_planes`] runs this convolution: a depth-wise one, or a 1x1 one
+    /// on the AVX2 + FMA tile, whose product reads and writes its rows wherever they lie (the
+    /// `gemm` crate's needs them a stride apart).
     pub fn applies_between_planes(&self) -> bool {
-        matches!(self, Self::Pointwise(Pointwise { weight: Weights::Packed(_), .. }))
+        matches!(self, Self::Depthwise(_) | Self::Pointwise(Pointwise { weight: Weights::Packed(_), .. }))
     }
 
-    /// A 1x1 convolution of each image's planes `from` of `input`, in that order, written over
+    /// The convolution of each image's planes `from` of `input`, in that order, written over
     /// its planes `to` of `output`, the other planes left as they are: a channel order kept as a
     /// table of planes instead of copies (ShuffleNetV2K's channel shuffle).
     ///
     /// # Panics
     /// Where [`CpuConv::applies_between_planes`] is false, `from` and `to` do not have the
-    /// weights' counts, a plane is out of range, or `to` names one twice.
+    /// convolution's counts, a plane is out of range, or `to` names one twice.
     pub fn apply_planes(&self, input: &Planes, from: &[usize], output: &mut Planes, to: &[usize]) {
-        let Self::Pointwise(Pointwise { weight: Weights::Packed(packed), bias, relu }) = self else {
-            panic!("apply_planes on a convolution that is not a 1x1 one on the tile");
-        };
-        let ([n, c_in, h, w], [_, c_out, ..]) = (input.shape, output.shape);
-        let (m, k) = packed.shape();
-        assert!(from.len() == k && to.len() == m, "1x1 weights for {k} -> {m} channels");
-        assert!(output.shape == [n, c_out, h, w], "1x1 planes of one size");
+        let ([n, c_in, h, w], [_, c_out, oh, ow]) = (input.shape, output.shape);
+        assert_eq!(output.shape[0], n);
+        assert_eq!((oh, ow), self.output_size((h, w)));
+        assert!(
+            to.len() == self.channels_out(),
+            "{} planes written by {} output channels",
+            to.len(),
+            self.channels_out()
+        );
         assert!(from.iter().all(|&c| c < c_in) && to.iter().all(|&c| c < c_out), "planes in range");
-        let plane = h * w;
-        let flops = 2.0 * (n * m * k * plane) as f64;
+        let flops = self.flops(n, Channels { first: 0, channels: from.len() }, output);
         profile::layer(
             || self.kind(),
             flops,
-            || {
-                let epilogue = matmul::Epilogue { bias, residual: false, relu: *relu };
-                for image in 0..n {
-                    let from: Vec<usize> = from.iter().map(|c| image * c_in + c).collect();
-                    let to: Vec<usize> = to.iter().map(|c| image * c_out + c).collect();
-                    let rhs = (&input.data[..], matmul::Rows { stride: plane, table: Some(&from) });
-                    let dst = (&mut output.data[..], matmul::Rows { stride: plane, table: Some(&to) });
-                    matmul::product_rows(packed, rhs, plane, dst, epilogue);
+            || match self {
+                Self::Pointwise(Pointwise { weight: Weights::Packed(packed), bias, relu }) => {
+                    assert_eq!(packed.shape(), (to.len(), from.len()), "1x1 weights");
+                    let epilogue = matmul::Epilogue { bias, residual: false, relu: *relu };
+                    let plane = h * w;
+                    for image in 0..n {
+                        let from: Vec<usize> = from.iter().map(|c| image * c_in + c).collect();
+                        let to: Vec<usize> = to.iter().map(|c| image * c_out + c).collect();
+                        let rhs = (&input.data[..], matmul::Rows { stride: plane, table: Some(&from) });
+                        let dst = (&mut output.data[..], matmul::Rows { stride: plane, table: Some(&to) });
+                        matmul::product_rows(packed, rhs, plane, dst, epilogue);
+                    }
                 }
+                Self::Depthwise(conv) => {
+                    assert_eq!(from.len(), to.len(), "a depth-wise convolution's planes");
+                    if oh * ow == 0 {
+                        return;
+                    }
+                    let mut planes: Vec<Option<&mut [f32]>> = output.data.chunks_mut(oh * ow).map(Some).collect();
+                    let written = (0..n)
+                        .flat_map(|image| to.iter().map(move |&c| image * c_out + c))
+                        .map(|plane| planes[plane].take().expect("a plane written once"))
+                        .collect();
+                    conv.apply_to(input, |index| (index / from.len()) * c_in + from[index % from.len()], written);
+                }
+                _ => panic!("apply_planes on a convolution that is not depth-wise or a 1x1 one on the tile"),
             },
         );
     }
@@ -908,25 +926,30 @@ fn bias_relu(row: &mut [f32], bias: f32, relu: bool) {
 
 impl Depthwise {
     fn apply(&self, input: &Planes, channels: Channels, output: &mut Planes, placement: Placement) {
-        let (n, c_in, plane) = (input.shape[0], input.shape[1], input.plane());
-        let c = self.bias.len();
+        let (n, c_in, c) = (input.shape[0], input.shape[1], self.bias.len());
         assert_eq!(channels.channels, c, "depth-wise convolution of {c} channels");
-        let size = (input.shape[2], input.shape[3]);
-        let (oh, ow) = (output.shape[2], output.shape[3]);
-        let out_plane = oh * ow;
+        let out_plane = output.plane();
         if out_plane == 0 {
             return;
         }
-        let placed = &mut output.data[placement.first * out_plane..];
-        let planes = n * c;
-        let input_plane = |index: usize| {
-            let (image, channel) = (index / c, index % c);
-            &input.data[(image * c_in + channels.first + channel) * plane..][..plane]
-        };
-        placed.par_chunks_mut(placement.stride * out_plane).take(planes).enumerate().for_each(|(index, out)| {
+        let placed = output.data[placement.first * out_plane..].chunks_mut(placement.stride * out_plane);
+        let written = placed.take(n * c).map(|planes| &mut planes[..out_plane]).collect();
+        self.apply_to(input, |index| (index / c) * c_in + channels.first + index % c, written);
+    }
+
+    /// The convolution of input plane `plane(index)` (of `input`'s planes, counted over the
+    /// images) to `written[index]`, each of `written` being channel `index % channels` of an
+    /// image.
+    fn apply_to(&self, input: &Planes, plane: impl Fn(usize) -> usize + Sync, written: Vec<&mut [f32]>) {
+        let c = self.bias.len();
+        let size = (input.shape[2], input.shape[3]);
+        let (oh, ow) = self.window.output_size(size);
+        let input_plane = |index: usize| &input.data[plane(index) * input.plane()..][..input.plane()];
+        let planes = written.len();
+        written.into_par_iter().enumerate().for_each(|(index, out)| {
             DEPTHWISE_SCRATCH.with_borrow_mut(|scratch| {
                 let (phased, sums) = scratch.prepare(self.window, size, oh);
-                let plane = PlaneIo { input: input_plane(index), size, output: &mut out[..out_plane], ow };
+                let plane = PlaneIo { input: input_plane(index), size, output: out, ow };
                 // a thread's planes mostly follow one another (rayon splits the range)
                 let next = (index + 1 < planes).then(|| input_plane(index + 1));
                 depthwise_plane(self, index % c, plane, next, phased, sums);
@@ -1325,6 +1348,48 @@ mod tests {
             assert_eq!(ours.shape, expected.shape, "{c}x{h}x{w} k{k} s{s} p{p}");
             let diff = max_diff(&ours.data, &expected.data);
             assert!(diff < 1e-5, "{c}x{h}x{w} k{k} s{s} p{p}: max |diff| {diff}");
+        }
+    }
+
+    /// A depth-wise convolution between planes in any order (`CpuConv::apply_planes`) equals
+    /// the convolution of the planes gathered into that order, written where the table says,
+    /// image by image, and leaves the other planes alone.
+    #[test]
+    fn depthwise_between_planes_in_any_order_equals_it_on_gathered_planes() {
+        let (n, c, h, w, k) = (2, 5, 9, 11, 5);
+        let x = Planes { data: (0..n * 2 * c * h * w).map(value).collect(), shape: [n, 2 * c, h, w] };
+        let weight: Vec<f32> = (0..c * k * k).map(|i| value(i * 31 + 5)).collect();
+        let bias: Vec<f32> = (0..c).map(|i| value(i * 13 + 1)).collect();
+        let conv = CpuConv::new(&weight, &bias, [c, c, c], [[k, k], [2, 2], [2, 2], [1, 1]], true).unwrap();
+        assert!(conv.applies_between_planes());
+        let (from, to) = ([7, 2, 9, 0, 4], [3, 8, 0, 5, 1]);
+        let plane = h * w;
+        let gathered = Planes {
+            data: (0..n)
+                .flat_map(|image| from.iter().map(move |&f| image * 2 * c + f))
+                .flat_map(|p| x.data[p * plane..][..plane].to_vec())
+                .collect(),
+            shape: [n, c, h, w],
+        };
+        let expected = Planes::from_tensor(conv.forward(gathered.into_tensor(&Device::flex())));
+        let [_, _, oh, ow] = expected.shape;
+        let initial: Vec<f32> = (0..n * 2 * c * oh * ow).map(|i| value(i * 17 + 11)).collect();
+        let mut output = Planes { data: initial.clone().into(), shape: [n, 2 * c, oh, ow] };
+        conv.apply_planes(&x, &from, &mut output, &to);
+        let out_plane = oh * ow;
+        for image in 0..n {
+            for o in 0..2 * c {
+                let at = (image * 2 * c + o) * out_plane;
+                let got = &output.data[at..][..out_plane];
+                match to.iter().position(|&t| t == o) {
+                    None => assert_eq!(got, &initial[at..][..out_plane], "image {image}, plane {o} untouched"),
+                    Some(i) => assert_eq!(
+                        got,
+                        &expected.data[(image * c + i) * out_plane..][..out_plane],
+                        "image {image}, plane {o}"
+                    ),
+                }
+            }
         }
     }
 
