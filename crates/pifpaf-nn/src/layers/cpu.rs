@@ -1295,30 +1295,38 @@ mod tests {
         assert!(to.iter().collect::<std::collections::HashSet<_>>().len() == m);
         let input =
             Planes { data: (0..n * 2 * k * plane).map(|i| value(i * 13 + 1)).collect(), shape: [n, 2 * k, h, w] };
-        let initial: Vec<f32> = (0..n * 3 * m * plane).map(|i| value(i * 17 + 11)).collect();
-        let mut output = Planes { data: initial.clone().into(), shape: [n, 3 * m, h, w] };
+        let mut output = Planes { data: initial_values(n * 3 * m * plane).into(), shape: [n, 3 * m, h, w] };
         conv.apply_planes(&input, &from, &mut output, &to);
+        assert_planes_written(&output, &to, |image, i, got| {
+            for (j, &g) in got.iter().enumerate() {
+                let sum: f64 = (0..k)
+                    .map(|p| {
+                        f64::from(weight[i * k + p]) * f64::from(input.data[(image * 2 * k + from[p]) * plane + j])
+                    })
+                    .sum();
+                let expected = (sum + f64::from(bias[i])).max(0.0);
+                assert!((f64::from(g) - expected).abs() < 1e-4, "image {image}, row {i} [{j}]: {g} vs {expected}");
+            }
+        });
+    }
+
+    /// Distinct values for a convolution's output planes before it writes them.
+    fn initial_values(len: usize) -> Vec<f32> {
+        (0..len).map(|i| value(i * 17 + 11)).collect()
+    }
+
+    /// Each image's planes `to[i]` of `output` pass `check(image, i, plane)`, and its other
+    /// planes hold what [`initial_values`] put there.
+    fn assert_planes_written(output: &Planes, to: &[usize], check: impl Fn(usize, usize, &[f32])) {
+        let [n, c, h, w] = output.shape;
+        let (plane, initial) = (h * w, initial_values(output.data.len()));
         for image in 0..n {
-            for o in 0..3 * m {
-                let at = (image * 3 * m + o) * plane;
+            for o in 0..c {
+                let at = (image * c + o) * plane;
                 let got = &output.data[at..][..plane];
                 match to.iter().position(|&t| t == o) {
                     None => assert_eq!(got, &initial[at..][..plane], "image {image}, plane {o} untouched"),
-                    Some(i) => {
-                        for (j, &g) in got.iter().enumerate() {
-                            let sum: f64 = (0..k)
-                                .map(|p| {
-                                    let x = input.data[(image * 2 * k + from[p]) * plane + j];
-                                    f64::from(weight[i * k + p]) * f64::from(x)
-                                })
-                                .sum();
-                            let expected = (sum + f64::from(bias[i])).max(0.0);
-                            assert!(
-                                (f64::from(g) - expected).abs() < 1e-4,
-                                "image {image}, row {i} -> plane {o} [{j}]: {g} vs {expected}"
-                            );
-                        }
-                    }
+                    Some(i) => check(image, i, got),
                 }
             }
         }
@@ -1373,24 +1381,11 @@ mod tests {
         };
         let expected = Planes::from_tensor(conv.forward(gathered.into_tensor(&Device::flex())));
         let [_, _, oh, ow] = expected.shape;
-        let initial: Vec<f32> = (0..n * 2 * c * oh * ow).map(|i| value(i * 17 + 11)).collect();
-        let mut output = Planes { data: initial.clone().into(), shape: [n, 2 * c, oh, ow] };
+        let mut output = Planes { data: initial_values(n * 2 * c * oh * ow).into(), shape: [n, 2 * c, oh, ow] };
         conv.apply_planes(&x, &from, &mut output, &to);
-        let out_plane = oh * ow;
-        for image in 0..n {
-            for o in 0..2 * c {
-                let at = (image * 2 * c + o) * out_plane;
-                let got = &output.data[at..][..out_plane];
-                match to.iter().position(|&t| t == o) {
-                    None => assert_eq!(got, &initial[at..][..out_plane], "image {image}, plane {o} untouched"),
-                    Some(i) => assert_eq!(
-                        got,
-                        &expected.data[(image * c + i) * out_plane..][..out_plane],
-                        "image {image}, plane {o}"
-                    ),
-                }
-            }
-        }
+        assert_planes_written(&output, &to, |image, i, got| {
+            assert_eq!(got, &expected.data[(image * c + i) * oh * ow..][..oh * ow], "image {image}, channel {i}");
+        });
     }
 
     /// A 1x1 convolution of the second half of the channels, written to every other plane as

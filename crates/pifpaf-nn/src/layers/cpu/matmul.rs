@@ -601,23 +601,10 @@ mod tests {
                     slot += 1;
                     let epilogue = Epilogue { bias: &bias[..m], residual: false, relu: true };
                     let tasks = Tasks::new(m, n, rayon::current_num_threads());
+                    let (rhs, dst) = ((rhs, Rows::strided(n)), (dst, Rows::strided(stride * n)));
                     match prefetch {
-                        true => product_in::<true>(
-                            tasks,
-                            weights,
-                            (rhs, Rows::strided(n)),
-                            n,
-                            (dst, Rows::strided(stride * n)),
-                            epilogue,
-                        ),
-                        false => product_in::<false>(
-                            tasks,
-                            weights,
-                            (rhs, Rows::strided(n)),
-                            n,
-                            (dst, Rows::strided(stride * n)),
-                            epilogue,
-                        ),
+                        true => product_in::<true>(tasks, weights, rhs, n, dst, epilogue),
+                        false => product_in::<false>(tasks, weights, rhs, n, dst, epilogue),
                     }
                 }
             }
