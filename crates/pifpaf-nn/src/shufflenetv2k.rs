@@ -113,7 +113,7 @@ impl InvertedResidualK {
     /// planes, the last writes its result over them, the pass-through half stays where it is,
     /// and the channel shuffle is only the new order, returned: `new[2i] = order[i]`,
     /// `new[2i + 1] = order[c / 2 + i]`. `None`, and `x` untouched, where the block is not of
-    /// that form or its 1x1 convolutions do not run between planes
+    /// that form or its first and last convolutions do not run between planes
     /// ([`CpuConv::applies_between_planes`]).
     pub fn forward_in_place(&self, x: &mut Planes, order: Option<&[usize]>, pool: &mut Pool) -> Option<Vec<usize>> {
         let units = cpu_chain(&self.branch2)?;
@@ -280,7 +280,9 @@ impl ShuffleNetV2K {
             let [n, _, h, w] = planes.shape;
             let mut out = Planes::for_output([n, conv5.channels_out(), h, w]);
             conv5.apply_planes(&planes, order, &mut out, &dense(conv5.channels_out()));
-            pool.recycle(planes);
+            if pooled {
+                pool.recycle(planes);
+            }
             return out;
         }
         if let Some(order) = order.take() {
@@ -292,7 +294,9 @@ impl ShuffleNetV2K {
                 let out_channels = conv5.last().map_or(c, |unit| unit.channels_out());
                 let mut out = Planes::for_output([n, out_channels, h, w]);
                 apply_chain(&conv5, &planes, Channels { first: 0, channels: c }, &mut out, Placement::DENSE, pool);
-                pool.recycle(planes);
+                if pooled {
+                    pool.recycle(planes);
+                }
                 out
             }
             _ => planes,
