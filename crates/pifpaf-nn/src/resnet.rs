@@ -157,18 +157,31 @@ impl Resnet {
         }
         // on planes from block to block while the blocks have CPU kernels
         let device = x.device();
+        // the blocks' input is copied into a pool buffer and their output out of one, so that
+        // the pool holds the same buffers from pass to pass and zeroes none (the output leaving
+        // in a pool buffer and the input entering had one buffer grown each pass, 5 million
+        // values for ResNet50 at 481x641)
         let features = self.buffers.with(|pool: &mut Pool| {
-            self.blocks().fold(Features::Tensor(x), |features, block| match (features, block.runs_on_planes()) {
-                (Features::Tensor(x), false) => Features::Tensor(block.forward(x)),
-                (Features::Planes(x), false) => Features::Tensor(block.forward(x.into_tensor(&device))),
-                (features, true) => {
-                    let x = match features {
-                        Features::Tensor(x) => Planes::from_tensor(x),
-                        Features::Planes(x) => x,
-                    };
-                    Features::Planes(block.forward_planes(x, pool).expect("runs_on_planes: CPU kernels"))
+            let features =
+                self.blocks().fold(Features::Tensor(x), |features, block| match (features, block.runs_on_planes()) {
+                    (Features::Tensor(x), false) => Features::Tensor(block.forward(x)),
+                    (Features::Planes(x), false) => Features::Tensor(block.forward(x.into_tensor(&device))),
+                    (features, true) => {
+                        let x = match features {
+                            Features::Tensor(x) => pool.copy_of(&Planes::from_tensor(x)),
+                            Features::Planes(x) => x,
+                        };
+                        Features::Planes(block.forward_planes(x, pool).expect("runs_on_planes: CPU kernels"))
+                    }
+                });
+            match features {
+                Features::Planes(x) => {
+                    let out = Planes { data: x.data.to_vec().into(), shape: x.shape };
+                    pool.recycle(x);
+                    Features::Planes(out)
                 }
-            })
+                tensor => tensor,
+            }
         });
         match features {
             Features::Tensor(x) => x,

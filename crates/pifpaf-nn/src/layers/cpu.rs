@@ -94,6 +94,8 @@ impl Values {
     /// The buffer as `len` values: those past what it held before zeroed.
     fn resized(mut self, len: usize) -> Self {
         if self.written.len() < len {
+            // (not the doubling of `resize`: a buffer only grows to a layer's size)
+            self.written.reserve_exact(len - self.written.len());
             self.written.resize(len, 0.0);
         }
         self.len = len;
@@ -169,6 +171,13 @@ impl Pool {
         });
         let data = best.map(|i| self.0.swap_remove(i)).unwrap_or_default();
         Planes { data: data.resized(len), shape }
+    }
+
+    /// A copy of `planes` in one of the pool's buffers.
+    pub fn copy_of(&mut self, planes: &Planes) -> Planes {
+        let mut copy = self.planes(planes.shape);
+        copy.data.copy_from_slice(&planes.data);
+        copy
     }
 
     /// Hands `planes`' buffer back for reuse.
