@@ -170,9 +170,8 @@ mod tests {
 
     #[test]
     fn extreme_values_are_drawn() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-plot-log-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let log = dir.join("extreme.log");
+        let dir = tempfile::Builder::new().prefix("pifpaf-plot-log-").tempdir().unwrap();
+        let log = dir.path().join("extreme.log");
         let lines = [
             r#"{"type": "train", "epoch": -1e308, "loss": 1.7e308, "lr": 1e-320}"#,
             r#"{"type": "train", "epoch": 1e308, "loss": -1.7e308, "lr": 5e-324}"#,
@@ -180,10 +179,9 @@ mod tests {
             r#"{"type": "val-epoch", "epoch": 3, "loss": 1e300}"#,
         ];
         std::fs::write(&log, lines.join("\n")).unwrap();
-        let png = dir.join("extreme.png");
+        let png = dir.path().join("extreme.png");
         let args = Args { logs: vec![log], output: Some(png.clone()), font: None };
         run(&args).unwrap();
         assert!(pifpaf::preprocess::read_image(&png).is_ok());
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

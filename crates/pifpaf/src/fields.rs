@@ -260,8 +260,8 @@ mod tests {
     #[test]
     fn truncated_and_foreign_archives_are_errors() {
         let bytes = std::fs::read(fixture()).unwrap();
-        let dir = std::env::temp_dir().join(format!("pifpaf-fields-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::Builder::new().prefix("pifpaf-fields-").tempdir().unwrap();
+        let dir = tmp.path();
         for (name, content) in [("truncated.npz", &bytes[..bytes.len() / 2]), ("text.npz", b"not a zip".as_slice())] {
             let path = dir.join(name);
             std::fs::write(&path, content).unwrap();
@@ -276,9 +276,8 @@ mod tests {
     #[test]
     fn corrupted_archives_never_panic() {
         let bytes = std::fs::read(fixture()).unwrap();
-        let dir = std::env::temp_dir().join(format!("pifpaf-fields-flip-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("flipped.npz");
+        let dir = tempfile::Builder::new().prefix("pifpaf-fields-flip-").tempdir().unwrap();
+        let path = dir.path().join("flipped.npz");
         let mut state = 0x2545_f491_4f6c_dd1du64;
         for _ in 0..200 {
             let mut corrupted = bytes.clone();
@@ -318,9 +317,8 @@ mod tests {
 
     #[test]
     fn lying_headers_and_zip_bombs_allocate_nothing() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-fields-bomb-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("huge.npz");
+        let dir = tempfile::Builder::new().prefix("pifpaf-fields-bomb-").tempdir().unwrap();
+        let path = dir.path().join("huge.npz");
         write_member(&path, "(100000, 100000, 1000, 1000)", &[0; 64]);
         let err = read_npz(&path, &["cif"]).unwrap_err().to_string();
         assert!(err.contains("huge.npz") && err.contains("larger than 1073741824 bytes"), "{err}");

@@ -85,12 +85,13 @@ mod tests {
 
     #[test]
     fn a_file_above_its_cap_is_refused_unread() {
-        let path = std::env::temp_dir().join(format!("pifpaf-limits-{}", std::process::id()));
-        std::fs::write(&path, [b'x'; 100]).unwrap();
-        assert_eq!(read(&path, 100).unwrap().len(), 100);
-        let err = read(&path, 99).unwrap_err().to_string();
+        let file = tempfile::Builder::new().prefix("pifpaf-limits-").tempfile().unwrap();
+        let path = file.path();
+        std::fs::write(path, [b'x'; 100]).unwrap();
+        assert_eq!(read(path, 100).unwrap().len(), 100);
+        let err = read(path, 99).unwrap_err().to_string();
         assert!(err.contains("larger than 99 bytes") && err.contains("pifpaf-limits"), "{err}");
-        std::fs::write(&path, [0xff, 0xfe]).unwrap();
-        assert!(read_to_string(&path, 10).unwrap_err().to_string().contains("not UTF-8"));
+        std::fs::write(path, [0xff, 0xfe]).unwrap();
+        assert!(read_to_string(path, 10).unwrap_err().to_string().contains("not UTF-8"));
     }
 }

@@ -136,17 +136,17 @@ fn push_finite(curve: &mut Vec<(f64, f64)>, x: f64, y: f64) {
 mod tests {
     use super::*;
 
-    fn write_log(name: &str, lines: &[&str]) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("pifpaf-logs-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(name);
+    /// A log `name` in a fresh temp dir, removed when the returned guard drops.
+    fn write_log(name: &str, lines: &[&str]) -> (tempfile::TempDir, std::path::PathBuf) {
+        let dir = tempfile::Builder::new().prefix(&format!("pifpaf-logs-{name}-")).tempdir().unwrap();
+        let path = dir.path().join(name);
         std::fs::write(&path, lines.join("\n")).unwrap();
-        path
+        (dir, path)
     }
 
     #[test]
     fn logs_become_curves_per_step_epoch_and_field() {
-        let log = write_log(
+        let (_log_dir, log) = write_log(
             "run.log",
             &[
                 r#"{"type": "config", "field_names": ["cocokp.cif.c", "cocokp.caf.c"]}"#,
@@ -167,7 +167,7 @@ mod tests {
             [("cocokp.cif.c".to_owned(), vec![(1.0, 2.0)]), ("cocokp.caf.c".to_owned(), vec![(1.0, 1.0)])]
         );
 
-        let empty = write_log("empty.log", &["{}"]);
+        let (_empty_dir, empty) = write_log("empty.log", &["{}"]);
         let error = TrainingCurves::read(&empty).unwrap_err().to_string();
         assert!(error.contains("empty.log") && error.contains("no training entries"), "{error}");
     }
@@ -175,7 +175,7 @@ mod tests {
     #[test]
     fn points_are_finite_and_heads_bounded_by_the_fields() {
         let long = format!(r#"{{"type": "train", "epoch": 0, "loss": 1.0, "pad": "{}"}}"#, "x".repeat(2 << 20));
-        let log = write_log(
+        let (_log_dir, log) = write_log(
             "hostile.log",
             &[
                 r#"{"type": "config", "field_names": ["a"]}"#,

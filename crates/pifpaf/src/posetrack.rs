@@ -275,13 +275,13 @@ mod tests {
 
     #[test]
     fn sequence_files_are_a_file_a_folder_or_a_glob_in_name_order() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-sequence-files-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::Builder::new().prefix("pifpaf-sequence-files-").tempdir().unwrap();
+        let dir = tmp.path();
         for name in ["b.json", "a.json", "notes.txt"] {
             std::fs::write(dir.join(name), "{}").unwrap();
         }
         let jsons = vec![dir.join("a.json"), dir.join("b.json")];
-        assert_eq!(sequence_files(&dir).unwrap(), jsons);
+        assert_eq!(sequence_files(dir).unwrap(), jsons);
         assert_eq!(sequence_files(&dir.join("*.json")).unwrap(), jsons);
         assert_eq!(sequence_files(&dir.join("*.txt")).unwrap(), [dir.join("notes.txt")]);
         assert_eq!(sequence_files(&dir.join("b.json")).unwrap(), [dir.join("b.json")]);

@@ -33,7 +33,8 @@ fn fixture_image(case: &str, image: &str) -> PathBuf {
 
 #[test]
 fn decode_writes_the_fixture_format() {
-    let dir = temp_dir("decode");
+    let tmp = temp_dir("decode");
+    let dir = tmp.path();
     let out = dir.join("poses.json");
     let fields = fixture_image("val-clean", "139").join("fields.npz");
     let output = pifpaf(&["decode", fields.to_str().unwrap(), "--json-output", out.to_str().unwrap()]);
@@ -104,7 +105,8 @@ fn bench_decoder_reports_a_median() {
 
 #[test]
 fn bad_fields_files_are_one_line_errors() {
-    let dir = temp_dir("hostile");
+    let tmp = temp_dir("hostile");
+    let dir = tmp.path();
     let good = std::fs::read(fixture_image("val-clean", "139").join("fields.npz")).unwrap();
     let truncated = dir.join("truncated.npz");
     std::fs::write(&truncated, &good[..good.len() / 3]).unwrap();
@@ -143,7 +145,8 @@ fn bad_fields_files_are_one_line_errors() {
 
 #[test]
 fn empty_and_zero_size_fields_decode_to_no_poses() {
-    let dir = temp_dir("empty");
+    let tmp = temp_dir("empty");
+    let dir = tmp.path();
     for (name, h, w) in [("zeros.npz", 6, 8), ("zero-size.npz", 0, 8), ("one-cell.npz", 1, 1)] {
         let path = dir.join(name);
         write_npz(&path, &[("cif", &Array4::zeros((17, 5, h, w))), ("caf", &Array4::zeros((19, 8, h, w)))]);
@@ -155,7 +158,8 @@ fn empty_and_zero_size_fields_decode_to_no_poses() {
 
 #[test]
 fn bad_arguments_and_evaluation_inputs_are_one_line_errors() {
-    let dir = temp_dir("eval");
+    let tmp = temp_dir("eval");
+    let dir = tmp.path();
     let gt = shared().join("data/coco-mini/annotations/person_keypoints_val2017.json");
     let malformed = dir.join("malformed.json");
     std::fs::write(&malformed, "[{\"image_id\": 139, ").unwrap();
@@ -262,7 +266,8 @@ fn decoded_coco_results_score_as_the_reference() {
         .map(|p| p.to_string_lossy().into_owned())
         .collect();
     fields.sort();
-    let results = temp_dir("coco-results").join("results.json");
+    let results_dir = temp_dir("coco-results");
+    let results = results_dir.path().join("results.json");
     let mut args = vec!["decode", "--force-complete-pose", "--coco-results", results.to_str().unwrap()];
     args.extend(fields.iter().map(String::as_str));
     let output = pifpaf(&args);
@@ -277,7 +282,8 @@ fn decoded_coco_results_score_as_the_reference() {
     let (ours, reference) = (ours["stats"][0].as_f64().unwrap(), summary["coco_stats"][0].as_f64().unwrap());
     assert!((ours - reference).abs() <= 0.005, "AP {ours} vs {reference}");
     // without a meta.json beside the fields there is nothing to un-pad with
-    let lone = temp_dir("coco-results-lone").join("fields.npz");
+    let lone_dir = temp_dir("coco-results-lone");
+    let lone = lone_dir.path().join("fields.npz");
     std::fs::copy(&fields[0], &lone).unwrap();
     assert_fails(
         &pifpaf(&["decode", lone.to_str().unwrap(), "--coco-results", results.to_str().unwrap()]),
@@ -294,7 +300,8 @@ fn checkpoint_info_lists_tensors_and_metas() {
     assert_eq!(info["tensors"].as_array().unwrap().len(), 340);
     assert_eq!(info["head_metas"][0]["class"], "Cif");
     assert_eq!(info["head_metas"][1]["skeleton"].as_array().unwrap().len(), 19);
-    let text = temp_dir("checkpoint").join("text.pkl");
+    let text_dir = temp_dir("checkpoint");
+    let text = text_dir.path().join("text.pkl");
     std::fs::write(&text, "not a checkpoint").unwrap();
     assert_fails(&pifpaf(&["checkpoint-info", text.to_str().unwrap()]), "text.pkl");
 }
@@ -324,7 +331,8 @@ fn eval_posetrack_prints_ap_and_mota() {
     }
     assert!((json["ap"][15].as_f64().unwrap() - 22.43163579806569).abs() < 1e-9);
 
-    let empty = temp_dir("eval-posetrack-empty");
+    let empty_dir = temp_dir("eval-posetrack-empty");
+    let empty = empty_dir.path();
     assert_fails(
         &pifpaf(&["eval-posetrack", "--gt", empty.to_str().unwrap(), "--predictions", pred.to_str().unwrap()]),
         "no *.json files",
@@ -336,7 +344,8 @@ fn eval_posetrack_prints_ap_and_mota() {
 /// confidences and scores within 1e-4), and one-line errors for folders without frames.
 #[test]
 fn decode_tracking_gives_the_reference_tracks() {
-    let out = temp_dir("decode-tracking").join("tracks.json");
+    let out_dir = temp_dir("decode-tracking");
+    let out = out_dir.path().join("tracks.json");
     for sequence in ["seq-val217285", "seq-val350679-noise02"] {
         let dir = shared().join("reference/fixtures/tracking").join(sequence);
         let run = pifpaf(&["decode-tracking", dir.to_str().unwrap(), "--json-output", out.to_str().unwrap()]);
@@ -366,7 +375,8 @@ fn decode_tracking_gives_the_reference_tracks() {
         }
         assert!(n > 0, "{sequence}: no tracked poses");
     }
-    let empty = temp_dir("decode-tracking-empty");
+    let empty_dir = temp_dir("decode-tracking-empty");
+    let empty = empty_dir.path();
     assert_fails(&pifpaf(&["decode-tracking", empty.to_str().unwrap()]), "no frame0/, frame1/, ... folders inside");
     std::fs::create_dir_all(empty.join("frame1")).unwrap();
     assert_fails(&pifpaf(&["decode-tracking", empty.to_str().unwrap()]), "frame0/ is missing");

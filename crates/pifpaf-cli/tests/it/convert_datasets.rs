@@ -81,9 +81,10 @@ fn convert_animalpose(raw: &Path, lists: &Path, out: &Path) -> Output {
 
 #[test]
 fn animalpose_matches_voc_to_coco() {
-    let out = temp_dir("convert-animalpose");
+    let out_dir = temp_dir("convert-animalpose");
+    let out = out_dir.path();
     let source = fixtures().join("animalpose");
-    assert_ok(&convert_animalpose(&source.join("raw"), &source, &out));
+    assert_ok(&convert_animalpose(&source.join("raw"), &source, out));
     for phase in ["train", "val"] {
         let name = format!("animal_keypoints_20_{phase}.json");
         let written = out.join("annotations").join(&name);
@@ -103,7 +104,7 @@ fn animalpose_matches_voc_to_coco() {
     assert_eq!(animals[0].keypoints[0], [0.0, 0.0, 0.0]); // the nose is not visible
     assert_eq!(train.ground_truth(99_911).len(), 1, "ca1 -> 999 1 1, without ca10's file");
     // a second run would duplicate the images: refused
-    assert_fails(&convert_animalpose(&source.join("raw"), &source, &out), &["is not empty"]);
+    assert_fails(&convert_animalpose(&source.join("raw"), &source, out), &["is not empty"]);
 }
 
 fn convert_apollo(raw: &Path, out: &Path) -> Output {
@@ -112,9 +113,10 @@ fn convert_apollo(raw: &Path, out: &Path) -> Output {
 
 #[test]
 fn apollo_matches_apollo_to_coco() {
-    let out = temp_dir("convert-apollo");
+    let out_dir = temp_dir("convert-apollo");
+    let out = out_dir.path();
     let source = fixtures().join("apollo");
-    assert_ok(&convert_apollo(&source.join("raw"), &out));
+    assert_ok(&convert_apollo(&source.join("raw"), out));
     for n in [24, 66] {
         for phase in ["train", "val"] {
             let name = format!("apollo_keypoints_{n}_{phase}.json");
@@ -140,10 +142,11 @@ fn apollo_matches_apollo_to_coco() {
 fn malformed_animalpose_input_is_a_clear_error() {
     let source = fixtures().join("animalpose");
     let case = |name: &str, edit: &dyn Fn(&Path)| {
-        let dir = temp_dir(&format!("convert-animalpose-{name}"));
-        copy_tree(&source, &dir);
-        edit(&dir);
-        convert_animalpose(&dir.join("raw"), &dir, &dir.join("out"))
+        let tmp = temp_dir(&format!("convert-animalpose-{name}"));
+        let dir = tmp.path();
+        copy_tree(&source, dir);
+        edit(dir);
+        convert_animalpose(&dir.join("raw"), dir, &dir.join("out"))
     };
     let cat = "raw/PASCAL2011_animal_annotation/cat/2007_000175_1.xml";
     let output = case("xml", &|dir| std::fs::write(dir.join(cat), "<annotation><keypoints>").unwrap());
@@ -170,7 +173,8 @@ fn malformed_apollo_input_is_a_clear_error() {
     let source = fixtures().join("apollo/raw");
     let car = "keypoints/171206_034636094_Camera_5/171206_034636094_Camera_5_0.txt";
     let case = |name: &str, edit: &dyn Fn(&Path)| {
-        let dir = temp_dir(&format!("convert-apollo-{name}"));
+        let tmp = temp_dir(&format!("convert-apollo-{name}"));
+        let dir = tmp.path();
         copy_tree(&source, &dir.join("raw"));
         edit(&dir.join("raw"));
         convert_apollo(&dir.join("raw"), &dir.join("out"))

@@ -44,24 +44,26 @@ fn a_url_is_downloaded_once_into_the_cache() {
     let body = std::fs::read(tiny().join("tiny.pkl")).unwrap();
     let hash: String = Sha256::digest(&body).iter().take(4).map(|b| format!("{b:02x}")).collect();
     let (url, thread, server) = serve(body.clone());
-    let home = temp_dir("url");
+    let home_dir = temp_dir("url");
+    let home = home_dir.path();
     let checkpoint = format!("{url}/v0/tiny-{hash}.pkl");
-    let output = fields(&checkpoint, &home, &[]);
+    let output = fields(&checkpoint, home, &[]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let cached = home.join(format!("hub/checkpoints/tiny-{hash}.pkl"));
     assert_eq!(std::fs::read(&cached).unwrap(), body);
     server.unblock();
     thread.join().unwrap();
     // The server is gone: the cached file serves.
-    let output = fields(&checkpoint, &home, &[]);
+    let output = fields(&checkpoint, home, &[]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
 }
 
 #[test]
 fn a_published_name_with_the_wrong_content_fails_the_hash_check() {
     let (url, _thread, _server) = serve(std::fs::read(tiny().join("tiny.pkl")).unwrap());
-    let home = temp_dir("hash");
-    let output = fields("shufflenetv2k16", &home, &[("PIFPAF_CHECKPOINT_MIRROR", &url)]);
+    let home_dir = temp_dir("hash");
+    let home = home_dir.path();
+    let output = fields("shufflenetv2k16", home, &[("PIFPAF_CHECKPOINT_MIRROR", &url)]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("the file name expects 7189450a"), "{stderr}");
@@ -71,8 +73,9 @@ fn a_published_name_with_the_wrong_content_fails_the_hash_check() {
 
 #[test]
 fn offline_names_say_how_to_pass_a_local_file() {
-    let home = temp_dir("offline");
-    let output = fields("resnet50", &home, &[("PIFPAF_CHECKPOINT_MIRROR", "http://127.0.0.1:1")]);
+    let home_dir = temp_dir("offline");
+    let home = home_dir.path();
+    let output = fields("resnet50", home, &[("PIFPAF_CHECKPOINT_MIRROR", "http://127.0.0.1:1")]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
@@ -80,7 +83,7 @@ fn offline_names_say_how_to_pass_a_local_file() {
         stderr.contains("checkpoint resnet50: cannot download") && stderr.contains("--checkpoint PATH"),
         "{stderr}"
     );
-    let output = fields("no-such-model", &home, &[]);
+    let output = fields("no-such-model", home, &[]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("not a published checkpoint") && stderr.contains("shufflenetv2k30"), "{stderr}");
 }

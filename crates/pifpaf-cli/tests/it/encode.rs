@@ -36,7 +36,8 @@ fn encode(annotations: &Path, image_id: &str, long_edge: Option<u64>, out: &Path
 
 #[test]
 fn encode_writes_openpifpafs_targets() {
-    let out = temp_dir("encode");
+    let out_dir = temp_dir("encode");
+    let out = out_dir.path();
     let mut cases = 0;
     for entry in std::fs::read_dir(fixtures()).unwrap() {
         let path = entry.unwrap().path();
@@ -62,7 +63,8 @@ fn encode_writes_openpifpafs_targets() {
 
 #[test]
 fn bad_annotations_are_one_line_errors() {
-    let out = temp_dir("encode-bad");
+    let out_dir = temp_dir("encode-bad");
+    let out = out_dir.path();
     let target = out.join("t.npz");
     let error = |output: std::process::Output| {
         assert!(!output.status.success());

@@ -40,7 +40,8 @@ fn eval(out: &Path, extra: &[&str]) -> std::process::Output {
 
 #[test]
 fn eval_matches_openpifpaf_eval() {
-    let dir = temp_dir("eval");
+    let tmp = temp_dir("eval");
+    let dir = tmp.path();
     let out = dir.join("detector");
     let output = eval(&out, &["--write-predictions"]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
@@ -72,7 +73,8 @@ fn eval_matches_openpifpaf_eval() {
 
 #[test]
 fn eval_n_images_and_bad_inputs() {
-    let dir = temp_dir("eval-inputs");
+    let tmp = temp_dir("eval-inputs");
+    let dir = tmp.path();
     let out = dir.join("three");
     let output = eval(&out, &["--eval-n-images", "3", "--json"]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
@@ -146,8 +148,9 @@ fn eval_coco_scores_wholebody_as_openpifpaf() {
 /// `pifpaf`'s `perfect_posetrack18_predictions_score_100`.)
 #[test]
 fn posetrack2018_tracks_each_sequence_and_scores_it() {
-    let dir = temp_dir("eval-posetrack");
-    let annotations = posetrack_sequence(&dir);
+    let tmp = temp_dir("eval-posetrack");
+    let dir = tmp.path();
+    let annotations = posetrack_sequence(dir);
     let checkpoint = shared().join("reference/fixtures/network/tshufflenetv2k16/tshufflenetv2k16.pkl");
     let out = dir.join("out");
     let pattern = annotations.join("*.json");

@@ -42,7 +42,8 @@ pub(crate) fn detector_images() -> Vec<String> {
 fn predict_matches_openpifpaf_on_the_detector_fixture() {
     let fixture = shared().join("reference/fixtures/detector");
     let images = detector_images();
-    let out = temp_dir("detector");
+    let out_dir = temp_dir("detector");
+    let out = out_dir.path();
     let checkpoint = fixture.join("shufflenetv2k16-detector.pkl");
     let mut args =
         vec!["predict", "--checkpoint", checkpoint.to_str().unwrap(), "--long-edge", "321", "--device", "cpu"];
@@ -80,7 +81,8 @@ fn predict_matches_openpifpaf_on_the_detector_fixture() {
 #[test]
 fn fields_match_the_network_fixture() {
     let fixture = shared().join("reference/fixtures/network/shufflenetv2k16");
-    let out = temp_dir("fields").join("fields.npz");
+    let out_dir = temp_dir("fields");
+    let out = out_dir.path().join("fields.npz");
     let checkpoint = fixture.join("shufflenetv2k16.pkl");
     for source in [["--input", "input.npy"], ["--image", "../../../../data/samples/000000081988.jpg"]] {
         let input = fixture.join(source[1]);
@@ -103,7 +105,8 @@ fn fields_match_the_network_fixture() {
 #[test]
 fn fields_of_a_frame_sequence_match_the_tracking_fixture() {
     let fixture = shared().join("reference/fixtures/network/tshufflenetv2k16");
-    let out = temp_dir("fields-frames").join("fields.npz");
+    let out_dir = temp_dir("fields-frames");
+    let out = out_dir.path().join("fields.npz");
     let path = |name: &str| fixture.join(name).to_string_lossy().into_owned();
     let (checkpoint, frame1, frame2) =
         (path("tshufflenetv2k16.pkl"), path("input_frame1.npy"), path("input_frame2.npy"));
@@ -147,7 +150,8 @@ fn fields_of_a_frame_sequence_match_the_tracking_fixture() {
 /// a one-line error.
 #[test]
 fn bad_images_are_reported_and_the_others_go_on() {
-    let dir = temp_dir("bad-images");
+    let tmp = temp_dir("bad-images");
+    let dir = tmp.path();
     let good = shared().join("data/samples/000000081988.jpg");
     let bytes = std::fs::read(&good).unwrap();
     let truncated = dir.join("truncated.jpg");
@@ -197,7 +201,8 @@ fn bad_images_are_reported_and_the_others_go_on() {
 #[test]
 fn a_converted_checkpoint_predicts_the_same_poses() {
     let fixture = shared().join("reference/fixtures/detector");
-    let out = temp_dir("converted");
+    let out_dir = temp_dir("converted");
+    let out = out_dir.path();
     let checkpoint = fixture.join("shufflenetv2k16-detector.pkl");
     let converted = out.join("detector.safetensors");
     let output = pifpaf(&["convert", "--checkpoint", checkpoint.to_str().unwrap(), "-o", converted.to_str().unwrap()]);

@@ -120,7 +120,8 @@ impl Response {
 
 /// `pifpaf predict`'s `.predictions.json` of each image.
 fn predicted() -> Vec<Vec<u8>> {
-    let dir = temp_dir("serve-predict");
+    let tmp = temp_dir("serve-predict");
+    let dir = tmp.path();
     let images = images();
     let checkpoint = detector();
     let mut args =
@@ -351,7 +352,8 @@ fn stream_lines(server: &Server, frames: &[Vec<u8>], query: &str) -> Vec<Value> 
 #[test]
 fn the_stream_tracks_as_pifpaf_video() {
     const FRAMES: usize = 4;
-    let dir = temp_dir("serve-stream");
+    let tmp = temp_dir("serve-stream");
+    let dir = tmp.path();
     let image = std::fs::read(&images()[0]).unwrap();
     for k in 0..FRAMES {
         std::fs::write(dir.join(format!("{k:03}.jpg")), &image).unwrap();
@@ -359,7 +361,7 @@ fn the_stream_tracks_as_pifpaf_video() {
     let frames = vec![image.clone(); FRAMES];
     // the detector through the pose-similarity tracker
     let server = Server::start(&["--long-edge", "321"]);
-    let expected = video_lines(&detector(), &dir, "321");
+    let expected = video_lines(&detector(), dir, "321");
     assert!(expected.iter().all(|l| !l["predictions"].as_array().unwrap().is_empty()));
     assert_eq!(stream_lines(&server, &frames, ""), expected);
     // each connection a tracker of its own: a second one starts at frame 1, track 1
@@ -372,7 +374,7 @@ fn the_stream_tracks_as_pifpaf_video() {
     // the tracking network fixture through the TCAF tracker
     let tracking = shared().join("reference/fixtures/network/tshufflenetv2k16/tshufflenetv2k16.pkl");
     let server = Server::start_with(&tracking, &["--long-edge", "161"]);
-    assert_eq!(stream_lines(&server, &frames, ""), video_lines(&tracking, &dir, "161"));
+    assert_eq!(stream_lines(&server, &frames, ""), video_lines(&tracking, dir, "161"));
     let metrics = String::from_utf8(server.get("/metrics").body).unwrap();
     assert_eq!(metric(&metrics, "pifpaf_frames_total"), FRAMES as f64);
 }
@@ -429,9 +431,10 @@ fn the_page_shows_the_poses_of_an_uploaded_image_in_chromium() {
     let server = Server::start(&["--long-edge", "321"]);
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let mut chromedriver = Command::new(driver).arg(format!("--port={port}")).stdout(Stdio::null()).spawn().unwrap();
-    let dir = temp_dir("serve-page");
+    let tmp = temp_dir("serve-page");
+    let dir = tmp.path();
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
-    let result = runtime.block_on(drive_page(port, &server.address, &dir));
+    let result = runtime.block_on(drive_page(port, &server.address, dir));
     let _ = chromedriver.kill();
     let _ = chromedriver.wait();
     let (image_poses, frames) = result.unwrap();

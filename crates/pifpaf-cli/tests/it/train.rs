@@ -115,8 +115,9 @@ pub(crate) const LEARNING: [&str; 10] = [
 
 #[test]
 fn training_lowers_the_loss_and_writes_checkpoints_predict_loads() {
-    let dir = temp_dir("train");
-    let annotations = subset(&dir, 2);
+    let tmp = temp_dir("train");
+    let dir = tmp.path();
+    let annotations = subset(dir, 2);
     let out = dir.join("model.pt");
     let validation = shared().join("data/coco-mini/train2017").display().to_string();
     let annotations_arg = annotations.display().to_string();
@@ -187,7 +188,8 @@ fn training_lowers_the_loss_and_writes_checkpoints_predict_loads() {
 
 #[test]
 fn bad_training_inputs_fail_with_one_line() {
-    let dir = temp_dir("train-bad");
+    let tmp = temp_dir("train-bad");
+    let dir = tmp.path();
     let out = dir.join("model.pt");
     let missing = dir.join("missing.json");
     let empty = dir.join("empty.json");
@@ -219,8 +221,9 @@ fn bad_training_inputs_fail_with_one_line() {
 
 #[test]
 fn a_run_killed_mid_epoch_resumes_to_the_same_network() {
-    let dir = temp_dir("train-resume");
-    let annotations = subset(&dir, 8);
+    let tmp = temp_dir("train-resume");
+    let dir = tmp.path();
+    let annotations = subset(dir, 8);
     let extra = ["--epochs", "3", "--lr", "0.001", "--momentum", "0.95", "--clip-grad-value", "10", "--seed", "5"];
     let (whole, killed) = (dir.join("whole.pt"), dir.join("killed.pt"));
     let args = train_args(&annotations, &whole, &extra);
@@ -267,8 +270,9 @@ fn a_run_killed_mid_epoch_resumes_to_the_same_network() {
 
 #[test]
 fn a_tracking_network_trains_on_frame_pairs_and_tracks_in_video() {
-    let dir = temp_dir("train-tracking");
-    let annotations = subset(&dir, 2);
+    let tmp = temp_dir("train-tracking");
+    let dir = tmp.path();
+    let annotations = subset(dir, 2);
     let out = dir.join("tracking");
     let args = train_args(
         &annotations,
@@ -426,9 +430,10 @@ fn check_run(steps: &[Value], out: &Path, headmeta_dataset: &str, n_keypoints: u
 #[test]
 fn crowdpose_trains_with_its_flags() {
     // the CrowdPose-format fixture (coco-mini val people with head and neck) and its images
-    let dir = temp_dir("train-crowdpose");
+    let tmp = temp_dir("train-crowdpose");
+    let dir = tmp.path();
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/crowdpose/ground_truth.json");
-    let annotations = subset_of(&fixture, &dir, 2, "crowdpose_train.json");
+    let annotations = subset_of(&fixture, dir, 2, "crowdpose_train.json");
     let images = shared().join("data/coco-mini/val2017");
     let out = dir.join("crowdpose.pt");
     let steps = train_two_steps("crowdpose", "crowdpose", &annotations, ("--crowdpose-image-dir", &images), &out, &[]);
@@ -438,8 +443,9 @@ fn crowdpose_trains_with_its_flags() {
 #[test]
 fn cars_train_with_24_and_66_keypoints() {
     use pifpaf::metadata::Dataset;
-    let dir = temp_dir("train-apollo");
-    let people = subset(&dir, 2);
+    let tmp = temp_dir("train-apollo");
+    let dir = tmp.path();
+    let people = subset(dir, 2);
     let images = shared().join("data/coco-mini/train2017");
     for (dataset, name, extra) in [
         (Dataset::APOLLOCAR_24, "apollo-24", &[][..]),
@@ -455,8 +461,9 @@ fn cars_train_with_24_and_66_keypoints() {
 #[test]
 fn animals_train_and_validate() {
     use pifpaf::metadata::Dataset;
-    let dir = temp_dir("train-animal");
-    let people = subset(&dir, 2);
+    let tmp = temp_dir("train-animal");
+    let dir = tmp.path();
+    let people = subset(dir, 2);
     let annotations = relabelled(&people, Dataset::ANIMALPOSE, "animal_keypoints_20_train.json");
     let images = shared().join("data/coco-mini/train2017");
     let out = dir.join("animal.pt");
@@ -480,14 +487,15 @@ fn animals_train_and_validate() {
 
 #[test]
 fn a_checkpoint_of_another_dataset_gets_fresh_heads_or_is_refused() {
-    let dir = temp_dir("train-mismatch");
-    let annotations = subset(&dir, 2);
+    let tmp = temp_dir("train-mismatch");
+    let dir = tmp.path();
+    let annotations = subset(dir, 2);
     let out = dir.join("coco.pt");
     let args = train_args(&annotations, &out, &["--epochs", "1"]);
     let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/crowdpose/ground_truth.json");
-    let crowdpose = subset_of(&fixture, &dir, 2, "crowdpose.json").display().to_string();
+    let crowdpose = subset_of(&fixture, dir, 2, "crowdpose.json").display().to_string();
     let images = shared().join("data/coco-mini/val2017").display().to_string();
     let (checkpoint, tuned) = (out.display().to_string(), dir.join("tuned.pt"));
     let tuned_arg = tuned.display().to_string();
@@ -533,8 +541,9 @@ fn a_checkpoint_of_another_dataset_gets_fresh_heads_or_is_refused() {
 
 #[test]
 fn a_tracking_network_trains_on_posetrack_pairs() {
-    let dir = temp_dir("train-posetrack");
-    let annotations = posetrack_sequence(&dir);
+    let tmp = temp_dir("train-posetrack");
+    let dir = tmp.path();
+    let annotations = posetrack_sequence(dir);
     let out = dir.join("posetrack");
     let out_arg = out.display().to_string();
     let (annotations, root) = (annotations.display().to_string(), dir.display().to_string());
@@ -615,13 +624,14 @@ fn train_people_and_animals(dir: &Path, out: &Path, extra: &[&str]) -> Vec<Value
 
 #[test]
 fn two_datasets_train_one_network_in_alternating_batches() {
-    let dir = temp_dir("train-multi");
+    let tmp = temp_dir("train-multi");
+    let dir = tmp.path();
     let out = dir.join("both.pt");
     let (val, images) = (dir.join("train.json").display().to_string(), shared().join("data/coco-mini/train2017"));
     let images = images.display().to_string();
     let extra =
         ["--epochs", "2", "--stride-apply", "2", "--cocokp-val-annotations", &val, "--cocokp-val-image-dir", &images];
-    let steps = train_people_and_animals(&dir, &out, &extra);
+    let steps = train_people_and_animals(dir, &out, &extra);
     // openpifpaf's MultiLoader: min(2 / 0.5, 2 / 0.5) = 4 batches an epoch, the first dataset
     // first; --stride-apply 2: optimizer steps at batches 0 and 2 of each epoch
     assert_eq!(steps.len(), 8);
@@ -664,10 +674,10 @@ fn two_datasets_train_one_network_in_alternating_batches() {
     let resumed = dir.join("resumed.pt");
     let mut first_epoch = extra.to_vec();
     first_epoch[1] = "1";
-    train_people_and_animals(&dir, &resumed, &first_epoch);
+    train_people_and_animals(dir, &resumed, &first_epoch);
     let mut again = extra.to_vec();
     again.push("--resume");
-    let all = train_people_and_animals(&dir, &resumed, &again);
+    let all = train_people_and_animals(dir, &resumed, &again);
     assert_eq!(all.len(), 8, "the log goes on");
     let mut resumed = SavedModel::open(&resumed).unwrap();
     let mut whole = SavedModel::open(&out).unwrap();
@@ -682,9 +692,10 @@ fn two_datasets_train_one_network_in_alternating_batches() {
 /// (openpifpaf `MultiDataModule.head_metas`), the TCAF heads sharing their features.
 #[test]
 fn posetrack_and_coco_pairs_train_one_tracking_network() {
-    let dir = temp_dir("train-posetrack-cocokpst");
-    let posetrack = posetrack_sequence(&dir).display().to_string();
-    let people = subset(&dir, 2).display().to_string();
+    let tmp = temp_dir("train-posetrack-cocokpst");
+    let dir = tmp.path();
+    let posetrack = posetrack_sequence(dir).display().to_string();
+    let people = subset(dir, 2).display().to_string();
     let images = shared().join("data/coco-mini/train2017").display().to_string();
     let (root, out) = (dir.display().to_string(), dir.join("both"));
     let out_arg = out.display().to_string();
@@ -790,8 +801,9 @@ fn posetrack_and_coco_pairs_train_one_tracking_network() {
 
 #[test]
 fn bad_dataset_combinations_fail_with_one_line() {
-    let dir = temp_dir("train-multi-bad");
-    let people = subset(&dir, 2).display().to_string();
+    let tmp = temp_dir("train-multi-bad");
+    let dir = tmp.path();
+    let people = subset(dir, 2).display().to_string();
     let images = shared().join("data/coco-mini/train2017").display().to_string();
     let out = dir.join("x.pt").display().to_string();
     let base =
@@ -821,8 +833,9 @@ fn bad_dataset_combinations_fail_with_one_line() {
 #[test]
 fn wholebody_trains_with_its_flags() {
     use pifpaf::metadata::Dataset;
-    let dir = temp_dir("train-wholebody");
-    let people = subset(&dir, 2);
+    let tmp = temp_dir("train-wholebody");
+    let dir = tmp.path();
+    let people = subset(dir, 2);
     let annotations = relabelled(&people, Dataset::WHOLEBODY, "wholebody_train.json");
     let images = shared().join("data/coco-mini/train2017");
     let out = dir.join("wholebody.pt");
@@ -862,10 +875,11 @@ long_edge = 161
 
 #[test]
 fn a_dataset_of_ones_own_trains_validates_evaluates_and_predicts() {
-    let dir = temp_dir("train-custom");
-    let people = subset(&dir, 2);
+    let tmp = temp_dir("train-custom");
+    let dir = tmp.path();
+    let people = subset(dir, 2);
     let images = shared().join("data/coco-mini/train2017");
-    let spec = hand_spec(&dir, &images);
+    let spec = hand_spec(dir, &images);
     let hand = pifpaf::metadata::Dataset::from_spec_file(&spec).unwrap();
     relabelled(&people, hand, "hand_train.json");
     let out = dir.join("hand.pt");

@@ -71,8 +71,9 @@ fn check_tracks(frames: &[Value], predicted: &[Value]) {
 
 #[test]
 fn an_image_sequence_is_tracked_with_every_output() {
-    let dir = temp_dir("video-images");
-    let frames = frames(&dir);
+    let tmp = temp_dir("video-images");
+    let dir = tmp.path();
+    let frames = frames(dir);
     let (json, posetrack, video) = (dir.join("out.jsonl"), dir.join("posetrack.json"), dir.join("out.mp4"));
     let output = pifpaf(&[
         "video",
@@ -110,7 +111,8 @@ fn an_image_sequence_is_tracked_with_every_output() {
 
 #[test]
 fn a_video_file_is_tracked_and_frames_are_selected() {
-    let dir = temp_dir("video-file");
+    let tmp = temp_dir("video-file");
+    let dir = tmp.path();
     // PNG frames decoded as predict decodes the JPEG, into lossless RGB video, so the fitted
     // detector sees the image as it is
     let pixels = pifpaf::preprocess::read_image(&image()).unwrap();
@@ -162,8 +164,9 @@ fn a_video_file_is_tracked_and_frames_are_selected() {
 
 #[test]
 fn a_tracking_network_tracks_with_the_tcaf() {
-    let dir = temp_dir("video-tcaf");
-    let frames = frames(&dir);
+    let tmp = temp_dir("video-tcaf");
+    let dir = tmp.path();
+    let frames = frames(dir);
     let checkpoint = shared().join("reference/fixtures/network/tshufflenetv2k16/tshufflenetv2k16.pkl");
     let output = pifpaf(&[
         "video",
@@ -182,8 +185,9 @@ fn a_tracking_network_tracks_with_the_tcaf() {
 
 #[test]
 fn bad_sources_and_decoders_are_one_line_errors() {
-    let dir = temp_dir("video-errors");
-    let frames = frames(&dir);
+    let tmp = temp_dir("video-errors");
+    let dir = tmp.path();
+    let frames = frames(dir);
     let not_a_video = dir.join("notes.mp4");
     std::fs::write(&not_a_video, "not a video").unwrap();
     let missing = dir.join("missing.mp4");
@@ -206,8 +210,9 @@ fn bad_sources_and_decoders_are_one_line_errors() {
 
 #[test]
 fn a_frame_that_does_not_decode_is_skipped_with_a_warning() {
-    let dir = temp_dir("video-broken-frame");
-    let frames = frames(&dir);
+    let tmp = temp_dir("video-broken-frame");
+    let dir = tmp.path();
+    let frames = frames(dir);
     std::fs::write(frames.join("001b.jpg"), b"not a jpeg").unwrap();
     let checkpoint = detector();
     let output = pifpaf(&[

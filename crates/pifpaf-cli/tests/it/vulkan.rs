@@ -22,7 +22,8 @@ fn head_diff(npz: &Path, i: usize, expected: &Path) -> f32 {
 
 #[test]
 fn vulkan_fields_match_openpifpaf_within_1e_3() {
-    let out = temp_dir("vulkan-fields").join("fields.npz");
+    let out_dir = temp_dir("vulkan-fields");
+    let out = out_dir.path().join("fields.npz");
     let out_arg = out.to_str().unwrap();
     let single = shared().join("reference/fixtures/network/shufflenetv2k16");
     let checkpoint = single.join("shufflenetv2k16.pkl");
@@ -55,9 +56,10 @@ fn vulkan_predict_gives_the_cpus_poses_on_the_detector_fixture() {
     let images = detector_images();
     let checkpoint = shared().join("reference/fixtures/detector/shufflenetv2k16-detector.pkl");
     let predict = |device: &str| {
+        // the guard, so that the folder lives until both devices' poses are compared
         let out = temp_dir(&format!("vulkan-predict-{device}"));
         let mut args = vec!["predict", "--checkpoint", checkpoint.to_str().unwrap(), "--long-edge", "321"];
-        args.extend(["--device", device, "--json-output", out.to_str().unwrap()]);
+        args.extend(["--device", device, "--json-output", out.path().to_str().unwrap()]);
         args.extend(images.iter().map(String::as_str));
         let run = pifpaf(&args);
         assert!(run.status.success(), "{device}: {}", String::from_utf8_lossy(&run.stderr));
@@ -67,7 +69,7 @@ fn vulkan_predict_gives_the_cpus_poses_on_the_detector_fixture() {
     let mut n = 0;
     for image in &images {
         let name = format!("{}.predictions.json", Path::new(image).file_name().unwrap().to_string_lossy());
-        let (cpu, vulkan) = (read_json(&cpu.join(&name)), read_json(&vulkan.join(&name)));
+        let (cpu, vulkan) = (read_json(&cpu.path().join(&name)), read_json(&vulkan.path().join(&name)));
         let (cpu, vulkan) = (cpu.as_array().unwrap(), vulkan.as_array().unwrap());
         assert_eq!(cpu.len(), vulkan.len(), "{name}: poses on the CPU and on Vulkan");
         for (a, b) in cpu.iter().zip(vulkan) {
@@ -81,8 +83,9 @@ fn vulkan_predict_gives_the_cpus_poses_on_the_detector_fixture() {
 
 #[test]
 fn vulkan_training_lowers_the_loss_and_the_cpu_predicts_with_its_checkpoint() {
-    let dir = temp_dir("vulkan-train");
-    let annotations = subset(&dir, 2);
+    let tmp = temp_dir("vulkan-train");
+    let dir = tmp.path();
+    let annotations = subset(dir, 2);
     let out = dir.join("model.pt");
     let args = train_args(&annotations, &out, &[&["--epochs", "3", "--device", "vulkan"][..], &LEARNING].concat());
     let run = pifpaf(&args.iter().map(String::as_str).collect::<Vec<_>>());

@@ -15,10 +15,9 @@ fn tiny() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/fixtures/tiny")
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-nn-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh temporary directory for one test, removed when the guard drops.
+fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("pifpaf-nn-{name}-")).tempdir().unwrap()
 }
 
 /// On the CPU whatever `PIFPAF_TEST_DEVICE` says: what is checked is the file format, and the
@@ -50,7 +49,8 @@ fn assert_same_network(checkpoint: &Path, converted: &Path, input: &Path) {
 
 #[test]
 fn converted_networks_equal_their_checkpoints() {
-    let dir = temp_dir("converted");
+    let tmp = temp_dir("converted");
+    let dir = tmp.path();
     convert(&tiny().join("tiny.pkl"), &dir.join("tiny.safetensors"));
     assert_same_network(&tiny().join("tiny.pkl"), &dir.join("tiny.safetensors"), &tiny().join("input.npy"));
     let k16 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/fixtures/network/shufflenetv2k16");
@@ -102,7 +102,8 @@ type Damage<'a> = Box<dyn Fn(&mut Parts) + 'a>;
 
 #[test]
 fn damaged_converted_files_are_refused_with_the_file_named() {
-    let dir = temp_dir("converted-hostile");
+    let tmp = temp_dir("converted-hostile");
+    let dir = tmp.path();
     let good = dir.join("good.safetensors");
     convert(&tiny().join("tiny.pkl"), &good);
     let weight = "base_net.stage3.0.branch2.0.weight";

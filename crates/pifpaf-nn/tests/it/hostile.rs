@@ -56,8 +56,8 @@ fn broken_checkpoints_are_refused_with_the_module_named() {
 
 #[test]
 fn truncated_and_foreign_files_are_refused() {
-    let dir = std::env::temp_dir().join(format!("pifpaf-nn-hostile-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::Builder::new().prefix("pifpaf-nn-hostile-").tempdir().unwrap();
+    let dir = tmp.path();
     let bytes = std::fs::read(tiny().join("tiny.pkl")).unwrap();
     let cases: [(&str, &[u8]); 3] =
         [("truncated.pkl", &bytes[..bytes.len() / 2]), ("empty.pkl", b""), ("text.pkl", b"not a checkpoint\n")];

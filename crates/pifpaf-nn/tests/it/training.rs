@@ -2,7 +2,7 @@
 //! optimizer steps on one batch of real targets lower the loss, the parameter average follows
 //! its formula, and the saved (averaged) network loads for inference.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{Array4, Axis};
@@ -21,11 +21,9 @@ fn heads() -> Vec<HeadMeta> {
     vec![HeadMeta::Cif(heads.cif), HeadMeta::Caf(heads.caf)]
 }
 
-fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-nn-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh temporary directory for one test, removed when the guard drops.
+fn temp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("pifpaf-nn-{name}-")).tempdir().unwrap()
 }
 
 /// A deterministic input image, `[1, 3, h, w]`.
@@ -40,7 +38,8 @@ fn max_diff(a: Tensor<5>, b: Tensor<5>) -> f32 {
 
 #[test]
 fn a_network_from_scratch_saves_and_loads_as_it_was() {
-    let dir = temp("scratch");
+    let tmp = temp("scratch");
+    let dir = tmp.path();
     let path = dir.join("new.safetensors");
     let device = crate::device();
     let saved = factory::from_scratch("shufflenetv2k-mini", &heads(), 7, &path).unwrap();
@@ -59,7 +58,8 @@ fn a_network_from_scratch_saves_and_loads_as_it_was() {
 /// Each decoder finds its heads in the network, or names the one it lacks as a matchable error.
 #[test]
 fn a_decoder_names_the_head_the_network_lacks() {
-    let dir = temp("missing-head");
+    let tmp = temp("missing-head");
+    let dir = tmp.path();
     let path = dir.join("new.safetensors");
     let device = crate::device();
     let load = |heads: &[HeadMeta]| {
@@ -138,7 +138,8 @@ fn outputs_in_their_tails_have_finite_losses_and_gradients() {
 
 #[test]
 fn training_steps_lower_the_loss_and_the_average_saves() {
-    let dir = temp("steps");
+    let tmp = temp("steps");
+    let dir = tmp.path();
     let path = dir.join("trained.safetensors");
     let device = crate::device().autodiff();
     let saved = factory::from_scratch("shufflenetv2k-mini", &heads(), 1, &path).unwrap();
@@ -165,7 +166,8 @@ fn training_steps_lower_the_loss_and_the_average_saves() {
 
 #[test]
 fn trainers_refuse_networks_without_autodiff() {
-    let path = temp("refuse").join("x.safetensors");
+    let tmp = temp("refuse");
+    let path = tmp.path().join("x.safetensors");
     let saved = factory::from_scratch("shufflenetv2k-mini", &heads(), 0, &path).unwrap();
     let network = Network::from_saved(saved, &crate::device(), LoadOptions { fold_batchnorm: false }).unwrap();
     let losses = heads().iter().map(|m| CompositeLoss::new(m, None).unwrap()).collect();
@@ -181,7 +183,8 @@ fn head_bias(network: &pifpaf_nn::Shell) -> f32 {
 
 #[test]
 fn the_average_moves_by_its_decay() {
-    let path = temp("ema").join("x.safetensors");
+    let tmp = temp("ema");
+    let path = tmp.path().join("x.safetensors");
     let device = crate::device().autodiff();
     let build = |seed| {
         let saved = factory::from_scratch("shufflenetv2k-mini", &heads(), seed, &path).unwrap();
@@ -211,7 +214,8 @@ fn close(a: (f32, f32), b: (f32, f32)) -> bool {
 
 /// A trainer of plain SGD (no momentum, no average) over `heads` with `schedule`.
 fn sgd(heads: &[HeadMeta], schedule: LrSchedule, stride_apply: usize, steps_per_epoch: usize) -> Trainer {
-    let path = temp("sgd").join("x.safetensors");
+    let tmp = temp("sgd");
+    let path = tmp.path().join("x.safetensors");
     let saved = factory::from_scratch("shufflenetv2k-mini", heads, 3, &path).unwrap();
     let network = Network::from_saved(saved, &crate::device().autodiff(), LoadOptions { fold_batchnorm: false });
     let losses = heads.iter().map(|m| CompositeLoss::new(m, None).unwrap()).collect();
@@ -298,7 +302,8 @@ fn a_batch_of_one_dataset_trains_its_heads_only() {
     assert!(after_animals[0] == after_people[0] && !close(after_animals[1], after_people[1]));
 
     // the saved network has both datasets' heads, and loads for inference
-    let path = temp("two-datasets").join("both.safetensors");
+    let tmp = temp("two-datasets");
+    let path = tmp.path().join("both.safetensors");
     trainer.save(&path).unwrap();
     let loaded = Network::from_checkpoint(&path, &crate::device(), LoadOptions::default()).unwrap();
     assert_eq!(loaded.heads, all);
@@ -320,7 +325,8 @@ fn two_tracking_datasets() -> Vec<HeadMeta> {
 /// shared features of the current and the previous frame; saved and loaded, it computes the same.
 #[test]
 fn a_shell_with_two_tcaf_heads_runs_each_where_its_meta_is() {
-    let path = temp("two-tcaf").join("two.safetensors");
+    let tmp = temp("two-tcaf");
+    let path = tmp.path().join("two.safetensors");
     let device = crate::device();
     let metas = two_tracking_datasets();
     let saved = factory::from_scratch("tshufflenetv2k-mini", &metas, 3, &path).unwrap();

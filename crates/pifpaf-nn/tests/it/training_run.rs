@@ -14,11 +14,9 @@ use pifpaf_nn::train::DataSettings;
 use pifpaf_nn::{DeviceName, Error, NetworkSource, RunSetting, TrainingProgress, TrainingRun, TrainingRunConfig};
 use serde_json::Value;
 
-fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-nn-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh temporary directory for one test, removed when the guard drops.
+fn temp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("pifpaf-nn-{name}-")).tempdir().unwrap()
 }
 
 fn coco_mini() -> PathBuf {
@@ -49,8 +47,9 @@ fn log_types(out: &Path) -> Vec<String> {
 
 #[test]
 fn a_run_validates_logs_and_resumes_to_the_same_network() {
-    let dir = temp("training-run");
-    let paths = (subset(&dir, 4), coco_mini().join("train2017"));
+    let tmp = temp("training-run");
+    let dir = tmp.path();
+    let paths = (subset(dir, 4), coco_mini().join("train2017"));
     let base = DataSettings::new(Dataset::COCOKP, paths.clone()).unwrap();
     let data = DataSettings {
         val: Some(paths),
@@ -134,7 +133,8 @@ fn a_checkpoints_heads_are_consolidated_as_openpifpafs() {
     };
     // the animal heads first, then COCO's
     let metas: Vec<HeadMeta> = pose(Dataset::ANIMALPOSE).into_iter().chain(pose(Dataset::COCOKP)).collect();
-    let out = temp("consolidate").join("both.safetensors");
+    let tmp = temp("consolidate");
+    let out = tmp.path().join("both.safetensors");
     let mut original = SavedModel::open(&checkpoint).unwrap();
     let saved = SavedModel::open(&checkpoint).unwrap();
     let mut both = consolidate_heads(saved, &metas, HeadConsolidation::FilterAndExtend, 1, &out).unwrap();

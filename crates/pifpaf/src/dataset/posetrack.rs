@@ -174,9 +174,11 @@ mod tests {
     use super::*;
 
     /// A sequence of `n` 64x48 frames, people in the frames `annotated`, one track each, the
-    /// first with an ignore region; written to a temp dir.
-    fn sequence(name: &str, n: u64, annotated: &[u64]) -> (PathBuf, PathBuf) {
-        let dir = std::env::temp_dir().join(format!("pifpaf-posetrack-{name}-{}", std::process::id()));
+    /// first with an ignore region; written to a fresh temp dir, removed when the returned
+    /// guard drops.
+    fn sequence(name: &str, n: u64, annotated: &[u64]) -> (tempfile::TempDir, PathBuf, PathBuf) {
+        let tmp = tempfile::Builder::new().prefix(&format!("pifpaf-posetrack-{name}-")).tempdir().unwrap();
+        let dir = tmp.path().to_path_buf();
         std::fs::create_dir_all(dir.join("images")).unwrap();
         let images: Vec<_> = (0..n)
             .map(|f| {
@@ -204,13 +206,13 @@ mod tests {
             .collect();
         let file = dir.join("seq.json");
         std::fs::write(&file, serde_json::json!({"images": images, "annotations": annotations}).to_string()).unwrap();
-        (file, dir)
+        (tmp, file, dir)
     }
 
     #[test]
     fn pairs_are_annotated_frames_4_8_and_12_apart() {
         let annotated: Vec<u64> = (0..20).step_by(4).collect();
-        let (file, dir) = sequence("pairs", 20, &annotated);
+        let (_tmp, file, dir) = sequence("pairs", 20, &annotated);
         let pairs = PoseTrackPairs::open(&[file], &dir, 17).unwrap();
         // 4 -> 0; 8 -> 4, 0; 12 -> 8, 4, 0; 16 -> 12, 8, 4
         assert_eq!(pairs.len(), 9);
@@ -219,7 +221,7 @@ mod tests {
 
     #[test]
     fn frames_read_as_normalize_posetrack_leaves_them() {
-        let (file, dir) = sequence("frames", 5, &[0, 4]);
+        let (_tmp, file, dir) = sequence("frames", 5, &[0, 4]);
         let pairs = PoseTrackPairs::open(&[file], &dir, 17).unwrap();
         let [current, previous] = pairs.read(0).unwrap();
         assert_eq!(current.track_ids, [7, CROWD_TRACK]);
@@ -235,7 +237,7 @@ mod tests {
 
     #[test]
     fn bad_files_name_themselves() {
-        let (file, dir) = sequence("bad", 5, &[0]);
+        let (_tmp, file, dir) = sequence("bad", 5, &[0]);
         let error = PoseTrackPairs::open(std::slice::from_ref(&file), &dir, 17).unwrap_err().to_string();
         assert!(error.contains("4, 8 or 12 apart"), "{error}");
         std::fs::write(&file, "{").unwrap();

@@ -425,13 +425,13 @@ pub fn evaluate_pixel_error_file(
 mod tests {
     use super::*;
 
-    /// A new file under the temp dir, unique to this call (tests run in parallel).
-    fn scratch(name: &str, contents: &str) -> PathBuf {
-        static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let path = std::env::temp_dir().join(format!("pifpaf-apollo-{}-{call}-{name}", std::process::id()));
+    /// A file `name` in a fresh temp dir, unique to this call (tests run in parallel) and
+    /// removed when the returned guard drops.
+    fn scratch(name: &str, contents: &str) -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::Builder::new().prefix(&format!("pifpaf-apollo-{name}-")).tempdir().unwrap();
+        let path = dir.path().join(name);
         std::fs::write(&path, contents).unwrap();
-        path
+        (dir, path)
     }
 
     /// One image with one 4-keypoint car (box 184 x 92, so the crop scale is 2 in x and 4 in
@@ -465,7 +465,8 @@ mod tests {
     }
 
     fn evaluator() -> PixelErrorEvaluator {
-        PixelErrorEvaluator::new(&scratch("gt.json", GT), &params()).unwrap()
+        let (_gt_dir, gt) = scratch("gt.json", GT);
+        PixelErrorEvaluator::new(&gt, &params()).unwrap()
     }
 
     #[test]
@@ -513,14 +514,15 @@ mod tests {
     #[test]
     fn three_labelled_keypoints_are_too_few_and_v1_is_not_labelled() {
         let gt = GT.replace("100, 200, 2]", "100, 200, 1]");
-        let evaluator = PixelErrorEvaluator::new(&scratch("gt-v1.json", &gt), &params()).unwrap();
+        let (_gt_dir, gt_file) = scratch("gt-v1.json", &gt);
+        let evaluator = PixelErrorEvaluator::new(&gt_file, &params()).unwrap();
         assert_eq!(evaluator.n_scored_keypoints(), 0);
         assert_eq!(evaluator.evaluate(&[pose(1, [[100.0, 100.0]; 4])]).unwrap().keypoints, 0);
     }
 
     #[test]
     fn bad_results_name_the_result_and_the_file() {
-        let gt = scratch("gt-bad-results.json", GT);
+        let (_gt_dir, gt) = scratch("gt-bad-results.json", GT);
         let evaluator = PixelErrorEvaluator::new(&gt, &params()).unwrap();
         type Corrupt = fn(&mut CocoKeypointResult);
         let cases: [(&str, Corrupt); 4] = [
@@ -539,7 +541,8 @@ mod tests {
             assert!(matches!(err, Error::Invalid { .. }) && text.contains(message), "{text} should say {message:?}");
             assert!(text.contains("result 1"), "{text}");
 
-            let file = scratch("bad-results.json", &serde_json::to_string(&[bad]).unwrap().replace("null", "NaN"));
+            let (_file_dir, file) =
+                scratch("bad-results.json", &serde_json::to_string(&[bad]).unwrap().replace("null", "NaN"));
             let text = match evaluate_pixel_error_file(&gt, &file, &params()) {
                 Err(e) => e.to_string(),
                 Ok(s) => panic!("{s:?}"),
@@ -564,14 +567,15 @@ mod tests {
             (GT[..GT.len() / 2].to_string(), "malformed JSON"),
         ];
         for (i, (gt, message)) in cases.iter().enumerate() {
-            let path = scratch(&format!("gt-bad-{i}.json"), gt);
+            let (_path_dir, path) = scratch(&format!("gt-bad-{i}.json"), gt);
             let text = PixelErrorEvaluator::new(&path, &params()).unwrap_err().to_string();
             assert!(text.contains(message) && text.contains(&path.display().to_string()), "{text}");
         }
         let wrong_count = PixelErrorParams { n_keypoints: 24, ..params() };
-        let text = PixelErrorEvaluator::new(&scratch("gt-24.json", GT), &wrong_count).unwrap_err().to_string();
+        let (gt_dir, gt) = scratch("gt-24.json", GT);
+        let text = PixelErrorEvaluator::new(&gt, &wrong_count).unwrap_err().to_string();
         assert!(text.contains("which has 4 keypoints"), "{text}");
-        let missing = std::env::temp_dir().join("pifpaf-apollo-no-such-file.json");
+        let missing = gt_dir.path().join("no-such-file.json");
         assert!(matches!(PixelErrorEvaluator::new(&missing, &params()), Err(Error::Io { .. })));
     }
 

@@ -273,10 +273,12 @@ mod tests {
         "categories": [{"id": 1, "name": "person", "keypoints": ["a", "b"]}]
     }"#;
 
-    fn scratch(name: &str, contents: &str) -> std::path::PathBuf {
-        let path = std::env::temp_dir().join(format!("pifpaf-crowdpose-{}-{name}", std::process::id()));
+    /// A file `name` in a fresh temp dir, removed when the returned guard drops.
+    fn scratch(name: &str, contents: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+        let dir = tempfile::Builder::new().prefix(&format!("pifpaf-crowdpose-{name}-")).tempdir().unwrap();
+        let path = dir.path().join(name);
         std::fs::write(&path, contents).unwrap();
-        path
+        (dir, path)
     }
 
     fn params() -> KeypointEvalParams {
@@ -302,7 +304,8 @@ mod tests {
 
     #[test]
     fn groups_split_at_the_released_boundaries() {
-        let evaluator = CrowdPoseEvaluator::new(&scratch("groups.json", GT), &params()).unwrap();
+        let (_gt_dir, gt) = scratch("groups.json", GT);
+        let evaluator = CrowdPoseEvaluator::new(&gt, &params()).unwrap();
         assert_eq!(evaluator.groups(), &[vec![1], vec![2], vec![3]]);
     }
 
@@ -310,7 +313,7 @@ mod tests {
     /// ground truth that counts, so -1, as is a group without images.
     #[test]
     fn groups_without_scored_ground_truth_or_images_give_minus_one() {
-        let gt = scratch("minus-one.json", GT);
+        let (_gt_dir, gt) = scratch("minus-one.json", GT);
         let results = [on(1, 0.0, 1.0), on(3, 0.0, 1.0)];
         let stats = evaluate_crowdpose(&gt, &results, &params()).unwrap();
         assert_close(&stats, [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, -1.0, -1.0]);
@@ -325,7 +328,7 @@ mod tests {
     /// A pose with no positive confidence is dropped, so the perfect match does not count.
     #[test]
     fn poses_without_positive_confidence_are_dropped() {
-        let gt = scratch("zero-confidence.json", GT);
+        let (_gt_dir, gt) = scratch("zero-confidence.json", GT);
         let stats = evaluate_crowdpose(&gt, &[on(1, 0.0, 0.0)], &params()).unwrap();
         assert_eq!(stats.get("AP"), Some(0.0));
         assert_eq!(stats.get("APeasy"), Some(0.0));
@@ -341,7 +344,8 @@ mod tests {
     /// so AP = 0.5 (the plain box area: 0.85, AP = 0.8).
     #[test]
     fn the_area_is_053_of_the_box() {
-        let gt = scratch("area.json", &GT.replace(r#""iscrowd": 0, "bbox""#, r#""iscrowd": 0, "area": 1e9, "bbox""#));
+        let (_gt_dir, gt) =
+            scratch("area.json", &GT.replace(r#""iscrowd": 0, "bbox""#, r#""iscrowd": 0, "area": 1e9, "bbox""#));
         let stats = evaluate_crowdpose(&gt, &[on(1, 13.0, 1.0)], &params()).unwrap();
         assert_eq!(stats.ap(), 0.0);
         let stats = evaluate_crowdpose(&gt, &[on(1, 8.0, 1.0)], &params()).unwrap();
@@ -350,24 +354,24 @@ mod tests {
 
     #[test]
     fn a_missing_crowd_index_names_the_file_and_image() {
-        let gt = scratch("no-index.json", &GT.replace(r#", "crowdIndex": 0.2"#, ""));
+        let (_gt_dir, gt) = scratch("no-index.json", &GT.replace(r#", "crowdIndex": 0.2"#, ""));
         let err = CrowdPoseEvaluator::new(&gt, &params()).err().unwrap();
         let message = err.to_string();
         assert!(matches!(err, Error::Invalid { .. }), "{err}");
         assert!(message.contains("image 2 of") && message.contains("no-index.json"), "{message}");
         assert!(message.contains("crowdIndex"), "{message}");
 
-        let gt = scratch("text-index.json", &GT.replace(r#""crowdIndex": 0.2"#, r#""crowdIndex": "high""#));
+        let (_gt_dir, gt) = scratch("text-index.json", &GT.replace(r#""crowdIndex": 0.2"#, r#""crowdIndex": "high""#));
         let err = CrowdPoseEvaluator::new(&gt, &params()).err().unwrap();
         assert!(err.to_string().contains("is not a number"), "{err}");
     }
 
     #[test]
     fn annotations_need_num_keypoints_and_a_box() {
-        let gt = scratch("no-count.json", &GT.replace(r#""num_keypoints": 0, "#, ""));
+        let (_gt_dir, gt) = scratch("no-count.json", &GT.replace(r#""num_keypoints": 0, "#, ""));
         let err = CrowdPoseEvaluator::new(&gt, &params()).err().unwrap();
         assert!(err.to_string().contains("annotation 3 of") && err.to_string().contains("num_keypoints"), "{err}");
-        let gt = scratch("no-box.json", &GT.replacen(r#""bbox": [0, 0, 50, 100],"#, "", 1));
+        let (_gt_dir, gt) = scratch("no-box.json", &GT.replacen(r#""bbox": [0, 0, 50, 100],"#, "", 1));
         let err = CrowdPoseEvaluator::new(&gt, &params()).err().unwrap();
         assert!(err.to_string().contains("annotation 1 of") && err.to_string().contains("bbox"), "{err}");
     }

@@ -443,11 +443,12 @@ mod tests {
         }
     }
 
-    /// A file under the temp dir, unique to this process and `name`.
-    fn scratch(name: &str, contents: &str) -> PathBuf {
-        let path = std::env::temp_dir().join(format!("pifpaf-eval-{}-{name}", std::process::id()));
+    /// A file `name` in a fresh temp dir, removed when the returned guard drops.
+    fn scratch(name: &str, contents: &str) -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::Builder::new().prefix(&format!("pifpaf-eval-{name}-")).tempdir().unwrap();
+        let path = dir.path().join(name);
         std::fs::write(&path, contents).unwrap();
-        path
+        (dir, path)
     }
 
     fn person_ids_params() -> KeypointEvalParams {
@@ -508,7 +509,7 @@ mod tests {
         let from_file =
             evaluate_keypoints_file(&coco_mini(), &case.join("predictions.json"), &person_ids_params()).unwrap();
         let results = read_results(&case.join("predictions.json")).unwrap();
-        let rewritten = scratch("rewritten.json", &serde_json::to_string(&results).unwrap());
+        let (_rewritten_dir, rewritten) = scratch("rewritten.json", &serde_json::to_string(&results).unwrap());
         let round_trip = evaluate_keypoints_file(&coco_mini(), &rewritten, &person_ids_params()).unwrap();
         assert_eq!(from_file, round_trip);
         assert_eq!(from_file, evaluate_keypoints(&coco_mini(), &results, &person_ids_params()).unwrap());
@@ -558,7 +559,7 @@ mod tests {
 
     #[test]
     fn custom_sigmas_set_the_oks() {
-        let gt = scratch("car.json", CAR_GT);
+        let (_gt_dir, gt) = scratch("car.json", CAR_GT);
         let stats = evaluate_keypoints(&gt, &[car_result()], &car_params(0.1)).unwrap();
         let want = [0.3, 1.0, 0.0, -1.0, 0.3, 0.3, 1.0, 0.0, -1.0, 0.3];
         assert_stats_close(&stats, &want, "sigma 0.1");
@@ -569,7 +570,7 @@ mod tests {
 
     #[test]
     fn sigmas_must_fit_the_category() {
-        let gt = scratch("car-default-sigmas.json", CAR_GT);
+        let (_gt_dir, gt) = scratch("car-default-sigmas.json", CAR_GT);
         let params = KeypointEvalParams { category_id: 3, ..KeypointEvalParams::default() };
         let err = KeypointEvaluator::new(&gt, &params).err().unwrap();
         assert!(matches!(&err, Error::Invalid { what, .. } if what == "OKS sigmas"), "{err}");
@@ -581,7 +582,7 @@ mod tests {
 
     #[test]
     fn ground_truth_with_short_keypoints_is_rejected() {
-        let gt = scratch("car-short.json", &CAR_GT.replace("30, 30, 2]", "30, 30]"));
+        let (_gt_dir, gt) = scratch("car-short.json", &CAR_GT.replace("30, 30, 2]", "30, 30]"));
         let err = KeypointEvaluator::new(&gt, &car_params(0.1)).err().unwrap();
         assert!(err.to_string().contains("8 keypoint values, expected 9"), "{err}");
     }
@@ -600,17 +601,17 @@ mod tests {
         let err = evaluate_keypoints_file(&coco_mini(), &missing, &KeypointEvalParams::default()).unwrap_err();
         assert!(matches!(&err, Error::Io { path, .. } if *path == missing), "{err}");
 
-        let truncated = scratch("truncated.json", &CAR_GT[..CAR_GT.len() / 2]);
+        let (_truncated_dir, truncated) = scratch("truncated.json", &CAR_GT[..CAR_GT.len() / 2]);
         let err = evaluate_keypoints(&truncated, &[], &KeypointEvalParams::default()).unwrap_err();
         assert!(matches!(&err, Error::Json { path, .. } if *path == truncated), "{err}");
-        let not_results = scratch("not-results.json", r#"[{"image_id": 7, "score": 0.5}]"#);
+        let (_not_results_dir, not_results) = scratch("not-results.json", r#"[{"image_id": 7, "score": 0.5}]"#);
         let err = evaluate_keypoints_file(&coco_mini(), &not_results, &KeypointEvalParams::default()).unwrap_err();
         assert!(matches!(&err, Error::Json { path, .. } if *path == not_results), "{err}");
     }
 
     #[test]
     fn hostile_results_are_rejected() {
-        let gt = scratch("car-hostile.json", CAR_GT);
+        let (_gt_dir, gt) = scratch("car-hostile.json", CAR_GT);
         let evaluator = KeypointEvaluator::new(&gt, &car_params(0.1)).unwrap();
         type Corrupt = fn(&mut CocoKeypointResult);
         let cases: [(&str, Corrupt); 6] = [
@@ -635,7 +636,7 @@ mod tests {
 
     #[test]
     fn image_selection_is_checked() {
-        let gt = scratch("car-images.json", CAR_GT);
+        let (_gt_dir, gt) = scratch("car-images.json", CAR_GT);
         for ids in [vec![], vec![7, 8]] {
             let params = KeypointEvalParams { image_ids: Some(ids), ..car_params(0.1) };
             let err = KeypointEvaluator::new(&gt, &params).err().unwrap();

@@ -235,14 +235,14 @@ mod tests {
     use super::*;
     use crate::Error;
 
-    /// Empty `gt/` and `pred/` folders under the temp dir, unique to this process and `name`.
-    fn dirs(name: &str) -> (PathBuf, PathBuf) {
-        let root = std::env::temp_dir().join(format!("pifpaf-posetrack-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
-        let (gt, pred) = (root.join("gt"), root.join("pred"));
+    /// Empty `gt/` and `pred/` folders in a fresh temp dir named after `name`, removed when
+    /// the returned guard drops.
+    fn dirs(name: &str) -> (tempfile::TempDir, PathBuf, PathBuf) {
+        let root = tempfile::Builder::new().prefix(&format!("pifpaf-posetrack-{name}-")).tempdir().unwrap();
+        let (gt, pred) = (root.path().join("gt"), root.path().join("pred"));
         std::fs::create_dir_all(&gt).unwrap();
         std::fs::create_dir_all(&pred).unwrap();
-        (gt, pred)
+        (root, gt, pred)
     }
 
     /// Joints 0..`n` of a person at `x`, joint `j` at (`x + 2 j`, `100 + 10 j`); `key` is
@@ -282,7 +282,7 @@ mod tests {
     /// Two people 100 px apart over four frames (three evaluated), predictions on the spot,
     /// with the tracks of `pred_tracks(frame)`.
     fn two_people(name: &str, joints: i64, pred_tracks: impl Fn(usize) -> Option<[i64; 2]>) -> TrackingMetrics {
-        let (gt, pred) = dirs(name);
+        let (_tmp, gt, pred) = dirs(name);
         let gt_frames = (0..4).map(|_| vec![gt_rect(1, 0.0, joints), gt_rect(2, 100.0, joints)]).collect();
         let pred_frames = (0..4)
             .map(|k| match pred_tracks(k) {
@@ -340,7 +340,7 @@ mod tests {
     fn motp_counts_every_event_distance() {
         // predictions 3 px right: distance 0.1 head sizes; motmetrics logs it as a RAW event
         // and as the MATCH, so poseval's MOTP is 100 (1 - 2 * 0.1)
-        let (gt, pred) = dirs("motp");
+        let (_tmp, gt, pred) = dirs("motp");
         write(&gt, "a.json", &annolist((0..3).map(|_| vec![gt_rect(5, 0.0, 15)]).collect()));
         write(&pred, "a.json", &annolist((0..3).map(|_| vec![pred_rect(7, 3.0, 15)]).collect()));
         let m = evaluate_tracking_dirs(&gt, &pred).unwrap();
@@ -351,7 +351,7 @@ mod tests {
 
     #[test]
     fn ignore_regions_remove_joints_of_both_sides() {
-        let (gt, pred) = dirs("ignore");
+        let (_tmp, gt, pred) = dirs("ignore");
         // person 2 and a stray prediction lie inside the region, person 1 outside
         let square = [[80.0, 50.0], [300.0, 50.0], [300.0, 400.0], [80.0, 400.0]];
         let region = json!([{"point": square.iter().map(|[x, y]| json!({"x": [x], "y": [y]})).collect::<Vec<_>>()}]);
@@ -369,7 +369,7 @@ mod tests {
 
     #[test]
     fn malformed_files_name_the_file() {
-        let (gt, pred) = dirs("malformed");
+        let (_tmp, gt, pred) = dirs("malformed");
         let good = annolist(vec![vec![gt_rect(1, 0.0, 15)]; 2]);
         let gt_file = write(&gt, "s.json", &good);
         let text = good.to_string();

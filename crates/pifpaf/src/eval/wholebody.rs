@@ -135,8 +135,8 @@ mod tests {
 
     #[test]
     fn a_part_of_the_wrong_length_names_the_annotation() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-wholebody-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::Builder::new().prefix("pifpaf-wholebody-").tempdir().unwrap();
+        let dir = tmp.path();
         let path = dir.join("bad.json");
         let body: Vec<f32> = vec![1.0; 51];
         let text = serde_json::json!({

@@ -199,9 +199,12 @@ mod tests {
     use super::super::Dataset;
     use super::*;
 
-    fn write(name: &str, text: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("pifpaf-spec-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+    /// A scratch folder for spec files, removed when the guard drops.
+    fn scratch() -> tempfile::TempDir {
+        tempfile::Builder::new().prefix("pifpaf-spec-").tempdir().unwrap()
+    }
+
+    fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
         let path = dir.join(name);
         std::fs::write(&path, text).unwrap();
         path
@@ -226,7 +229,8 @@ long_edge = 0
 
     #[test]
     fn a_spec_reads_with_its_defaults_and_paths_relative_to_it() {
-        let path = write("mice.toml", MICE);
+        let tmp = scratch();
+        let path = write(tmp.path(), "mice.toml", MICE);
         let mice = Dataset::from_spec_file(&path).unwrap();
         assert_eq!((mice.name(), mice.headmeta_dataset()), ("mice", "mice"));
         let pose = mice.pose();
@@ -259,8 +263,9 @@ long_edge = 0
             (MICE.replace("keypoints = [", "keypoints = 3 #"), "keypoints"),
             ("name = ".to_owned(), "TOML"),
         ];
+        let tmp = scratch();
         for (i, (text, expected)) in cases.iter().enumerate() {
-            let path = write(&format!("bad{i}.toml"), text);
+            let path = write(tmp.path(), &format!("bad{i}.toml"), text);
             let err = Dataset::from_spec_file(&path).map(|_| ()).unwrap_err();
             assert!(matches!(err, Error::Spec { .. }), "{err:?}");
             let message = err.to_string();

@@ -99,11 +99,11 @@ mod tests {
 
     use super::*;
 
-    /// A 64x48 `testsrc` video of `frames` frames at 25 fps in a fresh temporary directory.
-    fn testsrc(name: &str, frames: u32) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("pifpaf-video-decode-{}-{name}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("testsrc.mkv");
+    /// A 64x48 `testsrc` video of `frames` frames at 25 fps in a fresh temporary directory,
+    /// removed when the returned guard drops.
+    fn testsrc(name: &str, frames: u32) -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::Builder::new().prefix(&format!("pifpaf-video-decode-{name}-")).tempdir().unwrap();
+        let path = dir.path().join("testsrc.mkv");
         let status = Command::new("ffmpeg")
             .args(["-nostdin", "-v", "error", "-y", "-f", "lavfi", "-i", "testsrc=size=64x48:rate=25"])
             .args(["-frames:v", &frames.to_string(), "-pix_fmt", "yuv420p"])
@@ -111,7 +111,7 @@ mod tests {
             .status()
             .expect("the ffmpeg program is needed for these tests: apt install ffmpeg");
         assert!(status.success());
-        path
+        (dir, path)
     }
 
     fn process_exists(pid: u32) -> bool {
@@ -120,7 +120,7 @@ mod tests {
 
     #[test]
     fn dropping_a_decoder_early_kills_and_reaps_ffmpeg() {
-        let path = testsrc("drop", 1000);
+        let (_dir, path) = testsrc("drop", 1000);
         let info = Ffmpeg::default().probe(&path).unwrap();
         let mut decoder = FfmpegDecoder::spawn(&Ffmpeg::default(), Input::File(&path, info), &path).unwrap();
         assert!(decoder.next_frame().unwrap().is_some());
@@ -129,12 +129,11 @@ mod tests {
         drop(decoder);
         // Reaped: not even a zombie is left.
         assert!(!process_exists(pid), "ffmpeg {pid} outlived its decoder");
-        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
     #[test]
     fn standard_input_streams_ppm_frames() {
-        let path = testsrc("stdin", 3);
+        let (_dir, path) = testsrc("stdin", 3);
         let stdin = Stdio::from(std::fs::File::open(&path).unwrap());
         let mut decoder = FfmpegDecoder::spawn(&Ffmpeg::default(), Input::Stdin(stdin), Path::new("<stdin>")).unwrap();
         let mut count = 0;
@@ -143,19 +142,16 @@ mod tests {
             count += 1;
         }
         assert_eq!(count, 3);
-        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
     #[test]
     fn garbage_on_standard_input_is_ffmpegs_error() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-video-decode-{}-garbage", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("garbage.bin");
+        let dir = tempfile::Builder::new().prefix("pifpaf-video-decode-garbage-").tempdir().unwrap();
+        let path = dir.path().join("garbage.bin");
         std::fs::write(&path, b"this is not a video").unwrap();
         let stdin = Stdio::from(std::fs::File::open(&path).unwrap());
         let mut decoder = FfmpegDecoder::spawn(&Ffmpeg::default(), Input::Stdin(stdin), Path::new("<stdin>")).unwrap();
         let message = decoder.next_frame().unwrap_err().to_string();
         assert!(message.starts_with("<stdin>: ffmpeg failed (exit status: 1): pipe:0: "), "{message}");
-        std::fs::remove_dir_all(dir).unwrap();
     }
 }

@@ -21,11 +21,12 @@ fn reference() -> Value {
     serde_json::from_slice(&std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
 }
 
-/// A new file under the temp dir, unique to this process and `name`.
-fn scratch(name: &str, contents: &Value) -> PathBuf {
-    let path = std::env::temp_dir().join(format!("pifpaf-apollo-animal-{}-{name}", std::process::id()));
+/// A file `name` in a fresh temp dir, removed when the returned guard drops.
+fn scratch(name: &str, contents: &Value) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::Builder::new().prefix(&format!("pifpaf-apollo-animal-{name}-")).tempdir().unwrap();
+    let path = dir.path().join(name);
     std::fs::write(&path, serde_json::to_vec(contents).unwrap()).unwrap();
-    path
+    (dir, path)
 }
 
 /// `n` keypoints, `[x, y, v]` flat: `v = 2` at `labelled`, `[0, 0, 0]` elsewhere.
@@ -102,7 +103,7 @@ fn detection_rate_of_hand_computed_24_keypoint_cars() {
             car(31, 3, [800.0, 800.0, 3680.0, 368.0], keypoints(n, &e, 2.0)),
         ],
     );
-    let gt = scratch("hand-24.json", &gt);
+    let (_gt_dir, gt) = scratch("hand-24.json", &gt);
 
     let pose_a = near(n, &a[..4], &[[3.0, 4.0], [0.0, 6.0], [10.0, 0.0], [12.0, 0.0]]);
     let false_positive = keypoints(n, &[(23, [302.0, 250.0]), (20, [3000.0, 2000.0])], 0.3);
@@ -140,9 +141,9 @@ fn detection_rate_of_a_hand_computed_66_keypoint_car() {
     let labelled: Vec<(usize, [f32; 2])> = (60..66).map(|k| (k, [100.0 + 40.0 * (k - 60) as f32, 700.0])).collect();
     let gt =
         ground_truth(Dataset::APOLLOCAR_66, vec![car(1, 1, [50.0, 600.0, 736.0, 368.0], keypoints(n, &labelled, 2.0))]);
-    let gt = scratch("hand-66.json", &gt);
+    let (_gt_dir, gt) = scratch("hand-66.json", &gt);
     let offsets = [2.0, 4.0, 8.0, 11.0, 16.0, 30.0].map(|dx| [dx, 0.0]);
-    let predictions =
+    let (_predictions_dir, predictions) =
         scratch("hand-66-predictions.json", &serde_json::to_value([result(1, near(n, &labelled, &offsets))]).unwrap());
 
     let stats = evaluate_pixel_error_file(&gt, &predictions, &PixelErrorParams::default()).unwrap();

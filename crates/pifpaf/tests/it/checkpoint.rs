@@ -72,14 +72,13 @@ fn reads_the_published_format() {
     check(&dir.join("tshufflenetv2k16/tshufflenetv2k16.pkl"), &reference("tshufflenetv2k16.json"));
 }
 
-fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-checkpoint-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A fresh temporary directory for one test, removed when the guard drops.
+fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("pifpaf-checkpoint-{name}-")).tempdir().unwrap()
 }
 
-fn zip_with(name: &str, entries: &[(&str, &[u8])]) -> PathBuf {
-    let path = temp(name);
+fn zip_with(dir: &Path, name: &str, entries: &[(&str, &[u8])]) -> PathBuf {
+    let path = dir.join(name);
     let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
     for (entry, bytes) in entries {
         zip.start_file(*entry, zip::write::SimpleFileOptions::default()).unwrap();
@@ -91,8 +90,9 @@ fn zip_with(name: &str, entries: &[(&str, &[u8])]) -> PathBuf {
 
 #[test]
 fn reduce_payloads_are_data_not_calls() {
+    let tmp = temp_dir("reduce");
     // pickle.dumps of an object whose __reduce__ is (os.system, ('touch PWNED',)), protocol 2
-    let marker = temp("PWNED");
+    let marker = tmp.path().join("PWNED");
     let command = format!("touch {}", marker.display());
     let mut payload = b"\x80\x02cposix\nsystem\nq\x00X".to_vec();
     payload.extend_from_slice(&(command.len() as u32).to_le_bytes());
@@ -102,7 +102,7 @@ fn reduce_payloads_are_data_not_calls() {
     assert!(matches!(pickle.node(pickle.root()), Some(pifpaf::checkpoint::pickle::Node::Object { .. })));
     assert!(!marker.exists(), "nothing ran");
     // inside a checkpoint it is not a model
-    let path = zip_with("reduce.pkl", &[("reduce/data.pkl", &payload)]);
+    let path = zip_with(tmp.path(), "reduce.pkl", &[("reduce/data.pkl", &payload)]);
     let err = Checkpoint::open(&path).err().unwrap().to_string();
     assert!(err.contains("reduce.pkl") && err.contains("no 'model'"), "{err}");
     assert!(!marker.exists());
@@ -110,16 +110,17 @@ fn reduce_payloads_are_data_not_calls() {
 
 #[test]
 fn hostile_checkpoints_are_clear_errors() {
+    let tmp = temp_dir("hostile");
     let good = std::fs::read(shared().join("reference/fixtures/network/shufflenetv2k16/shufflenetv2k16.pkl")).unwrap();
-    let truncated = temp("truncated.pkl");
+    let truncated = tmp.path().join("truncated.pkl");
     std::fs::write(&truncated, &good[..good.len() / 2]).unwrap();
-    let text = temp("text.pkl");
+    let text = tmp.path().join("text.pkl");
     std::fs::write(&text, b"not a checkpoint").unwrap();
-    let no_pickle = zip_with("no-pickle.pkl", &[("x/version", b"3")]);
-    let bad_opcode = zip_with("bad-opcode.pkl", &[("x/data.pkl", b"\x80\x02\xff.")]);
-    let short = zip_with("short.pkl", &[("x/data.pkl", b"\x80\x02X\xff\xff\xff\x7fabc")]);
-    let marks = zip_with("marks.pkl", &[("x/data.pkl", &[b'('; 20_000])]);
-    let dangling = zip_with("dangling.pkl", &[("x/data.pkl", b"\x80\x02j\xff\xff\xff\xff.")]);
+    let no_pickle = zip_with(tmp.path(), "no-pickle.pkl", &[("x/version", b"3")]);
+    let bad_opcode = zip_with(tmp.path(), "bad-opcode.pkl", &[("x/data.pkl", b"\x80\x02\xff.")]);
+    let short = zip_with(tmp.path(), "short.pkl", &[("x/data.pkl", b"\x80\x02X\xff\xff\xff\x7fabc")]);
+    let marks = zip_with(tmp.path(), "marks.pkl", &[("x/data.pkl", &[b'('; 20_000])]);
+    let dangling = zip_with(tmp.path(), "dangling.pkl", &[("x/data.pkl", b"\x80\x02j\xff\xff\xff\xff.")]);
     for (path, needle) in [
         (&truncated, "zip"),
         (&text, "zip"),
@@ -133,14 +134,15 @@ fn hostile_checkpoints_are_clear_errors() {
         let name = path.file_name().unwrap().to_string_lossy();
         assert!(err.contains(&*name) && err.contains(needle), "{name}: {err}");
     }
-    assert!(Checkpoint::open(&temp("missing.pkl")).is_err());
+    assert!(Checkpoint::open(&tmp.path().join("missing.pkl")).is_err());
 }
 
 #[test]
 fn a_short_storage_is_an_error_naming_it() {
+    let tmp = temp_dir("short-storage");
     let good = std::fs::read(shared().join("reference/fixtures/network/shufflenetv2k16/shufflenetv2k16.pkl")).unwrap();
     let mut archive = zip::ZipArchive::new(std::io::Cursor::new(good)).unwrap();
-    let path = temp("short-storage.pkl");
+    let path = tmp.path().join("short-storage.pkl");
     let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
     for i in 0..archive.len() {
         let mut entry = archive.by_index(i).unwrap();
@@ -163,8 +165,9 @@ fn a_short_storage_is_an_error_naming_it() {
 
 #[test]
 fn a_pickle_bomb_is_not_inflated() {
+    let tmp = temp_dir("bomb");
     // 65 MiB of zeros deflate to some 64 KiB
-    let path = temp("bomb.pkl");
+    let path = tmp.path().join("bomb.pkl");
     let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
     let options = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
     zip.start_file("bomb/data.pkl", options).unwrap();

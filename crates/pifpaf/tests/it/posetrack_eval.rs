@@ -132,8 +132,8 @@ fn ap_of_the_ground_truth_itself_is_100() {
 
 #[test]
 fn ap_of_hostile_folders_is_an_error_naming_them() {
-    let root = std::env::temp_dir().join(format!("pifpaf-posetrack-ap-{}", std::process::id()));
-    let (gt, pred) = (root.join("gt"), root.join("pred"));
+    let root = tempfile::Builder::new().prefix("pifpaf-posetrack-ap-").tempdir().unwrap();
+    let (gt, pred) = (root.path().join("gt"), root.path().join("pred"));
     std::fs::create_dir_all(&gt).unwrap();
     std::fs::create_dir_all(&pred).unwrap();
     let err = evaluate_ap_dirs(&gt, &pred).unwrap_err().to_string();
@@ -142,7 +142,6 @@ fn ap_of_hostile_folders_is_an_error_naming_them() {
     std::fs::copy(fixture().join("gt/seq-val217285.json"), gt.join("seq-val217285.json")).unwrap();
     let err = evaluate_ap_dirs(&gt, &pred).unwrap_err().to_string();
     assert!(err.contains(&pred.join("seq-val217285.json").display().to_string()), "{err}");
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 /// PoseTrack 2018 ground truth and the same poses as a tracker's predictions (through

@@ -12,12 +12,9 @@ use pifpaf::posetrack::{PoseTrack18, PoseTrackImage, PoseTrackWriter};
 use pifpaf::tracking::TrackedPose;
 use pifpaf::video::{Ffmpeg, FramePredictions, FrameSource, JsonLinesWriter, SourceKind, SourceOptions, VideoWriter};
 
-/// A fresh temporary directory for one test.
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-video-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh temporary directory for one test, removed when the guard drops.
+fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("pifpaf-video-{name}-")).tempdir().unwrap()
 }
 
 /// Runs ffmpeg quietly with `args`, asserting success.
@@ -63,7 +60,8 @@ fn read_all(source: &Path, options: &SourceOptions) -> Vec<pifpaf::video::Frame>
 
 #[test]
 fn a_testsrc_video_reads_back_frame_by_frame() {
-    let dir = temp_dir("testsrc");
+    let tmp = temp_dir("testsrc");
+    let dir = tmp.path();
     let video = dir.join("testsrc.mkv");
     ffmpeg(&["-f", "lavfi", "-i", "testsrc=size=64x48:rate=5", "-frames:v", "7", video.to_str().unwrap()]);
     let source = FrameSource::open(&video, &SourceOptions::default()).unwrap();
@@ -77,25 +75,25 @@ fn a_testsrc_video_reads_back_frame_by_frame() {
     }
     // testsrc moves: consecutive frames differ.
     assert_ne!(frames[0].image, frames[1].image);
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn video_frames_keep_their_colours_and_order() {
-    let dir = temp_dir("colours");
-    let video = colour_video(&dir);
+    let tmp = temp_dir("colours");
+    let dir = tmp.path();
+    let video = colour_video(dir);
     let frames = read_all(&video, &SourceOptions::default());
     assert_eq!(frames.len(), COLOURS.len());
     for (frame, colour) in frames.iter().zip(COLOURS) {
         assert_close(frame.image.get_pixel(32, 24).0, colour, &format!("frame {}", frame.index));
     }
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn start_max_and_skip_frames_select_video_frames() {
-    let dir = temp_dir("select");
-    let video = colour_video(&dir);
+    let tmp = temp_dir("select");
+    let dir = tmp.path();
+    let video = colour_video(dir);
     let options = SourceOptions { start_frame: 1, max_frames: Some(2), skip_frames: 1, ..SourceOptions::default() };
     let frames = read_all(&video, &options);
     assert_eq!(frames.iter().map(|f| f.index).collect::<Vec<_>>(), [1, 3]);
@@ -103,12 +101,12 @@ fn start_max_and_skip_frames_select_video_frames() {
     assert!((frames[1].timestamp_s - 0.6).abs() < 1e-12);
     let rest = read_all(&video, &SourceOptions { start_frame: 4, ..SourceOptions::default() });
     assert_eq!(rest.iter().map(|f| f.index).collect::<Vec<_>>(), [4, 5]);
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn a_source_dropped_early_does_not_hang() {
-    let dir = temp_dir("drop");
+    let tmp = temp_dir("drop");
+    let dir = tmp.path();
     let video = dir.join("long.mkv");
     ffmpeg(&["-f", "lavfi", "-i", "testsrc=size=320x240:rate=25", "-frames:v", "500", video.to_str().unwrap()]);
     let mut source = FrameSource::open(&video, &SourceOptions::default()).unwrap();
@@ -117,13 +115,13 @@ fn a_source_dropped_early_does_not_hang() {
     let taken =
         FrameSource::open(&video, &SourceOptions { max_frames: Some(3), ..SourceOptions::default() }).unwrap().count();
     assert_eq!(taken, 3);
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn an_image_directory_is_a_sequence_in_file_name_order() {
-    let dir = temp_dir("images");
-    colour_frames(&dir);
+    let tmp = temp_dir("images");
+    let dir = tmp.path();
+    colour_frames(dir);
     // A JPEG among the PNGs, an upper-case extension, and files that are not images.
     let coco = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/coco-mini/val2017/000000000139.jpg");
     std::fs::copy(&coco, dir.join("002b.jpg")).unwrap();
@@ -131,7 +129,7 @@ fn an_image_directory_is_a_sequence_in_file_name_order() {
     std::fs::write(dir.join("notes.txt"), "not an image").unwrap();
     std::fs::create_dir(dir.join("000-subdir.png")).unwrap();
     let options = SourceOptions { fps: 10.0, ..SourceOptions::default() };
-    let source = FrameSource::open(&dir, &options).unwrap();
+    let source = FrameSource::open(dir, &options).unwrap();
     assert_eq!((source.info().kind, source.info().frame_count, source.info().fps), (SourceKind::Images, Some(7), 10.0));
     let frames: Vec<_> = source.collect::<Result<_, _>>().unwrap();
     let names: Vec<_> =
@@ -143,8 +141,7 @@ fn an_image_directory_is_a_sequence_in_file_name_order() {
     assert!((frames[6].timestamp_s - 0.6).abs() < 1e-12);
     // Skipping passes over images without decoding them.
     let options = SourceOptions { start_frame: 2, skip_frames: 2, ..SourceOptions::default() };
-    assert_eq!(read_all(&dir, &options).iter().map(|f| f.index).collect::<Vec<_>>(), [2, 5]);
-    std::fs::remove_dir_all(dir).unwrap();
+    assert_eq!(read_all(dir, &options).iter().map(|f| f.index).collect::<Vec<_>>(), [2, 5]);
 }
 
 fn open_error(source: &Path, options: &SourceOptions) -> String {
@@ -153,7 +150,8 @@ fn open_error(source: &Path, options: &SourceOptions) -> String {
 
 #[test]
 fn sources_that_cannot_be_read_are_errors_naming_them() {
-    let dir = temp_dir("errors");
+    let tmp = temp_dir("errors");
+    let dir = tmp.path();
     let missing = dir.join("missing.mp4");
     let message = open_error(&missing, &SourceOptions::default());
     assert!(message.starts_with(&format!("{}: ", missing.display())) && message.contains("No such file"), "{message}");
@@ -185,12 +183,12 @@ fn sources_that_cannot_be_read_are_errors_naming_them() {
     let message = open_error(&video, &SourceOptions { programs, ..SourceOptions::default() });
     assert!(message.starts_with(&format!("{}: the `pifpaf-no-such-ffmpeg` program was not found", video.display())));
     assert!(message.contains("apt install ffmpeg"), "{message}");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn damaged_videos_fail_or_report_what_ffmpeg_skipped() {
-    let dir = temp_dir("damaged");
+    let tmp = temp_dir("damaged");
+    let dir = tmp.path();
     let whole = dir.join("whole.mp4");
     let args = ["-f", "lavfi", "-i", "testsrc=size=320x240:rate=25", "-frames:v", "100", "-pix_fmt", "yuv420p"];
     // The index (moov) at the end, as ffmpeg writes it: a cut file has none and cannot be read.
@@ -213,7 +211,6 @@ fn damaged_videos_fail_or_report_what_ffmpeg_skipped() {
     let mut source = FrameSource::open(&whole, &SourceOptions::default()).unwrap();
     assert_eq!(source.by_ref().count(), 100);
     assert_eq!(source.ffmpeg_messages(), None);
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
@@ -242,7 +239,8 @@ fn keys(value: &serde_json::Value) -> BTreeSet<&str> {
 
 #[test]
 fn posetrack_files_round_trip_with_openpifpafs_fields() {
-    let dir = temp_dir("posetrack");
+    let tmp = temp_dir("posetrack");
+    let dir = tmp.path();
     let mut writer = PoseTrackWriter::default();
     for frame in 0..3u64 {
         let mut image = PoseTrackImage::new(format!("images/val/000342_mpii_test/{frame:06}.jpg"), 10003420000 + frame);
@@ -279,12 +277,12 @@ fn posetrack_files_round_trip_with_openpifpafs_fields() {
     assert_eq!((category["name"].as_str(), category["id"].as_u64()), (Some("person"), Some(1)));
     assert_eq!(category["keypoints"].as_array().unwrap().len(), 17);
     assert!(!dir.join("000342_mpii_test.json.partial").exists());
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn json_lines_have_one_line_per_frame() {
-    let dir = temp_dir("jsonl");
+    let tmp = temp_dir("jsonl");
+    let dir = tmp.path();
     let path = dir.join("clip.mp4.openpifpaf.json");
     let mut writer = JsonLinesWriter::create(&path).unwrap();
     for frame in 0..4u64 {
@@ -308,12 +306,12 @@ fn json_lines_have_one_line_per_frame() {
     drop(writer);
     assert!(!unfinished.exists());
     assert_eq!(std::fs::read_to_string(dir.join("unfinished.json.partial")).unwrap().lines().count(), 1);
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn written_videos_read_back() {
-    let dir = temp_dir("writer");
+    let tmp = temp_dir("writer");
+    let dir = tmp.path();
     let path = dir.join("out.mp4");
     // Odd sides: padded to even ones for yuv420p.
     let mut writer = VideoWriter::create(&path, 33, 25, 5.0, &Ffmpeg::default()).unwrap();
@@ -331,12 +329,12 @@ fn written_videos_read_back() {
         assert_eq!(frame.image.dimensions(), (34, 26));
         assert_close(frame.image.get_pixel(16, 12).0, colour, &format!("written frame {}", frame.index));
     }
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn video_writer_failures_carry_ffmpegs_message() {
-    let dir = temp_dir("writer-errors");
+    let tmp = temp_dir("writer-errors");
+    let dir = tmp.path();
     let programs = Ffmpeg::default();
     let nowhere = dir.join("no-such-dir/out.mp4");
     let result = VideoWriter::create(&nowhere, 16, 16, 5.0, &programs)
@@ -364,5 +362,4 @@ fn video_writer_failures_carry_ffmpegs_message() {
     writer.write_frame(&RgbImage::new(16, 16)).unwrap();
     drop(writer);
     assert!(!dropped.exists() && !dir.join("dropped.partial.mp4").exists());
-    std::fs::remove_dir_all(dir).unwrap();
 }

@@ -18,12 +18,11 @@ pub fn pifpaf(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pifpaf")).args(args).output().unwrap()
 }
 
-/// A fresh, empty directory for this test process.
-pub fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pifpaf-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh, empty directory for one test, removed (with what it holds) when the guard drops,
+/// also when the test panics: bind it for the whole test (`let tmp = temp_dir("x");
+/// let dir = tmp.path();`), never `temp_dir("x").path()`, which removes it at once.
+pub fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("pifpaf-cli-{name}-")).tempdir().unwrap()
 }
 
 /// A PoseTrack 2018 sequence folder under `root`: 13 frames, crops of a coco-mini image moving

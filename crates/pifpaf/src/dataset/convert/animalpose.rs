@@ -238,9 +238,8 @@ mod tests {
 
     #[test]
     fn boxes_round_half_to_even_and_keypoints_need_visible_exactly_one() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-animalpose-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("a.xml");
+        let dir = tempfile::Builder::new().prefix("pifpaf-animalpose-").tempdir().unwrap();
+        let path = dir.path().join("a.xml");
         let xml = r#"<annotation><visible_bounds xmin="2.5" ymin="3.5" width="4.5" height="7.5"/>
             <keypoints>
               <keypoint name="L_Eye" visible="1" x="1" y="2"/>
@@ -256,19 +255,18 @@ mod tests {
         assert_eq!(&record.keypoints[3..6], [1.0, 2.0, 2.0]);
         assert_eq!(&record.keypoints[..3], [0.0; 3]);
         assert_eq!(&record.keypoints[18..21], [7.5, 8.0, 2.0]);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn glob_takes_the_stem_then_a_separator() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-animalpose-glob-{}", std::process::id()));
+        let tmp = tempfile::Builder::new().prefix("pifpaf-animalpose-glob-").tempdir().unwrap();
+        let dir = tmp.path();
         for name in ["cow/co13.xml", "cow/co130.xml", "cow/co13_2.xml", "dog/co13,x.xml", "cow/co13.txt"] {
             std::fs::create_dir_all(dir.join(name).parent().unwrap()).unwrap();
             std::fs::write(dir.join(name), "").unwrap();
         }
-        let found = find_annotations(&dir, "co13").unwrap();
-        let names: Vec<_> = found.iter().map(|p| p.strip_prefix(&dir).unwrap().to_str().unwrap()).collect();
+        let found = find_annotations(dir, "co13").unwrap();
+        let names: Vec<_> = found.iter().map(|p| p.strip_prefix(dir).unwrap().to_str().unwrap()).collect();
         assert_eq!(names, ["cow/co13.xml", "cow/co13_2.xml", "dog/co13,x.xml"]);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

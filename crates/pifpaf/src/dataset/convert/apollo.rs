@@ -231,9 +231,8 @@ mod tests {
 
     #[test]
     fn the_box_grows_by_a_tenth_each_side_and_the_id_appends_the_car() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-apollo-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("1_5_07.txt");
+        let dir = tempfile::Builder::new().prefix("pifpaf-apollo-").tempdir().unwrap();
+        let path = dir.path().join("1_5_07.txt");
         std::fs::write(&path, "49\t10\t20\n0\t30.0\t40\n# a comment\n\n3.9\t95\t20\n").unwrap();
         let [car_24, car_66] = car_annotations(&path, 5, (100, 50)).unwrap();
         // x 10..95 (w 85), y 20..40 (h 20): x0 = 10 - 8.5, x1 = 10 + 93.5 clipped to 100
@@ -245,6 +244,5 @@ mod tests {
             (&[10.0, 20.0, 2.0][..], &[30.0, 40.0, 2.0][..])
         );
         assert_eq!(&car_66.keypoints[9..12], [95.0, 20.0, 2.0], "3.9 truncates to 3");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

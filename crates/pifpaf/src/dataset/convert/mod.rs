@@ -202,11 +202,9 @@ mod tests {
 
     #[test]
     fn lists_split_on_any_line_ending() {
-        let dir = std::env::temp_dir().join(format!("pifpaf-list-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("l.txt");
+        let dir = tempfile::Builder::new().prefix("pifpaf-list-").tempdir().unwrap();
+        let path = dir.path().join("l.txt");
         std::fs::write(&path, "a.jpg\rb.jpg\r\nc.jpg\n\nd.jpg").unwrap();
         assert_eq!(read_list(&path).unwrap(), ["a.jpg", "b.jpg", "c.jpg", "d.jpg"]);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
