@@ -10,6 +10,7 @@ use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, PixelShuffle};
 use burn::tensor::activation::{sigmoid, softplus};
 use burn::tensor::{Tensor, TensorData};
+use multiversion::multiversion;
 use pifpaf::headmeta::{FieldLayout, HeadMeta};
 use rayon::prelude::*;
 
@@ -211,13 +212,14 @@ fn eval_fields(raw: &Planes, layout: FieldLayout, upsample: usize) -> (Vec<f32>,
             let row_start = (first + dy * upsample) * plane + y * w;
             // output column `xo` is column `x` of raw plane `dx` after the row's first
             let (mut x, mut dx) = (low / upsample, low % upsample);
-            for (xo, value) in row.iter_mut().enumerate() {
-                *value = activation.apply(raw.data[row_start + dx * plane + x], xo, yo);
+            for value in row.iter_mut() {
+                *value = raw.data[row_start + dx * plane + x];
                 dx += 1;
                 if dx == upsample {
                     (x, dx) = (x + 1, 0);
                 }
             }
+            activate(activation, row, yo);
         }
     });
     (fields, shape)
@@ -246,22 +248,88 @@ impl Activation {
             _ => Self::Softplus,
         }
     }
+}
 
-    #[inline]
-    fn apply(self, v: f32, x: usize, y: usize) -> f32 {
-        match self {
-            Self::Raw => v,
-            Self::Sigmoid if v >= 0.0 => 1.0 / (1.0 + (-v).exp()),
-            Self::Sigmoid => {
-                let e = v.exp();
-                e / (1.0 + e)
-            }
-            Self::Offset { y: false } => v + x as f32,
-            Self::Offset { y: true } => v + y as f32,
-            Self::Softplus if v > 20.0 => v,
-            Self::Softplus => v.exp().ln_1p(),
-        }
+/// [`Activation`] `activation` applied to `row`, the raw values of field row `y`, in place, in
+/// loops the compiler vectorizes for the best SIMD instructions at hand: the exponential and
+/// logarithm are [`exp`] and [`ln_1p_unit`], within 1 and 2 ulp of the C library's, whose
+/// calls (one for each confidence, two for each scale) do not vectorize. ShuffleNetV2K16's heads
+/// at 481x641 on one thread: 11.8 -> 7.3 ms for the fields from the convolutions' output.
+#[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma"))]
+fn activate(activation: Activation, row: &mut [f32], y: usize) {
+    match activation {
+        Activation::Raw => {}
+        Activation::Offset { y: false } => row.iter_mut().enumerate().for_each(|(x, v)| *v += x as f32),
+        Activation::Offset { y: true } => row.iter_mut().for_each(|v| *v += y as f32),
+        // 1 / (1 + e^-v) for v >= 0, e^v / (1 + e^v) below: both from e^-|v|, which never
+        // overflows (burn-flex's two branches)
+        Activation::Sigmoid => row.iter_mut().for_each(|v| {
+            let e = exp(-v.abs());
+            let s = 1.0 / (1.0 + e);
+            *v = if v.is_nan() {
+                *v
+            } else if *v >= 0.0 {
+                s
+            } else {
+                e * s
+            };
+        }),
+        // ln(1 + e^v) = max(v, 0) + ln(1 + e^-|v|); `v` itself above 20 (burn's threshold)
+        Activation::Softplus => row.iter_mut().for_each(|v| {
+            let softplus = v.max(0.0) + ln_1p_unit(exp(-v.abs()));
+            *v = if *v > 20.0 || v.is_nan() { *v } else { softplus };
+        }),
     }
+}
+
+/// `e^x` for `x <= 0` (the activations' arguments), to within 1 ulp: `x = n ln 2 + r`, `|r| <=
+/// ln 2 / 2`, `e^r` by Cephes' `expf` polynomial, `2^n` from the exponent bits; 0 below -87
+/// (where `f32` has no normal values). Selects, no branches, so that loops over it vectorize.
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let clamped = x.max(-87.0);
+    let n = (clamped * std::f32::consts::LOG2_E).round();
+    let r = clamped - n * LN2_HI - n * LN2_LO;
+    let p = 1.987_569_2e-4;
+    let p = p * r + 1.398_2e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 1.666_666_5e-1;
+    let p = p * r + 0.5;
+    let e_r = p * r * r + r + 1.0;
+    // n in [-126, 0]: a normal power of two
+    let e = e_r * f32::from_bits(((n as i32 + 127) as u32) << 23);
+    if x < -87.0 { 0.0 } else { e }
+}
+
+/// `ln(1 + t)` for `t` in `[0, 1]`, to within 2 ulp relatively, also where `t` is tiny:
+/// `ln(u)`, `u = 1 + t` as `2^k m` with `m` in `[sqrt(1/2), sqrt(2))` and Cephes' `logf`
+/// polynomial in `m - 1`, times `t / (u - 1)`, which undoes the rounding of `1 + t`
+/// (Goldberg, "What every computer scientist should know about floating-point arithmetic",
+/// 1991, theorem 4). Selects, no branches.
+#[inline(always)]
+fn ln_1p_unit(t: f32) -> f32 {
+    let u = 1.0 + t;
+    // u in [1, 2]: k = 1 where u >= sqrt(2)
+    let big = u >= std::f32::consts::SQRT_2;
+    let m = if big { u * 0.5 } else { u };
+    let k = if big { 1.0 } else { 0.0 };
+    let f = m - 1.0;
+    let p = 7.037_683_6e-2;
+    let p = p * f - 1.151_461_e-1;
+    let p = p * f + 1.167_699_9e-1;
+    let p = p * f - 1.242_014_1e-1;
+    let p = p * f + 1.424_932_3e-1;
+    let p = p * f - 1.666_805_8e-1;
+    let p = p * f + 2.000_071_5e-1;
+    let p = p * f - 2.499_999_4e-1;
+    let p = p * f + 3.333_333e-1;
+    let ln_m = f + f * f * (p * f - 0.5);
+    let ln_u = k * std::f32::consts::LN_2 + ln_m;
+    let d = u - 1.0;
+    if d == 0.0 { t } else { ln_u * (t / d) }
 }
 
 /// The cell index `(x, y)` of every field cell (openpifpaf `index_field_torch`).
@@ -306,6 +374,31 @@ mod tests {
             n_vectors: layout.n_vectors,
             n_scales: layout.n_scales,
         }
+    }
+
+    /// The units in the last place between `a` and `b` (of one sign).
+    fn ulps(a: f32, b: f32) -> u32 {
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    /// The activations' exponential and logarithm stay within 2 units in the last place of the
+    /// C library's over their whole range (every 97th `f32`), and the exponential is 0 where
+    /// `f32` has no normal values.
+    #[test]
+    fn exp_and_ln_1p_are_the_c_librarys_to_2_ulp() {
+        let (mut worst_exp, mut worst_ln) = (0, 0);
+        for bits in (0..=f32::MAX.to_bits()).step_by(97) {
+            let v = f32::from_bits(bits);
+            if v <= 87.0 {
+                worst_exp = worst_exp.max(ulps(exp(-v), (-v).exp()));
+            }
+            if v <= 1.0 {
+                worst_ln = worst_ln.max(ulps(ln_1p_unit(v), v.ln_1p()));
+            }
+        }
+        assert!(worst_exp <= 2 && worst_ln <= 2, "{worst_exp} and {worst_ln} ulp");
+        assert_eq!((exp(-87.5), exp(-1e30), exp(f32::NEG_INFINITY)), (0.0, 0.0, 0.0));
+        assert_eq!((exp(0.0), ln_1p_unit(0.0), ln_1p_unit(1e-30)), (1.0, 0.0, 1e-30));
     }
 
     /// The one pass from the raw planes gives burn's pixel shuffle, crop and activations, for

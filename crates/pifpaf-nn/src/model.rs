@@ -122,8 +122,14 @@ impl Shell {
 
     /// [`Shell::forward`] for the next frame of a sequence: every TCAF head pairs this frame's
     /// features with the previous frame's from `cache`, which then keeps this frame's
-    /// (openpifpaf `TrackingBase` in evaluation).
+    /// (openpifpaf `TrackingBase` in evaluation). The pass runs on one of rayon's threads
+    /// ([`crate::profile::in_pool`]).
     pub fn forward_frame(&self, x: Tensor<4>, cache: &mut FeatureCache) -> Vec<Tensor<5>> {
+        crate::profile::in_pool(|| self.forward_frame_here(x, cache))
+    }
+
+    /// [`Shell::forward_frame`] on the calling thread.
+    fn forward_frame_here(&self, x: Tensor<4>, cache: &mut FeatureCache) -> Vec<Tensor<5>> {
         let features = self.base_net.forward(x);
         if self.tcaf.is_none() && self.head_nets.iter().all(|head| head.field().runs_on_planes()) {
             // the features' values read in place by every head

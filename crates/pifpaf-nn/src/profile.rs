@@ -75,6 +75,22 @@ pub fn record<T>(f: impl FnOnce() -> T) -> (T, Profile) {
     (value, profile)
 }
 
+/// Runs `f` on one of rayon's threads (the calling one where it is one), a recording on the
+/// calling thread recording the layers `f` runs there too. A forward pass's parallel loops
+/// then start from a rayon thread, which takes part in them, where a call from outside the
+/// pool hands each loop to the pool and sleeps until it ends, to be woken again for the
+/// next: ShuffleNetV2K16 at 481x641 on 2 threads ran 1.04x as fast (two runs of paired
+/// passes, `pifpaf bench forward`), with a third of the context switches.
+pub(crate) fn in_pool<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    if RECORDING.with(|r| r.borrow().is_none()) {
+        return rayon::scope(|_| f());
+    }
+    let (value, mut inner) = rayon::scope(|_| record(f));
+    inner.total = Duration::ZERO;
+    RECORDING.with(|r| r.borrow_mut().as_mut().map(|outer| outer.add(&inner)));
+    value
+}
+
 /// Runs the layer `f` and, in a recording, adds its time and `flops` to its `kind`.
 pub(crate) fn layer<T>(kind: impl FnOnce() -> String, flops: f64, f: impl FnOnce() -> T) -> T {
     if RECORDING.with(|r| r.borrow().is_none()) {
@@ -213,6 +229,21 @@ mod tests {
         sum.add(&profile);
         assert_eq!(sum.layers["3x3/1 conv"].calls, 4);
         assert_eq!(sum.total, 2 * profile.total);
+    }
+
+    /// Work moved to rayon's threads runs on one, and its layers land in the caller's
+    /// recording; without a recording nothing is recorded.
+    #[test]
+    fn work_in_the_pool_is_recorded_where_it_was_called() {
+        let work = || {
+            assert!(rayon::current_thread_index().is_some(), "the work runs on a rayon thread");
+            layer(|| "1x1 conv".into(), 3.0, || 7)
+        };
+        let (value, profile) = record(|| (in_pool(work), in_pool(work)));
+        assert_eq!(value, (7, 7));
+        assert_eq!((profile.layers["1x1 conv"].calls, profile.layers["1x1 conv"].flops), (2, 6.0));
+        assert_eq!(in_pool(work), 7);
+        assert!(RECORDING.with(|r| r.borrow().is_none()));
     }
 
     #[test]
