@@ -122,8 +122,8 @@ impl Shell {
 
     /// [`Shell::forward`] for the next frame of a sequence: every TCAF head pairs this frame's
     /// features with the previous frame's from `cache`, which then keeps this frame's
-    /// (openpifpaf `TrackingBase` in evaluation). The pass runs on one of rayon's threads
-    /// ([`crate::profile::in_pool`]).
+    /// (openpifpaf `TrackingBase` in evaluation). The pass runs on one of rayon's threads, so
+    /// that its parallel loops start there (the calling thread waits).
     pub fn forward_frame(&self, x: Tensor<4>, cache: &mut FeatureCache) -> Vec<Tensor<5>> {
         crate::profile::in_pool(|| self.forward_frame_here(x, cache))
     }
