@@ -80,7 +80,9 @@ pub fn record<T>(f: impl FnOnce() -> T) -> (T, Profile) {
 /// then start from a rayon thread, which takes part in them, where a call from outside the
 /// pool hands each loop to the pool and sleeps until it ends, to be woken again for the
 /// next: ShuffleNetV2K16 at 481x641 on 2 threads ran 1.04x as fast (two runs of paired
-/// passes, `pifpaf bench forward`), with a third of the context switches.
+/// passes, `pifpaf bench forward`), with a third of the context switches, and its buffers,
+/// allocated on a rayon thread, stopped faulting in fresh pages every pass (5,455 page faults
+/// a pass before, none after the first: `perf stat -e page-faults` over 2 and 10 passes).
 pub(crate) fn in_pool<T: Send>(f: impl FnOnce() -> T + Send) -> T {
     if RECORDING.with(|r| r.borrow().is_none()) {
         return rayon::scope(|_| f());
