@@ -17,6 +17,10 @@ use crate::headmeta::FieldLayout;
 use crate::limits::MAX_ARRAY_BYTES;
 use crate::{Error, Result};
 
+/// Chunks of 16 confidences (cache lines) in a block of [`FieldView::active_cells`]' scan,
+/// fetched while the block before is scanned.
+const FETCH_AHEAD: usize = 32;
+
 /// Writes `float32` arrays to an uncompressed `.npz` archive (as `numpy.savez`), e.g. the
 /// head outputs `head0`, `head1`, ... of `pifpaf fields`.
 pub fn write_npz(path: &Path, arrays: &[(&str, ndarray::ArrayViewD<'_, f32>)]) -> Result<()> {
@@ -192,15 +196,31 @@ impl<'a> FieldView<'a> {
             }
             non_finite |= chunk.iter().fold(false, |bad, c| bad | !c.is_finite());
             let mut hits = u32::from(hits) & ((1u32 << n) - 1);
+            if hits != 0 {
+                // the components read at these cells, checked below, on their way meanwhile
+                for component in read.clone() {
+                    crate::cache::fetch(&self.plane(f, component)[offset..offset + n]);
+                }
+            }
             while hits != 0 {
                 active.push(offset as u32 + hits.trailing_zeros());
                 hits &= hits - 1;
             }
         };
         let (chunks, tail) = confidence.as_chunks::<16>();
-        for (index, chunk) in chunks.iter().enumerate() {
-            if chunk.iter().fold(false, |hit, &c| hit | flag(c)) {
-                visit(index * 16, chunk, 16);
+        // The plane comes from memory: its next block is fetched while one block is scanned
+        // (a plane spans pages, where the hardware's prefetchers stop).
+        let fetch_block = |block: usize| {
+            let start = (block * FETCH_AHEAD * 16).min(confidence.len());
+            crate::cache::fetch(&confidence[start..(start + FETCH_AHEAD * 16).min(confidence.len())]);
+        };
+        fetch_block(0);
+        for (block, chunks) in chunks.chunks(FETCH_AHEAD).enumerate() {
+            fetch_block(block + 1);
+            for (index, chunk) in chunks.iter().enumerate() {
+                if chunk.iter().fold(false, |hit, &c| hit | flag(c)) {
+                    visit((block * FETCH_AHEAD + index) * 16, chunk, 16);
+                }
             }
         }
         let mut last = [0.0; 16];
@@ -360,5 +380,37 @@ mod tests {
         assert_eq!(view.value_at(1, layout.scale(0), 41).unwrap(), 0.0);
         let err = view.value_at(1, layout.scale(0), 119).unwrap_err().to_string();
         assert!(err.contains("NaN") && err.contains("[1, 4, 2, 39]"), "{err}");
+    }
+
+    /// The cells found in blocks fetched ahead are those at or above the threshold, in order,
+    /// across the blocks' and the chunks' edges and in the last, partial chunk.
+    #[test]
+    fn active_cells_are_every_cell_at_or_above_the_threshold() {
+        let (h, w) = (81, 61);
+        let layout = FieldLayout::cif(1);
+        let mut cif = Array4::<f32>::zeros((1, 5, h, w));
+        let mut state = 12345u32;
+        for c in cif.index_axis_mut(ndarray::Axis(1), 1).iter_mut() {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            *c = (state >> 8) as f32 / (1u32 << 24) as f32;
+        }
+        // cells at the edges of chunks (16) and of fetched blocks (16 * FETCH_AHEAD), the last
+        // cell exactly at the threshold
+        let edges = [15, 16, 16 * FETCH_AHEAD - 1, 16 * FETCH_AHEAD, 2 * 16 * FETCH_AHEAD + 1, h * w - 1];
+        for cell in edges {
+            cif[[0, 1, cell / w, cell % w]] = 0.95;
+        }
+        cif[[0, 1, h - 1, w - 1]] = 0.9;
+        let view = FieldView::new(cif.view(), layout, "cif").unwrap();
+        let found = view.active_cells(0, 0.9, layout.regressions()).unwrap();
+        let expected: Vec<u32> = view
+            .plane(0, layout.confidence(0))
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c >= 0.9)
+            .map(|(i, _)| i as u32)
+            .collect();
+        assert_eq!(found, expected);
+        assert!(edges.iter().all(|&cell| found.contains(&(cell as u32))));
     }
 }

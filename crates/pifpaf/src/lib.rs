@@ -41,6 +41,7 @@
 pub mod annotation;
 pub mod atomic;
 pub mod augment;
+pub mod cache;
 pub mod checkpoint;
 pub mod dataset;
 pub mod decoder;

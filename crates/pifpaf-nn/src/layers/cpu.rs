@@ -22,6 +22,7 @@ use std::sync::{Mutex, TryLockError};
 
 use burn::tensor::{Device, Tensor, TensorData};
 use multiversion::multiversion;
+use pifpaf::cache::fetch;
 use rayon::prelude::*;
 
 use super::conv_bn::output_length;
@@ -1062,19 +1063,6 @@ fn depthwise_plane(
     for (row, sums) in plane.output.chunks_exact_mut(plane.ow).zip(sums.chunks(phased_size.1)) {
         row.copy_from_slice(&sums[..plane.ow]);
     }
-}
-
-/// Fetches `values` into the L1 cache, a cache line (16 values) at a time, where the CPU has
-/// the instruction (x86-64); the loads that follow need not wait on the memory.
-#[inline]
-fn fetch(values: &[f32]) {
-    #[cfg(target_arch = "x86_64")]
-    for line in values.chunks(16) {
-        // SAFETY: every x86-64 CPU has SSE, and a prefetch reads nothing
-        unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(line.as_ptr().cast::<i8>()) };
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = values;
 }
 
 /// `bias + sum of weight * run[x0..x0 + CHUNK]` over the taps' `(weight, run start)`, then ReLU

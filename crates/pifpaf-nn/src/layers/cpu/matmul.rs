@@ -10,7 +10,7 @@
 //! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
 //! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
 //! steps, the tile's rows of the result fetched into the cache meanwhile ([`prefetch`], as
-//! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`super::fetch`])
+//! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`fetch`])
 //! (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly Instantiating
 //! BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA, and those with
 //! AVX-512 where it is faster there, use the `gemm` crate ([`super::MatrixKernel`]).
@@ -22,7 +22,7 @@ use std::arch::x86_64::*;
 use rayon::prelude::*;
 
 #[cfg(target_arch = "x86_64")]
-use super::fetch;
+use pifpaf::cache::fetch;
 
 /// Rows of weights in a register tile.
 const MR: usize = 6;
@@ -172,7 +172,7 @@ pub(super) fn product_rows(
 }
 
 /// [`product`] cut into `tasks`, run over rayon's threads; the rows of `rhs` and of `dst`
-/// fetched ahead ([`super::fetch`], [`prefetch`]) if `PREFETCH` (always but in a benchmark of them).
+/// fetched ahead ([`fetch`], [`prefetch`]) if `PREFETCH` (always but in a benchmark of them).
 fn product_in<const PREFETCH: bool>(
     tasks: Tasks,
     weights: &PackedWeights,
@@ -562,7 +562,7 @@ mod tests {
     /// A benchmark, not a test (`cargo test -p pifpaf-nn --lib prefetch_speed -- --ignored
     /// --nocapture`, in a release-like build): the 1x1 products of a ShuffleNetV2K16 pass at
     /// 481x641 in the network's order, each reading and writing buffers the previous ones have
-    /// pushed out of the caches, with and without [`super::fetch`] and [`prefetch`], alternated 22
+    /// pushed out of the caches, with and without [`fetch`] and [`prefetch`], alternated 22
     /// times; prints
     /// both medians and the paired ratio's median and quartiles.
     #[test]
