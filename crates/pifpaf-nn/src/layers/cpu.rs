@@ -5,9 +5,9 @@
 //! copy every feature map once more. Here a 1x1 convolution is one matrix product written straight
 //! to where its channels belong — every other plane of a shuffled block output, or, on the tile,
 //! planes in any order ([`CpuConv::apply_planes`]) — its bias, ReLU and any residual applied as
-//! each tile of it is stored (on AVX2 + FMA, with the weights packed at load, `matmul`; elsewhere,
-//! and on AVX-512 where it is faster, the `gemm` crate, which burn-flex also uses, then one pass
-//! for the bias and ReLU: [`MatrixKernel`]); a depth-wise convolution copies each plane with its
+//! each tile of it is stored (on AVX2 + FMA and on AVX-512, with the weights packed at load,
+//! `matmul`; elsewhere, and on AVX-512 where it is faster, the `gemm` crate, which burn-flex also
+//! uses, then one pass for the bias and ReLU: [`MatrixKernel`]); a depth-wise convolution copies each plane with its
 //! padding (split into row and column phases for a stride), then sums the kernel taps of chunks of
 //! the flattened output plane in registers, starting at the bias, and applies ReLU on the way out;
 //! any other convolution (groups 1: ResNet's 3x3 and strided ones, the input blocks' 7x7 and 3x3)
@@ -485,7 +485,7 @@ impl CpuConv {
     }
 
     /// Whether [`CpuConv::apply_planes`] runs this convolution: a depth-wise one, or a 1x1 one
-    /// on the AVX2 + FMA tile, whose product reads and writes its rows wherever they lie (the
+    /// on the tile, whose product reads and writes its rows wherever they lie (the
     /// `gemm` crate's needs them a stride apart).
     pub fn applies_between_planes(&self) -> bool {
         matches!(self, Self::Depthwise(_) | Self::Pointwise(Pointwise { weight: Weights::Packed(_), .. }))
@@ -662,16 +662,18 @@ impl Pointwise {
 /// Without AVX2 and FMA only the `gemm` crate runs. With them and without AVX-512, the tile:
 /// in ShuffleNetV2K16's forward pass it is about 10% faster than the `gemm` crate, whose
 /// sums are as fast but which adds the bias and ReLU in a second pass over the result and
-/// does not fetch the rows ahead. With AVX-512 the `gemm` crate runs 16 lanes wide and the
-/// tile 8, and what that is worth depends on the CPU: twice the throughput with two 512-bit FMA
-/// units (most Xeons since Skylake), about none with one, or where a 512-bit instruction runs
-/// as two 256-bit halves (AMD's Zen 4). So there the two race on one core, on one product of
-/// the shape of ShuffleNetV2K16's stage 3, and the `gemm` crate runs where it takes at most
-/// 85% of the tile's time.
+/// does not fetch the rows ahead. With AVX-512 both run 16 lanes wide, in tiles of the same
+/// shape, and which is faster depends on the CPU and on what the `gemm` crate's blocking does
+/// with its caches. So there the two race on one core, on one product of the shape of
+/// ShuffleNetV2K16's stage 3, and the `gemm` crate runs where it takes at most 85% of the
+/// tile's time. On the AMD EPYC (Zen 5, two 512-bit FMA units) of the development machine the
+/// two took 2.8 ms each there, and ShuffleNetV2K16's pass at 481x641 on 2 threads was 1.11x
+/// as fast with the tile (8 paired passes), whose 1x1 convolutions also write their channels
+/// where the shuffle puts them (with an 8-lane tile only, the race chose the `gemm` crate there).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MatrixKernel {
-    /// pifpaf's AVX2 + FMA register tile (the `matmul` module): bias, ReLU and residual
-    /// stored with each tile.
+    /// pifpaf's register tile (the `matmul` module), 8 lanes wide with AVX2 + FMA, 16 with
+    /// AVX-512: bias, ReLU and residual stored with each tile.
     Tile,
     /// The `gemm` crate (its AVX-512, AVX2 or SSE kernels, whichever the CPU has), then one
     /// pass for the bias and ReLU.
@@ -744,7 +746,10 @@ impl MatrixKernel {
 impl std::fmt::Display for MatrixKernel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
-            Self::Tile => "the AVX2 + FMA tile",
+            Self::Tile => match matmul::Isa::widest() {
+                Some(matmul::Isa::Avx512) => "the AVX-512 tile",
+                _ => "the AVX2 + FMA tile",
+            },
             Self::Gemm => "the gemm crate",
         })
     }

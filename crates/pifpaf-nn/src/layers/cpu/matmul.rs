@@ -1,19 +1,21 @@
-//! The matrix product of the 1x1 and banded convolutions on AVX2 + FMA: the weights packed
-//! once, when the network is loaded, the bias, residual and ReLU applied as each tile of the
+//! The matrix product of the 1x1 and banded convolutions on AVX2 + FMA or AVX-512: the weights
+//! packed once, when the network is loaded, the bias, residual and ReLU applied as each tile of the
 //! result is stored.
 //!
 //! A product `weights (m x k) times rhs (k x n)` goes in blocks of up to [`NC`] columns over
 //! rayon's threads, each block's rows of weights in groups where the blocks are too few for
 //! the threads ([`Tasks`]). Each block packs its columns of up to [`KC`] rows of `rhs` at a
-//! time into panels of [`NR`] columns (a panel's rows are consecutive, in cache for the rows
+//! time into panels of `NR` columns (a panel's rows are consecutive, in cache for the rows
 //! of weights), then, for each block of rows of weights small enough to stay in the L2 cache
-//! ([`MC_VALUES`]), runs the [`MR`] x [`NR`] register tile over every panel of weights and of
-//! columns: twelve 8-wide accumulators, two loads and six broadcasts for each of the `k`
-//! steps, the tile's rows of the result fetched into the cache meanwhile ([`prefetch`], as
+//! ([`MC_VALUES`]), runs the [`MR`] x `NR` register tile over every panel of weights and of
+//! columns ([`Isa`]): with AVX2, `NR` 16, twelve 8-wide accumulators, two loads and six
+//! broadcasts for each of the `k` steps; with AVX-512, `NR` 64, twenty-four 16-wide
+//! accumulators, four loads and six broadcasts (the `gemm` crate's tile, in its terms 64 x 6);
+//! the packed panels start at a cache line, so that no vector load reads two; and the tile's rows of the result fetched into the cache meanwhile ([`prefetch`], as
 //! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`fetch`])
 //! (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly Instantiating
 //! BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA, and those with
-//! AVX-512 where it is faster there, use the `gemm` crate ([`super::MatrixKernel`]).
+//! AVX-512 where the `gemm` crate is faster there, use it ([`super::MatrixKernel`]).
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -26,14 +28,14 @@ use pifpaf::cache::fetch;
 
 /// Rows of weights in a register tile.
 const MR: usize = 6;
-/// Columns in a register tile: two 8-wide vectors.
-const NR: usize = 16;
-/// The most rows of `rhs` packed at a time (a `KC x NR` panel, 16 KiB, stays in the L1
-/// cache); `k` is cut into blocks of equal size up to this.
+/// The most rows of `rhs` packed at a time (a `KC x NR` panel: 16 KiB with AVX2's 16 columns,
+/// in the L1 cache; with AVX-512's 64, ShuffleNetV2K16's blocks of 174 and 232 rows take 44
+/// and 58 KiB, and blocks of up to 192 rows were no faster); `k` is cut into blocks of equal
+/// size up to this.
 const KC: usize = 256;
 /// The most columns per task (their packed rows, 256 KiB, stay in the L2 cache): long runs of
 /// each row of `rhs` are read at once, fewer where that leaves the threads too few tasks.
-const NC: usize = 16 * NR;
+const NC: usize = 256;
 /// The most weights a block of rows holds for one block of `k` (128 KiB): they stay in the L2
 /// cache beside a task's packed rows of `rhs` while each panel of those passes them, where all
 /// the weights of a wide layer (1392 rows of 232 columns in ShuffleNetV2K16's last 1x1
@@ -79,16 +81,44 @@ impl PackedWeights {
     }
 }
 
+/// The vector instructions a register tile runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Isa {
+    /// AVX2 and FMA: 8-wide vectors, tiles of [`MR`] x 16 (two vectors a row).
+    Avx2,
+    /// AVX-512 (F): 16-wide vectors, tiles of [`MR`] x 64 (four vectors a row).
+    Avx512,
+}
+
+impl Isa {
+    /// The widest this CPU has, `None` without AVX2 and FMA.
+    pub(super) fn widest() -> Option<Self> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if !(has!("avx2") && has!("fma")) {
+                return None;
+            }
+            Some(if has!("avx512f") { Self::Avx512 } else { Self::Avx2 })
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            None
+        }
+    }
+
+    /// Columns in a register tile, `NR`.
+    fn nr(self) -> usize {
+        match self {
+            Self::Avx2 => 16,
+            Self::Avx512 => 64,
+        }
+    }
+}
+
 /// Whether this CPU runs [`product`].
 pub(super) fn available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    Isa::widest().is_some()
 }
 
 /// What is done with a finished tile of the product.
@@ -167,13 +197,19 @@ pub(super) fn product_rows(
     dst: (&mut [f32], Rows),
     epilogue: Epilogue,
 ) {
-    let tasks = Tasks::new(weights.m, n, rayon::current_num_threads());
-    product_in::<true>(tasks, weights, rhs, n, dst, epilogue);
+    let isa = Isa::widest().expect("the matrix product on a CPU without AVX2 and FMA");
+    let tasks = Tasks::new(weights.m, n, rayon::current_num_threads(), isa.nr());
+    product_in::<true>(isa, tasks, weights, rhs, n, dst, epilogue);
 }
 
-/// [`product`] cut into `tasks`, run over rayon's threads; the rows of `rhs` and of `dst`
-/// fetched ahead ([`fetch`], [`prefetch`]) if `PREFETCH` (always but in a benchmark of them).
+/// [`product`] cut into `tasks` (made for `isa`'s tiles), run over rayon's threads with `isa`'s
+/// tiles; the rows of `rhs` and of `dst` fetched ahead ([`fetch`], [`prefetch`]) if `PREFETCH`
+/// (always but in a benchmark of them).
+///
+/// # Panics
+/// Where the CPU lacks `isa`, or the sizes do not fit.
 fn product_in<const PREFETCH: bool>(
+    isa: Isa,
     tasks: Tasks,
     weights: &PackedWeights,
     (rhs, rhs_rows): (&[f32], Rows),
@@ -182,7 +218,10 @@ fn product_in<const PREFETCH: bool>(
     epilogue: Epilogue,
 ) {
     let (m, k) = (weights.m, weights.k);
-    assert!(available(), "the AVX2 + FMA matrix product on a CPU without them");
+    assert!(
+        Isa::widest().is_some_and(|widest| isa == Isa::Avx2 || widest == isa),
+        "{isa:?} tiles on a CPU without them"
+    );
     assert_eq!(epilogue.bias.len(), m);
     if m == 0 || n == 0 {
         return;
@@ -196,12 +235,26 @@ fn product_in<const PREFETCH: bool>(
         (0..tasks.count()).into_par_iter().for_each(|task| {
             let (columns, rows) = tasks.task(task, n);
             PACKED.with_borrow_mut(|packed| {
-                if packed.len() < kc * tasks.columns {
-                    packed.resize(kc * tasks.columns, 0.0);
+                // from a cache line's start: a vector load then reads one line, not two
+                let len = kc * tasks.columns + LINE_VALUES;
+                if packed.len() < len {
+                    packed.resize(len, 0.0);
                 }
-                // SAFETY: AVX2 and FMA are available (asserted above); the task writes only its
-                // own columns of its own rows of `dst`, which holds them (checked above).
-                unsafe { column_block::<PREFETCH>(weights, (rhs, rhs_rows), columns, rows, kc, packed, dst, epilogue) }
+                let aligned = packed.as_ptr().align_offset(LINE_VALUES * 4).min(LINE_VALUES);
+                let packed = &mut packed[aligned..];
+                let rhs = (rhs, rhs_rows);
+                // SAFETY: the CPU has `isa` (asserted above); the task writes only its own
+                // columns of its own rows of `dst`, which holds them (checked above).
+                unsafe {
+                    match isa {
+                        Isa::Avx2 => {
+                            column_block_avx2::<PREFETCH>(weights, rhs, columns, rows, kc, packed, dst, epilogue)
+                        }
+                        Isa::Avx512 => {
+                            column_block_avx512::<PREFETCH>(weights, rhs, columns, rows, kc, packed, dst, epilogue)
+                        }
+                    }
+                }
             });
         });
     }
@@ -229,9 +282,9 @@ impl Tasks {
     /// Four tasks a thread at least, where blocks of four column panels or more give them;
     /// else as many groups of rows as make four a thread, their number a multiple of the
     /// threads, as far as [`GROUP_PANELS`] allows.
-    fn new(m: usize, n: usize, threads: usize) -> Self {
+    fn new(m: usize, n: usize, threads: usize, nr: usize) -> Self {
         let wanted = 4 * threads;
-        let columns = n.div_ceil(wanted).next_multiple_of(NR).clamp(4 * NR, NC);
+        let columns = n.div_ceil(wanted).next_multiple_of(nr).clamp(4 * nr, NC);
         let blocks = n.div_ceil(columns);
         let panels = m.div_ceil(MR);
         let most = (panels / GROUP_PANELS).max(1);
@@ -278,16 +331,159 @@ unsafe impl Send for Destination<'_> {}
 #[cfg(target_arch = "x86_64")]
 unsafe impl Sync for Destination<'_> {}
 
-/// One block of `nc` columns from `j0` in the rows of the weights' row panels `rows`: `rhs`
-/// packed `block_k` rows at a time into `packed` (`block_k x nc` values at least; what it holds
-/// is overwritten), every tile of it.
+/// The vector operations of a register tile of [`MR`] rows of `NV` vectors, for
+/// [`column_block`]: implemented with one instruction set's intrinsics, and compiled into a
+/// function of that set ([`column_block_avx2`], [`column_block_avx512`]).
 ///
 /// # Safety
-/// AVX2 and FMA must be available; `dst` must hold `weights.m` rows of `j0 + nc` values.
+/// Each method is safe to call only where the CPU has the instruction set, and only inlined
+/// into a function compiled for it; loads and stores read and write `WIDTH` values at the
+/// pointer.
+#[cfg(target_arch = "x86_64")]
+trait Lanes {
+    /// Values in a vector.
+    const WIDTH: usize;
+    type V: Copy;
+    unsafe fn zero() -> Self::V;
+    unsafe fn splat(a: f32) -> Self::V;
+    unsafe fn load(from: *const f32) -> Self::V;
+    unsafe fn store(to: *mut f32, v: Self::V);
+    /// `a * b + c`, rounded once.
+    unsafe fn fmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+    /// The lanes' maxima with `b`'s, `b`'s where `a`'s is NaN (as `f32::max` with zero).
+    unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
+}
+
+/// AVX2 and FMA's [`Lanes`].
+#[cfg(target_arch = "x86_64")]
+struct Avx2;
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes for Avx2 {
+    const WIDTH: usize = 8;
+    type V = __m256;
+    #[inline(always)]
+    unsafe fn zero() -> __m256 {
+        unsafe { _mm256_setzero_ps() }
+    }
+    #[inline(always)]
+    unsafe fn splat(a: f32) -> __m256 {
+        unsafe { _mm256_set1_ps(a) }
+    }
+    #[inline(always)]
+    unsafe fn load(from: *const f32) -> __m256 {
+        unsafe { _mm256_loadu_ps(from) }
+    }
+    #[inline(always)]
+    unsafe fn store(to: *mut f32, v: __m256) {
+        unsafe { _mm256_storeu_ps(to, v) }
+    }
+    #[inline(always)]
+    unsafe fn fmadd(a: __m256, b: __m256, c: __m256) -> __m256 {
+        unsafe { _mm256_fmadd_ps(a, b, c) }
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_add_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_max_ps(a, b) }
+    }
+}
+
+/// AVX-512's [`Lanes`].
+#[cfg(target_arch = "x86_64")]
+struct Avx512;
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes for Avx512 {
+    const WIDTH: usize = 16;
+    type V = __m512;
+    #[inline(always)]
+    unsafe fn zero() -> __m512 {
+        unsafe { _mm512_setzero_ps() }
+    }
+    #[inline(always)]
+    unsafe fn splat(a: f32) -> __m512 {
+        unsafe { _mm512_set1_ps(a) }
+    }
+    #[inline(always)]
+    unsafe fn load(from: *const f32) -> __m512 {
+        unsafe { _mm512_loadu_ps(from) }
+    }
+    #[inline(always)]
+    unsafe fn store(to: *mut f32, v: __m512) {
+        unsafe { _mm512_storeu_ps(to, v) }
+    }
+    #[inline(always)]
+    unsafe fn fmadd(a: __m512, b: __m512, c: __m512) -> __m512 {
+        unsafe { _mm512_fmadd_ps(a, b, c) }
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_add_ps(a, b) }
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_max_ps(a, b) }
+    }
+}
+
+/// [`column_block`] with AVX2 and FMA.
+///
+/// # Safety
+/// As [`column_block`]'s, on a CPU with AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn column_block<const PREFETCH: bool>(
+unsafe fn column_block_avx2<const PREFETCH: bool>(
+    weights: &PackedWeights,
+    rhs: (&[f32], Rows),
+    columns: (usize, usize),
+    rows: std::ops::Range<usize>,
+    block_k: usize,
+    packed: &mut [f32],
+    dst: Destination,
+    epilogue: Epilogue,
+) {
+    // SAFETY: the caller's promise
+    unsafe { column_block::<Avx2, 2, PREFETCH>(weights, rhs, columns, rows, block_k, packed, dst, epilogue) }
+}
+
+/// [`column_block`] with AVX-512.
+///
+/// # Safety
+/// As [`column_block`]'s, on a CPU with AVX-512 (F).
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx512f")]
+unsafe fn column_block_avx512<const PREFETCH: bool>(
+    weights: &PackedWeights,
+    rhs: (&[f32], Rows),
+    columns: (usize, usize),
+    rows: std::ops::Range<usize>,
+    block_k: usize,
+    packed: &mut [f32],
+    dst: Destination,
+    epilogue: Epilogue,
+) {
+    // SAFETY: the caller's promise
+    unsafe { column_block::<Avx512, 4, PREFETCH>(weights, rhs, columns, rows, block_k, packed, dst, epilogue) }
+}
+
+/// One block of `nc` columns from `j0` in the rows of the weights' row panels `rows`: `rhs`
+/// packed `block_k` rows at a time into `packed` (`block_k x nc` values at least, in panels of
+/// `NV` vectors of columns; what it holds is overwritten), every tile of it.
+///
+/// # Safety
+/// The CPU must have `L`'s instructions, and this be inlined into a function compiled for
+/// them; `dst` must hold `weights.m` rows of `j0 + nc` values.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn column_block<L: Lanes, const NV: usize, const PREFETCH: bool>(
     weights: &PackedWeights,
     (rhs, rhs_rows): (&[f32], Rows),
     (j0, nc): (usize, usize),
@@ -298,28 +494,28 @@ unsafe fn column_block<const PREFETCH: bool>(
     epilogue: Epilogue,
 ) {
     let (m, k) = (weights.m, weights.k);
-    let panels = nc.div_ceil(NR);
+    let nr = NV * L::WIDTH;
+    let panels = nc.div_ceil(nr);
     let mut p0 = 0;
     // k = 0: one pass over no rows, for the epilogue
     loop {
         let kc = block_k.min(k - p0);
-        // pack: panel q holds columns j0 + q * NR.. of rows p0..p0 + kc, zeros past the end;
+        // pack: panel q holds columns j0 + q * nr.. of rows p0..p0 + kc, zeros past the end;
         // row by row, each row's columns read as one run while a row [`PACK_AHEAD`] rows on
         // is fetched (rows lie a plane apart, where the hardware's prefetchers do not follow)
-        let full = nc / NR;
+        let full = nc / nr;
         for p in 0..kc {
             if PREFETCH && p + PACK_AHEAD < kc {
                 fetch(&rhs[rhs_rows.start(p0 + p + PACK_AHEAD) + j0..][..nc]);
             }
             let source = &rhs[rhs_rows.start(p0 + p) + j0..][..nc];
-            for (q, values) in source.chunks_exact(NR).enumerate() {
-                // (copies of a known length: two vector moves, not a call to memcpy)
-                let row: &mut [f32; NR] = (&mut packed[(q * block_k + p) * NR..][..NR]).try_into().expect("NR");
-                *row = values.try_into().expect("NR");
+            for (q, values) in source.chunks_exact(nr).enumerate() {
+                // (copies of a length known once inlined: vector moves, not a call to memcpy)
+                packed[(q * block_k + p) * nr..][..nr].copy_from_slice(values);
             }
-            let rest = &source[full * NR..];
+            let rest = &source[full * nr..];
             if !rest.is_empty() {
-                let row = &mut packed[(full * block_k + p) * NR..][..NR];
+                let row = &mut packed[(full * block_k + p) * nr..][..nr];
                 row[..rest.len()].copy_from_slice(rest);
                 row[rest.len()..].fill(0.0);
             }
@@ -330,17 +526,19 @@ unsafe fn column_block<const PREFETCH: bool>(
         let mc = (MC_VALUES / (kc * MR).max(1)).clamp(1, rows.len().max(1));
         for r0 in rows.clone().step_by(mc) {
             for q in 0..panels {
-                let (c0, width) = (j0 + q * NR, NR.min(nc - q * NR));
-                let panel = &packed[q * block_k * NR..][..kc * NR];
+                let (c0, width) = (j0 + q * nr, nr.min(nc - q * nr));
+                let panel = &packed[q * block_k * nr..][..kc * nr];
                 for r in r0..(r0 + mc).min(rows.end) {
                     let (i0, height) = (r * MR, MR.min(m - r * MR));
                     if PREFETCH {
                         // SAFETY: as below
                         unsafe { prefetch(dst, i0, c0, height, width) };
                     }
-                    let tile = tile(weights.panel(r, p0, kc), panel);
-                    // SAFETY: rows i0..i0 + height and columns c0..c0 + width are in `dst`
-                    unsafe { store(&tile, dst, i0, c0, height, width, first, last, epilogue) };
+                    // SAFETY: the caller's promise of `L`
+                    let tile = unsafe { tile::<L, NV>(weights.panel(r, p0, kc), panel) };
+                    // SAFETY: rows i0..i0 + height and columns c0..c0 + width are in `dst`, and
+                    // the CPU has `L`'s instructions
+                    unsafe { store::<L, NV>(&tile, dst, i0, c0, height, width, first, last, epilogue) };
                 }
             }
         }
@@ -352,23 +550,39 @@ unsafe fn column_block<const PREFETCH: bool>(
 }
 
 /// The register tile: the sum over the `kc` steps of `a`'s [`MR`] values (broadcast) times
-/// `b`'s [`NR`] values.
+/// `b`'s `NV` vectors.
+///
+/// # Safety
+/// As [`column_block`]'s for `L`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn tile(a: &[f32], b: &[f32]) -> [[__m256; 2]; MR] {
-    let mut c = [[_mm256_setzero_ps(); 2]; MR];
-    for (a, b) in a.chunks_exact(MR).zip(b.chunks_exact(NR)) {
-        let b: &[f32; NR] = b.try_into().expect("chunks of NR");
-        // SAFETY: `b` holds 16 values
-        let (b0, b1) = unsafe { (_mm256_loadu_ps(b.as_ptr()), _mm256_loadu_ps(b.as_ptr().add(8))) };
-        for (row, &a) in c.iter_mut().zip(a) {
-            let a = _mm256_set1_ps(a);
-            row[0] = _mm256_fmadd_ps(a, b0, row[0]);
-            row[1] = _mm256_fmadd_ps(a, b1, row[1]);
+#[inline(always)]
+unsafe fn tile<L: Lanes, const NV: usize>(a: &[f32], b: &[f32]) -> [[L::V; NV]; MR] {
+    let steps = a.len() / MR;
+    assert!(b.len() >= steps * NV * L::WIDTH);
+    let (mut a, mut b) = (a.as_ptr(), b.as_ptr());
+    // SAFETY: the CPU has `L`'s instructions (the caller's promise); each step reads `MR`
+    // values of `a` and `NV` vectors of `b`, which hold them (checked above)
+    unsafe {
+        let mut c = [[L::zero(); NV]; MR];
+        for _ in 0..steps {
+            let mut bv = [L::zero(); NV];
+            for (v, bv) in bv.iter_mut().enumerate() {
+                *bv = L::load(b.add(v * L::WIDTH));
+            }
+            for (r, row) in c.iter_mut().enumerate() {
+                let a = L::splat(*a.add(r));
+                for (sum, &b) in row.iter_mut().zip(&bv) {
+                    *sum = L::fmadd(a, b, *sum);
+                }
+            }
+            (a, b) = (a.add(MR), b.add(NV * L::WIDTH));
         }
+        c
     }
-    c
 }
+
+/// Values in a cache line.
+const LINE_VALUES: usize = 16;
 
 /// Rows of `rhs` between the one being packed and the one fetched meanwhile.
 const PACK_AHEAD: usize = 4;
@@ -381,7 +595,7 @@ const PACK_AHEAD: usize = 4;
 /// # Safety
 /// `dst` must hold rows `i0..i0 + height` of `c0 + width` values, `width` > 0.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
+#[inline(always)]
 unsafe fn prefetch(dst: Destination, i0: usize, c0: usize, height: usize, width: usize) {
     for i in i0..i0 + height {
         // SAFETY: the row's first and last values are in `dst` (the caller's promise)
@@ -389,8 +603,11 @@ unsafe fn prefetch(dst: Destination, i0: usize, c0: usize, height: usize, width:
             let first = dst.ptr.add(dst.rows.start(i) + c0);
             (first.cast::<i8>(), first.add(width - 1).cast::<i8>())
         };
-        _mm_prefetch::<_MM_HINT_T0>(first);
-        _mm_prefetch::<_MM_HINT_T0>(last);
+        // SAFETY: every x86-64 CPU has SSE
+        unsafe {
+            _mm_prefetch::<_MM_HINT_T0>(first);
+            _mm_prefetch::<_MM_HINT_T0>(last);
+        }
     }
 }
 
@@ -399,12 +616,13 @@ unsafe fn prefetch(dst: Destination, i0: usize, c0: usize, height: usize, width:
 /// with the bias and ReLU after the `last` block.
 ///
 /// # Safety
-/// `dst` must hold rows `i0..i0 + height` of `c0 + width` values.
+/// As [`column_block`]'s for `L`; `dst` must hold rows `i0..i0 + height` of `c0 + width`
+/// values, `width` at most `NV` vectors.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn store(
-    tile: &[[__m256; 2]; MR],
+#[inline(always)]
+unsafe fn store<L: Lanes, const NV: usize>(
+    tile: &[[L::V; NV]; MR],
     dst: Destination,
     i0: usize,
     c0: usize,
@@ -415,44 +633,45 @@ unsafe fn store(
     epilogue: Epilogue,
 ) {
     let accumulate = !first || epilogue.residual;
-    if width == NR {
-        let zero = _mm256_setzero_ps();
-        for (r, &[mut v0, mut v1]) in tile.iter().enumerate().take(height) {
+    if width == NV * L::WIDTH {
+        // SAFETY: the CPU has `L`'s instructions (the caller's promise)
+        let zero = unsafe { L::zero() };
+        for (r, row) in tile.iter().enumerate().take(height) {
             let i = i0 + r;
-            // SAFETY: row i's columns c0..c0 + 16 are in `dst` (the caller's promise)
-            let out = unsafe { dst.ptr.add(dst.rows.start(i) + c0) };
-            if accumulate {
-                // SAFETY: as above
-                unsafe {
-                    v0 = _mm256_add_ps(v0, _mm256_loadu_ps(out));
-                    v1 = _mm256_add_ps(v1, _mm256_loadu_ps(out.add(8)));
-                }
-            }
-            if last {
-                let bias = _mm256_set1_ps(epilogue.bias[i]);
-                (v0, v1) = (_mm256_add_ps(v0, bias), _mm256_add_ps(v1, bias));
-                if epilogue.relu {
-                    // (0 for NaN, as f32::max)
-                    (v0, v1) = (_mm256_max_ps(v0, zero), _mm256_max_ps(v1, zero));
-                }
-            }
-            // SAFETY: as above
+            // SAFETY: row i's columns c0..c0 + width are in `dst` (the caller's promise), and
+            // the CPU has `L`'s instructions
             unsafe {
-                _mm256_storeu_ps(out, v0);
-                _mm256_storeu_ps(out.add(8), v1);
+                let out = dst.ptr.add(dst.rows.start(i) + c0);
+                let bias = L::splat(epilogue.bias[i]);
+                for (v, &sum) in row.iter().enumerate() {
+                    let at = out.add(v * L::WIDTH);
+                    let mut sum = if accumulate { L::add(sum, L::load(at)) } else { sum };
+                    if last {
+                        sum = L::add(sum, bias);
+                        if epilogue.relu {
+                            // (0 for NaN, as f32::max)
+                            sum = L::max(sum, zero);
+                        }
+                    }
+                    L::store(at, sum);
+                }
             }
         }
         return;
     }
+    // the widest tile's values
+    let mut values = [0.0f32; 64];
+    assert!(NV * L::WIDTH <= values.len());
     for (r, row) in tile.iter().enumerate().take(height) {
         let i = i0 + r;
         // SAFETY: row i's columns c0..c0 + width are in `dst` (the caller's promise)
         let out = unsafe { std::slice::from_raw_parts_mut(dst.ptr.add(dst.rows.start(i) + c0), width) };
-        let mut values = [0.0f32; NR];
-        // SAFETY: `values` holds 16 values
+        // SAFETY: `values` holds the tile's row (asserted above), and the CPU has `L`'s
+        // instructions
         unsafe {
-            _mm256_storeu_ps(values.as_mut_ptr(), row[0]);
-            _mm256_storeu_ps(values.as_mut_ptr().add(8), row[1]);
+            for (v, &sum) in row.iter().enumerate() {
+                L::store(values.as_mut_ptr().add(v * L::WIDTH), sum);
+            }
         }
         let values = &mut values[..width];
         if accumulate {
@@ -477,8 +696,12 @@ mod tests {
     /// cut into groups of rows only where the columns give too few.
     #[test]
     fn tasks_cover_the_product_once() {
-        for (m, n, threads) in [(696, 25, 2), (696, 336, 2), (1392, 2795, 2), (97, 200, 2), (7, 5, 16), (131, 21, 3)] {
-            let tasks = Tasks::new(m, n, threads);
+        for ((m, n, threads), nr) in
+            [(696, 25, 2), (696, 336, 2), (1392, 2795, 2), (97, 200, 2), (7, 5, 16), (131, 21, 3)]
+                .into_iter()
+                .flat_map(|shape| [(shape, Isa::Avx2.nr()), (shape, Isa::Avx512.nr())])
+        {
+            let tasks = Tasks::new(m, n, threads, nr);
             let mut covered = vec![0u8; m.div_ceil(MR) * n];
             for task in 0..tasks.count() {
                 let ((first, columns), rows) = tasks.task(task, n);
@@ -490,6 +713,75 @@ mod tests {
             assert!(covered.iter().all(|&c| c == 1), "{m} x {n} on {threads} threads: {tasks:?}");
             assert_eq!(tasks.groups > 1, tasks.blocks < 4 * threads && m.div_ceil(MR) >= 2 * GROUP_PANELS);
         }
+    }
+
+    /// Each tile the CPU has gives the sums, to rounding, on shapes that leave partial tiles in
+    /// rows, columns and blocks of `k`: written and added to (a residual), with ReLU, from rows
+    /// of `rhs` in any order to rows of `dst` in any order, the values between them kept.
+    #[test]
+    fn each_tile_gives_the_product() {
+        let value = |i: usize| ((i * 7919) % 1009) as f32 / 1009.0 - 0.5;
+        let mut ran = 0;
+        for isa in [Isa::Avx2, Isa::Avx512] {
+            if !Isa::widest().is_some_and(|widest| isa == Isa::Avx2 || widest == isa) {
+                println!("{isa:?}: not on this CPU");
+                continue;
+            }
+            ran += 1;
+            for (m, k, n) in [
+                (1, 1, 1),
+                (7, 3, 17),
+                (13, 300, 70),
+                (5, 0, 9),
+                (12, 513, 33),
+                (131, 600, 21),
+                (6, 16, 64),
+                (40, 24, 300),
+            ] {
+                let weight: Vec<f32> = (0..m * k).map(|i| value(i * 31 + 5)).collect();
+                let weights = PackedWeights::new(&weight, m, k);
+                let bias: Vec<f32> = (0..m).map(|i| value(i * 7 + 3)).collect();
+                // rhs's row p at row k - 1 - p of a buffer of k rows of n + 3 values; dst's row
+                // i at row m - i of m + 1 rows of n + 2 (row 0 not written)
+                let rhs_table: Vec<usize> = (0..k).map(|p| k - 1 - p).collect();
+                let dst_table: Vec<usize> = (0..m).map(|i| m - i).collect();
+                let rhs: Vec<f32> = (0..k * (n + 3)).map(|i| value(i * 13 + 1)).collect();
+                let initial: Vec<f32> = (0..(m + 1) * (n + 2)).map(|i| value(i * 17 + 11)).collect();
+                for (residual, relu) in [(false, false), (false, true), (true, true)] {
+                    let mut dst = initial.clone();
+                    let tasks = Tasks::new(m, n, 2, isa.nr());
+                    let rhs_rows = Rows { stride: n + 3, table: Some(&rhs_table) };
+                    let dst_rows = Rows { stride: n + 2, table: Some(&dst_table) };
+                    let epilogue = Epilogue { bias: &bias, residual, relu };
+                    product_in::<true>(isa, tasks, &weights, (&rhs, rhs_rows), n, (&mut dst, dst_rows), epilogue);
+                    let written: std::collections::HashSet<usize> = dst_table.iter().copied().collect();
+                    for row in (0..=m).filter(|row| !written.contains(row)) {
+                        assert_eq!(dst[row * (n + 2)..][..n + 2], initial[row * (n + 2)..][..n + 2]);
+                    }
+                    for (i, &row) in dst_table.iter().enumerate() {
+                        let (got, before) = (&dst[row * (n + 2)..][..n + 2], &initial[row * (n + 2)..][..n + 2]);
+                        assert_eq!(got[n..], before[n..], "columns past the end are kept");
+                        for j in 0..n {
+                            let sum: f64 = (0..k)
+                                .map(|p| f64::from(weight[i * k + p]) * f64::from(rhs[rhs_table[p] * (n + 3) + j]))
+                                .sum();
+                            let mut expected =
+                                sum + f64::from(bias[i]) + if residual { f64::from(before[j]) } else { 0.0 };
+                            if relu {
+                                expected = expected.max(0.0);
+                            }
+                            let tolerance = 1e-5 * (k as f64 + 1.0);
+                            assert!(
+                                (f64::from(got[j]) - expected).abs() <= tolerance,
+                                "{isa:?} {m}x{k}x{n} residual {residual} relu {relu} [{i}][{j}]: {} vs {expected}",
+                                got[j]
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(ran > 0, "no tile on this CPU");
     }
 
     /// A benchmark, not a test (`cargo test -p pifpaf-nn --lib row_groups_speed -- --ignored
@@ -519,7 +811,8 @@ mod tests {
             let bias = vec![0.0; m];
             let mut dst = vec![0.0; m * n];
             let epilogue = Epilogue { bias: &bias, residual: false, relu: true };
-            let grouped = Tasks::new(m, n, threads);
+            let isa = Isa::widest().expect("AVX2 and FMA");
+            let grouped = Tasks::new(m, n, threads, isa.nr());
             let plain = Tasks { groups: 1, ..grouped };
             let repeat = (2e8 / (2.0 * (m * k * n) as f64)).ceil() as usize;
             let mut seconds = [Vec::new(), Vec::new()];
@@ -528,6 +821,7 @@ mod tests {
                     let start = std::time::Instant::now();
                     for _ in 0..repeat {
                         product_in::<true>(
+                            isa,
                             tasks,
                             &weights,
                             (&rhs, Rows::strided(n)),
@@ -600,11 +894,12 @@ mod tests {
                     let (rhs, dst) = (&head[slot % 5][..k * n], &mut tail[0][..stride * m * n]);
                     slot += 1;
                     let epilogue = Epilogue { bias: &bias[..m], residual: false, relu: true };
-                    let tasks = Tasks::new(m, n, rayon::current_num_threads());
+                    let isa = Isa::widest().expect("AVX2 and FMA");
+                    let tasks = Tasks::new(m, n, rayon::current_num_threads(), isa.nr());
                     let (rhs, dst) = ((rhs, Rows::strided(n)), (dst, Rows::strided(stride * n)));
                     match prefetch {
-                        true => product_in::<true>(tasks, weights, rhs, n, dst, epilogue),
-                        false => product_in::<false>(tasks, weights, rhs, n, dst, epilogue),
+                        true => product_in::<true>(isa, tasks, weights, rhs, n, dst, epilogue),
+                        false => product_in::<false>(isa, tasks, weights, rhs, n, dst, epilogue),
                     }
                 }
             }
