@@ -5,7 +5,7 @@
 use std::sync::{Arc, Mutex, PoisonError};
 
 use numpy::PyReadonlyArray4;
-use pifpaf::decoder::CifCaf;
+use pifpaf::decoder::{CifCaf, CifCafConfig};
 use pifpaf::headmeta::{PoseHeads, Strides, TrackingHeads};
 use pifpaf::metadata::Dataset;
 use pifpaf::tracking::{TrackingConfig, TrackingPose};
@@ -40,6 +40,12 @@ fn field<'py>(what: &str, array: &Bound<'py, PyAny>) -> PyResult<PyReadonlyArray
 }
 
 /// The CIF/CAF decoder of a dataset's heads at a stride, with openpifpaf's decoder options.
+///
+/// Its work per keypoint type and per connection runs on rayon's threads (the decoder's
+/// `parallel` setting; the result is the same): fields from another runtime arrive in memory,
+/// not in the caches, and two threads read them sooner. On the decoder fixture's 39 field sets
+/// (2 threads, AMD EPYC), each read from memory: 0.078 against 0.096 ms a set serially; each
+/// read again from the caches: 0.035 against 0.034 ms.
 #[pyclass(frozen, module = "pifpaf_rs._native")]
 pub struct Decoder {
     decoder: CifCaf,
@@ -57,7 +63,7 @@ impl Decoder {
         dense_connections: bool,
         options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let config = options::decoder_options(options)?.config();
+        let config = CifCafConfig { parallel: true, ..options::decoder_options(options)?.config() };
         let heads =
             PoseHeads::new(self::dataset(dataset)?, Strides::new(stride, 1).map_err(errors::core)?, dense_connections)
                 .map_err(errors::core)?;
