@@ -242,17 +242,13 @@ fn product_in<const PREFETCH: bool>(
                 }
                 let aligned = packed.as_ptr().align_offset(LINE_VALUES * 4).min(LINE_VALUES);
                 let packed = &mut packed[aligned..];
-                let rhs = (rhs, rhs_rows);
+                let block = Block { weights, rhs: (rhs, rhs_rows), columns, rows, block_k: kc, dst, epilogue };
                 // SAFETY: the CPU has `isa` (asserted above); the task writes only its own
                 // columns of its own rows of `dst`, which holds them (checked above).
                 unsafe {
                     match isa {
-                        Isa::Avx2 => {
-                            column_block_avx2::<PREFETCH>(weights, rhs, columns, rows, kc, packed, dst, epilogue)
-                        }
-                        Isa::Avx512 => {
-                            column_block_avx512::<PREFETCH>(weights, rhs, columns, rows, kc, packed, dst, epilogue)
-                        }
+                        Isa::Avx2 => column_block_avx2::<PREFETCH>(block, packed),
+                        Isa::Avx512 => column_block_avx512::<PREFETCH>(block, packed),
                     }
                 }
             });
@@ -355,80 +351,74 @@ trait Lanes {
     unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
 }
 
-/// AVX2 and FMA's [`Lanes`].
+/// A [`Lanes`] named `$name` of vector type `$v`, `$width` values wide, from its instruction
+/// set's intrinsics, one for each method in order.
 #[cfg(target_arch = "x86_64")]
-struct Avx2;
+macro_rules! lanes {
+    ($(#[$doc:meta])* $name:ident, $v:ty, $width:literal, $zero:ident, $splat:ident, $load:ident, $store:ident, $fmadd:ident, $add:ident, $max:ident) => {
+        $(#[$doc])*
+        struct $name;
 
-#[cfg(target_arch = "x86_64")]
-impl Lanes for Avx2 {
-    const WIDTH: usize = 8;
-    type V = __m256;
-    #[inline(always)]
-    unsafe fn zero() -> __m256 {
-        unsafe { _mm256_setzero_ps() }
-    }
-    #[inline(always)]
-    unsafe fn splat(a: f32) -> __m256 {
-        unsafe { _mm256_set1_ps(a) }
-    }
-    #[inline(always)]
-    unsafe fn load(from: *const f32) -> __m256 {
-        unsafe { _mm256_loadu_ps(from) }
-    }
-    #[inline(always)]
-    unsafe fn store(to: *mut f32, v: __m256) {
-        unsafe { _mm256_storeu_ps(to, v) }
-    }
-    #[inline(always)]
-    unsafe fn fmadd(a: __m256, b: __m256, c: __m256) -> __m256 {
-        unsafe { _mm256_fmadd_ps(a, b, c) }
-    }
-    #[inline(always)]
-    unsafe fn add(a: __m256, b: __m256) -> __m256 {
-        unsafe { _mm256_add_ps(a, b) }
-    }
-    #[inline(always)]
-    unsafe fn max(a: __m256, b: __m256) -> __m256 {
-        unsafe { _mm256_max_ps(a, b) }
-    }
+        impl Lanes for $name {
+            const WIDTH: usize = $width;
+            type V = $v;
+            #[inline(always)]
+            unsafe fn zero() -> $v {
+                unsafe { $zero() }
+            }
+            #[inline(always)]
+            unsafe fn splat(a: f32) -> $v {
+                unsafe { $splat(a) }
+            }
+            #[inline(always)]
+            unsafe fn load(from: *const f32) -> $v {
+                unsafe { $load(from) }
+            }
+            #[inline(always)]
+            unsafe fn store(to: *mut f32, v: $v) {
+                unsafe { $store(to, v) }
+            }
+            #[inline(always)]
+            unsafe fn fmadd(a: $v, b: $v, c: $v) -> $v {
+                unsafe { $fmadd(a, b, c) }
+            }
+            #[inline(always)]
+            unsafe fn add(a: $v, b: $v) -> $v {
+                unsafe { $add(a, b) }
+            }
+            #[inline(always)]
+            unsafe fn max(a: $v, b: $v) -> $v {
+                unsafe { $max(a, b) }
+            }
+        }
+    };
 }
 
-/// AVX-512's [`Lanes`].
 #[cfg(target_arch = "x86_64")]
-struct Avx512;
+lanes!(
+    /// AVX2 and FMA's [`Lanes`].
+    Avx2, __m256, 8, _mm256_setzero_ps, _mm256_set1_ps, _mm256_loadu_ps, _mm256_storeu_ps, _mm256_fmadd_ps,
+    _mm256_add_ps, _mm256_max_ps
+);
 
 #[cfg(target_arch = "x86_64")]
-impl Lanes for Avx512 {
-    const WIDTH: usize = 16;
-    type V = __m512;
-    #[inline(always)]
-    unsafe fn zero() -> __m512 {
-        unsafe { _mm512_setzero_ps() }
-    }
-    #[inline(always)]
-    unsafe fn splat(a: f32) -> __m512 {
-        unsafe { _mm512_set1_ps(a) }
-    }
-    #[inline(always)]
-    unsafe fn load(from: *const f32) -> __m512 {
-        unsafe { _mm512_loadu_ps(from) }
-    }
-    #[inline(always)]
-    unsafe fn store(to: *mut f32, v: __m512) {
-        unsafe { _mm512_storeu_ps(to, v) }
-    }
-    #[inline(always)]
-    unsafe fn fmadd(a: __m512, b: __m512, c: __m512) -> __m512 {
-        unsafe { _mm512_fmadd_ps(a, b, c) }
-    }
-    #[inline(always)]
-    unsafe fn add(a: __m512, b: __m512) -> __m512 {
-        unsafe { _mm512_add_ps(a, b) }
-    }
-    #[inline(always)]
-    unsafe fn max(a: __m512, b: __m512) -> __m512 {
-        unsafe { _mm512_max_ps(a, b) }
-    }
+lanes!(
+    /// AVX-512's [`Lanes`].
+    Avx512, __m512, 16, _mm512_setzero_ps, _mm512_set1_ps, _mm512_loadu_ps, _mm512_storeu_ps, _mm512_fmadd_ps,
+    _mm512_add_ps, _mm512_max_ps
+);
+
+/// One task's share of a product for [`column_block`]: the columns `(j0, nc)` of `rhs` in the
+/// weights' row panels `rows`, `rhs` packed `block_k` rows at a time.
+#[cfg(target_arch = "x86_64")]
+struct Block<'a> {
+    weights: &'a PackedWeights,
+    rhs: (&'a [f32], Rows<'a>),
+    columns: (usize, usize),
+    rows: std::ops::Range<usize>,
+    block_k: usize,
+    dst: Destination<'a>,
+    epilogue: Epilogue<'a>,
 }
 
 /// [`column_block`] with AVX2 and FMA.
@@ -436,20 +426,10 @@ impl Lanes for Avx512 {
 /// # Safety
 /// As [`column_block`]'s, on a CPU with AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn column_block_avx2<const PREFETCH: bool>(
-    weights: &PackedWeights,
-    rhs: (&[f32], Rows),
-    columns: (usize, usize),
-    rows: std::ops::Range<usize>,
-    block_k: usize,
-    packed: &mut [f32],
-    dst: Destination,
-    epilogue: Epilogue,
-) {
+unsafe fn column_block_avx2<const PREFETCH: bool>(block: Block, packed: &mut [f32]) {
     // SAFETY: the caller's promise
-    unsafe { column_block::<Avx2, 2, PREFETCH>(weights, rhs, columns, rows, block_k, packed, dst, epilogue) }
+    unsafe { column_block::<Avx2, 2, PREFETCH>(block, packed) }
 }
 
 /// [`column_block`] with AVX-512.
@@ -457,42 +437,22 @@ unsafe fn column_block_avx2<const PREFETCH: bool>(
 /// # Safety
 /// As [`column_block`]'s, on a CPU with AVX-512 (F).
 #[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx512f")]
-unsafe fn column_block_avx512<const PREFETCH: bool>(
-    weights: &PackedWeights,
-    rhs: (&[f32], Rows),
-    columns: (usize, usize),
-    rows: std::ops::Range<usize>,
-    block_k: usize,
-    packed: &mut [f32],
-    dst: Destination,
-    epilogue: Epilogue,
-) {
+unsafe fn column_block_avx512<const PREFETCH: bool>(block: Block, packed: &mut [f32]) {
     // SAFETY: the caller's promise
-    unsafe { column_block::<Avx512, 4, PREFETCH>(weights, rhs, columns, rows, block_k, packed, dst, epilogue) }
+    unsafe { column_block::<Avx512, 4, PREFETCH>(block, packed) }
 }
 
-/// One block of `nc` columns from `j0` in the rows of the weights' row panels `rows`: `rhs`
-/// packed `block_k` rows at a time into `packed` (`block_k x nc` values at least, in panels of
-/// `NV` vectors of columns; what it holds is overwritten), every tile of it.
+/// Every tile of one [`Block`], its `rhs` packed into `packed` (`block_k x nc` values at least,
+/// in panels of `NV` vectors of columns; what it holds is overwritten).
 ///
 /// # Safety
 /// The CPU must have `L`'s instructions, and this be inlined into a function compiled for
 /// them; `dst` must hold `weights.m` rows of `j0 + nc` values.
 #[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn column_block<L: Lanes, const NV: usize, const PREFETCH: bool>(
-    weights: &PackedWeights,
-    (rhs, rhs_rows): (&[f32], Rows),
-    (j0, nc): (usize, usize),
-    rows: std::ops::Range<usize>,
-    block_k: usize,
-    packed: &mut [f32],
-    dst: Destination,
-    epilogue: Epilogue,
-) {
+unsafe fn column_block<L: Lanes, const NV: usize, const PREFETCH: bool>(block: Block, packed: &mut [f32]) {
+    let Block { weights, rhs: (rhs, rhs_rows), columns: (j0, nc), rows, block_k, dst, epilogue } = block;
     let (m, k) = (weights.m, weights.k);
     let nr = NV * L::WIDTH;
     let panels = nc.div_ceil(nr);
