@@ -8,7 +8,7 @@
 //! (each dataset's metric). The dataset poses live in [`metadata`], the head descriptions every
 //! stage is built from in [`headmeta`]; training data in [`dataset`], [`augment`] and
 //! [`encoder`], training logs in [`logs`]. Every reader of user files is bounded by the caps of
-//! [`limits`].
+//! [`limits`]; [`cache`] fetches what the decoder and the networks read next from memory.
 //!
 //! Fields computed anywhere decode without a network — here the oracle fields of a COCO image
 //! from the reference fixtures, which openpifpaf 0.13.11 decodes into one pose:
