@@ -7,9 +7,10 @@
 //! planes in any order ([`CpuConv::apply_planes`]) — its bias, ReLU and any residual applied as
 //! each tile of it is stored (on AVX2 + FMA and on AVX-512, with the weights packed at load,
 //! `matmul`; elsewhere, and on AVX-512 where it is faster, the `gemm` crate, which burn-flex also
-//! uses, then one pass for the bias and ReLU: [`MatrixKernel`]); a depth-wise convolution copies each plane with its
-//! padding (split into row and column phases for a stride), then sums the kernel taps of chunks of
-//! the flattened output plane in registers, starting at the bias, and applies ReLU on the way out;
+//! uses, then one pass for the bias and ReLU: [`MatrixKernel`]); a depth-wise convolution copies
+//! each plane with its padding (split into row and column phases for a stride), then sums the
+//! kernel taps of chunks of the flattened output plane in registers, starting at the bias, and
+//! applies ReLU on the way out;
 //! any other convolution (groups 1: ResNet's 3x3 and strided ones, the input blocks' 7x7 and 3x3)
 //! copies its planes the same way, gathers the taps of a band of output rows as contiguous runs (an
 //! im2col without index arithmetic) and makes the band one matrix product written straight to the
@@ -669,7 +670,8 @@ impl Pointwise {
 /// tile's time. On the AMD EPYC (Zen 5, two 512-bit FMA units) of the development machine the
 /// two took 2.8 ms each there, and ShuffleNetV2K16's pass at 481x641 on 2 threads was 1.11x
 /// as fast with the tile (8 paired passes), whose 1x1 convolutions also write their channels
-/// where the shuffle puts them (with an 8-lane tile only, the race chose the `gemm` crate there).
+/// where the shuffle puts them (with an 8-lane tile only, the race chose the `gemm` crate
+/// there).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MatrixKernel {
     /// pifpaf's register tile (the `matmul` module), 8 lanes wide with AVX2 + FMA, 16 with

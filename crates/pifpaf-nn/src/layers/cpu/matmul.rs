@@ -1,6 +1,6 @@
 //! The matrix product of the 1x1 and banded convolutions on AVX2 + FMA or AVX-512: the weights
-//! packed once, when the network is loaded, the bias, residual and ReLU applied as each tile of the
-//! result is stored.
+//! packed once, when the network is loaded, the bias, residual and ReLU applied as each tile of
+//! the result is stored.
 //!
 //! A product `weights (m x k) times rhs (k x n)` goes in blocks of up to [`NC`] columns over
 //! rayon's threads, each block's rows of weights in groups where the blocks are too few for
@@ -10,9 +10,10 @@
 //! ([`MC_VALUES`]), runs the [`MR`] x `NR` register tile over every panel of weights and of
 //! columns ([`Isa`]): with AVX2, `NR` 16, twelve 8-wide accumulators, two loads and six
 //! broadcasts for each of the `k` steps; with AVX-512, `NR` 64, twenty-four 16-wide
-//! accumulators, four loads and six broadcasts (the `gemm` crate's tile, in its terms 64 x 6);
-//! the packed panels start at a cache line, so that no vector load reads two; and the tile's rows of the result fetched into the cache meanwhile ([`prefetch`], as
-//! BLIS's kernels fetch theirs), as are the rows of `rhs` ahead of the packing ([`fetch`])
+//! accumulators, four loads and six broadcasts (the `gemm` crate's tile, in its terms 64 x 6).
+//! The packed panels start at a cache line, so that no vector load reads two; the tile's rows
+//! of the result are fetched into the cache meanwhile ([`prefetch`], as BLIS's kernels fetch
+//! theirs), as are the rows of `rhs` ahead of the packing ([`fetch`])
 //! (BLIS's loop nest: Van Zee and van de Geijn, "BLIS: A Framework for Rapidly Instantiating
 //! BLAS Functionality", ACM TOMS 41(3), 2015). Machines without AVX2 and FMA, and those with
 //! AVX-512 where the `gemm` crate is faster there, use it ([`super::MatrixKernel`]).
