@@ -769,15 +769,13 @@ enum CpuSimd {
 }
 
 impl CpuSimd {
+    /// From the widest tile this CPU runs.
     fn detect() -> Self {
-        if !matmul::available() {
-            return Self::Other;
+        match matmul::Isa::widest() {
+            None => Self::Other,
+            Some(matmul::Isa::Avx2) => Self::Avx2Fma,
+            Some(matmul::Isa::Avx512) => Self::Avx512,
         }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            return Self::Avx512;
-        }
-        Self::Avx2Fma
     }
 }
 
@@ -1216,7 +1214,8 @@ mod tests {
             let bias: Vec<f32> = (0..m).map(|i| value(i * 7 + 3)).collect();
             let initial: Vec<f32> = (0..m * row_stride).map(|i| value(i * 17 + 11)).collect();
             let row_major = Weights::RowMajor { values: weight.clone(), m, k };
-            let packed = matmul::available().then(|| Weights::Packed(matmul::PackedWeights::new(&weight, m, k)));
+            let packed =
+                matmul::Isa::widest().is_some().then(|| Weights::Packed(matmul::PackedWeights::new(&weight, m, k)));
             for weights in [Some(&row_major), packed.as_ref()].into_iter().flatten() {
                 for (residual, relu) in [(false, false), (false, true), (true, true)] {
                     let mut dst = initial.clone();
@@ -1261,7 +1260,7 @@ mod tests {
         if let Some(expected) = expected {
             assert_eq!(MatrixKernel::chosen(), expected);
         }
-        if matmul::available() {
+        if matmul::Isa::widest().is_some() {
             let (tile, gemm) = MatrixKernel::race();
             assert!(tile > 0.0 && gemm > 0.0 && tile.is_finite() && gemm.is_finite(), "{tile} {gemm}");
             println!("race on one core: the tile {:.2} ms, the gemm crate {:.2} ms", tile * 1e3, gemm * 1e3);
@@ -1283,7 +1282,7 @@ mod tests {
             relu: true,
         });
         assert!(!row_major.applies_between_planes());
-        if !matmul::available() {
+        if matmul::Isa::widest().is_none() {
             return;
         }
         let conv = CpuConv::Pointwise(Pointwise {

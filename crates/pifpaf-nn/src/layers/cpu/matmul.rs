@@ -117,11 +117,6 @@ impl Isa {
     }
 }
 
-/// Whether this CPU runs [`product`].
-pub(super) fn available() -> bool {
-    Isa::widest().is_some()
-}
-
 /// What is done with a finished tile of the product.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Epilogue<'a> {
@@ -178,7 +173,7 @@ impl Rows<'_> {
 /// `dst` (`row_stride` apart, `n` values each) and `rhs`'s `k` rows of `n` values.
 ///
 /// # Panics
-/// Where [`available`] is false, or the sizes do not fit.
+/// Where the CPU has no tile ([`Isa::widest`]), or the sizes do not fit.
 pub(super) fn product(
     weights: &PackedWeights,
     rhs: &[f32],
