@@ -233,6 +233,16 @@ fn bad_requests_get_their_status_and_the_server_goes_on() {
     assert_eq!(metric(&metrics, "pifpaf_http_requests_total{path=\"/v1/predict\",status=\"413\"}"), 4.0);
 }
 
+/// A PNG of `width` x `height` pixels, a colour gradient (small to send, slow to decode).
+fn large_png(width: u32, height: u32) -> Vec<u8> {
+    use pifpaf::image::{ImageFormat, Rgb, RgbImage};
+    let gradient =
+        RgbImage::from_fn(width, height, |x, y| Rgb([(x % 251) as u8, (y % 241) as u8, ((x + y) % 239) as u8]));
+    let mut png = std::io::Cursor::new(Vec::new());
+    gradient.write_to(&mut png, ImageFormat::Png).unwrap();
+    png.into_inner()
+}
+
 /// PNG's chunk checksum (CRC-32, ISO 3309).
 fn crc32(bytes: &[u8]) -> u32 {
     let mut crc = !0u32;
@@ -263,7 +273,9 @@ fn a_full_queue_and_a_timeout_are_503_with_retry_after() {
         assert!(answer.error().contains("retry later"));
     }
     drop(server);
+    // a 16-megapixel image: its request times out in its decoding, which goes on for long after
     let server = Server::start(&["--long-edge", "321", "--request-timeout-ms", "1", "--queue-size", "1"]);
+    let image = large_png(4000, 4000);
     let answer = server.post("/v1/predict", &image);
     assert_eq!(answer.status, 503);
     assert!(answer.error().contains("no result within"), "{}", answer.error());
